@@ -1,0 +1,321 @@
+// Thin pybind11 layer: converts numpy <-> Eigen and calls the core. No logic here.
+// Time series cross as C-contiguous (K, width) numpy arrays, which are exactly the memory
+// of column-major (width, K) Eigen matrices: mapped, not copied.
+#include <pybind11/eigen.h>
+#include <pybind11/numpy.h>
+#include <pybind11/pybind11.h>
+#include <pybind11/stl.h>
+
+#include "flexdlcc/discretisation.hpp"
+#include "flexdlcc/dynamics.hpp"
+#include "flexdlcc/model.hpp"
+#include "flexdlcc/simulation.hpp"
+
+namespace py = pybind11;
+using namespace flexdlcc;
+
+namespace {
+
+using CArray = py::array_t<double, py::array::c_style | py::array::forcecast>;
+using ConstMap = Eigen::Map<const Mat>;
+using MutMap = Eigen::Map<Mat>;
+
+// (K, width) C-contiguous array -> (width, K) column-major view.
+ConstMap series_view(const CArray& a, Eigen::Index width, const char* name) {
+  if (a.ndim() != 2 || a.shape(1) != width)
+    throw std::invalid_argument(std::string(name) + " must have shape (K, " + std::to_string(width) +
+                                "), got ndim " + std::to_string(a.ndim()) +
+                                (a.ndim() == 2 ? " shape (" + std::to_string(a.shape(0)) + ", " + std::to_string(a.shape(1)) + ")" : std::string()));
+  return ConstMap(a.data(), width, a.shape(0));
+}
+
+Eigen::Map<const Vec> vector_view(const CArray& a, const char* name) {
+  if (a.ndim() != 1) throw std::invalid_argument(std::string(name) + " must be a 1-D array");
+  return Eigen::Map<const Vec>(a.data(), a.shape(0));
+}
+
+CArray new_series(Eigen::Index K, Eigen::Index width) { return CArray({K, width}); }
+
+MutMap series_out(CArray& a) { return MutMap(a.mutable_data(), a.shape(1), a.shape(0)); }
+
+// (m, rows, cols) C-order stack of matrices from column blocks of a column-major matrix.
+CArray stack_blocks(const Mat& blocks, int rows, int cols, int m) {
+  CArray out({m, rows, cols});
+  auto r = out.mutable_unchecked<3>();
+  for (int j = 0; j < m; ++j)
+    for (int a = 0; a < rows; ++a)
+      for (int b = 0; b < cols; ++b) r(j, a, b) = blocks(a, cols * j + b);
+  return out;
+}
+
+Payload payload(double m, double I) { return Payload{m, I}; }
+
+DiscreteMap make_map(const std::string& scheme, int n_sub, double Omega) {
+  DiscreteMap dm;
+  dm.scheme = scheme_from_string(scheme);
+  dm.n_sub = n_sub;
+  dm.Omega = Omega;
+  dm.validate();
+  return dm;
+}
+
+}  // namespace
+
+PYBIND11_MODULE(_core, mod) {
+  mod.doc() = "flexdlcc C++ core: flexible-arm dynamics, discrete maps, ILP assembly";
+  mod.attr("MAX_MODES_PER_LINK") = kMaxModesPerLink;
+  mod.def("clamped_free_root", &clamped_free_root, py::arg("k"),
+          "k-th root beta_k L of 1 + cos(x) cosh(x) = 0 (k >= 1).");
+
+  py::class_<ArmModel>(mod, "ArmModel")
+      .def(py::init([](const std::vector<double>& length, const std::vector<double>& mu,
+                       const std::vector<double>& EI, const std::vector<int>& modes,
+                       const std::vector<double>& hub_mass, const std::vector<double>& hub_inertia,
+                       const std::vector<double>& damping, double tip_mass, double tip_inertia,
+                       const Vec2& gravity) {
+             const std::size_t n = length.size();
+             if (mu.size() != n || EI.size() != n || modes.size() != n || hub_mass.size() != n ||
+                 hub_inertia.size() != n || damping.size() != n)
+               throw std::invalid_argument("link parameter lists must all have the same length");
+             ArmParams p;
+             for (std::size_t i = 0; i < n; ++i)
+               p.links.push_back(LinkParams{length[i], mu[i], EI[i], modes[i], hub_mass[i],
+                                            hub_inertia[i], damping[i]});
+             p.tip_mass = tip_mass;
+             p.tip_inertia = tip_inertia;
+             p.gravity = gravity;
+             return ArmModel(p);
+           }),
+           py::arg("length"), py::arg("mass_per_length"), py::arg("EI"), py::arg("modes"),
+           py::arg("hub_mass"), py::arg("hub_inertia"), py::arg("damping_ratio"),
+           py::arg("tip_mass"), py::arg("tip_inertia"), py::arg("gravity"))
+      .def_property_readonly("n_links", &ArmModel::n_links)
+      .def_property_readonly("n_coordinates", &ArmModel::n_coordinates)
+      .def_property_readonly("n_state", &ArmModel::n_state)
+      .def("link_constants",
+           [](const ArmModel& a, int i) {
+             if (i < 0 || i >= a.n_links()) throw std::invalid_argument("link index out of range");
+             const LinkModel& l = a.link(i);
+             py::dict d;
+             d["mass"] = l.mass;
+             d["Sx"] = l.Sx;
+             d["Ixx"] = l.Ixx;
+             d["S"] = l.S;
+             d["Sxk"] = l.Sxk;
+             d["Mphi"] = l.Mphi;
+             d["K"] = l.K;
+             d["tip_slope"] = l.tip_slope;
+             d["omega"] = l.omega;
+             d["damping"] = l.damping;
+             d["first_mode"] = l.first_mode;
+             return d;
+           },
+           py::arg("i"), "Modal integrals of link i (SI units).")
+      .def("mode_shape",
+           [](const ArmModel& a, int i, int k, const Vec& x) {
+             if (i < 0 || i >= a.n_links()) throw std::invalid_argument("link index out of range");
+             const LinkModel& l = a.link(i);
+             if (k < 0 || k >= l.p.modes) throw std::invalid_argument("mode index out of range");
+             Mat out(x.size(), 3);
+             for (Eigen::Index q = 0; q < x.size(); ++q) {
+               out(q, 0) = l.shapes[k].value(x[q]);
+               out(q, 1) = l.shapes[k].slope(x[q]);
+               out(q, 2) = l.shapes[k].curvature(x[q]);
+             }
+             return out;
+           },
+           py::arg("i"), py::arg("k"), py::arg("x"),
+           "phi, phi', phi'' of mode k of link i at abscissae x (columns).")
+      .def("mass_matrix",
+           [](const ArmModel& a, const Vec& z, double mp, double Ip) {
+             Mat M(a.n_coordinates(), a.n_coordinates());
+             mass_matrix(a, z, payload(mp, Ip), M);
+             return M;
+           },
+           py::arg("z"), py::arg("payload_mass"), py::arg("payload_inertia"))
+      .def("inverse_dynamics",
+           [](const ArmModel& a, const Vec& z, const Vec& zd, const Vec& zdd, double mp, double Ip) {
+             Vec Q(a.n_coordinates());
+             inverse_dynamics(a, z, zd, zdd, payload(mp, Ip), Q);
+             return Q;
+           },
+           py::arg("z"), py::arg("zdot"), py::arg("zddot"), py::arg("payload_mass"), py::arg("payload_inertia"))
+      .def("static_stiffness",
+           [](const ArmModel& a, const Vec& z, double mp, double Ip) {
+             Mat K(a.n_coordinates(), a.n_coordinates());
+             static_stiffness(a, z, payload(mp, Ip), K);
+             return K;
+           },
+           py::arg("z"), py::arg("payload_mass"), py::arg("payload_inertia"))
+      .def("state_derivative",
+           [](const ArmModel& a, const Vec& X, const Vec& tau, double mp, double Ip) {
+             DynamicsData d(a);
+             Vec Xd(a.n_state());
+             state_derivative(a, d, X, tau, payload(mp, Ip), Xd);
+             return Xd;
+           },
+           py::arg("X"), py::arg("tau"), py::arg("payload_mass"), py::arg("payload_inertia"))
+      .def("state_derivative_jacobians",
+           [](const ArmModel& a, const Vec& X, const Vec& tau, double mp, double Ip) {
+             DynamicsData d(a);
+             const int ns = a.n_state(), n = a.n_links();
+             Vec Xd(ns), fm(ns), fI(ns);
+             Mat fX(ns, ns), fT(ns, n);
+             state_derivative_jacobians(a, d, X, tau, payload(mp, Ip), Xd, fX, fT, fm, fI);
+             return py::make_tuple(Xd, fX, fT, fm, fI);
+           },
+           py::arg("X"), py::arg("tau"), py::arg("payload_mass"), py::arg("payload_inertia"))
+      .def("state_derivative_batch",
+           [](const ArmModel& a, const CArray& X, const CArray& tau, double mp, double Ip, bool jacobians) {
+             auto Xv = series_view(X, a.n_state(), "X");
+             auto Tv = series_view(tau, a.n_links(), "tau");
+             if (Xv.cols() != Tv.cols()) throw std::invalid_argument("X and tau must have the same number of rows");
+             const Eigen::Index K = Xv.cols();
+             const int ns = a.n_state(), n = a.n_links();
+             CArray out = new_series(K, ns);
+             auto O = series_out(out);
+             {
+               py::gil_scoped_release release;
+               DynamicsData d(a);
+               Mat fX(ns, ns), fT(ns, n);
+               Vec Xd(ns), fm(ns), fI(ns);
+               for (Eigen::Index k = 0; k < K; ++k) {
+                 if (jacobians)
+                   state_derivative_jacobians(a, d, Xv.col(k), Tv.col(k), payload(mp, Ip), Xd, fX, fT, fm, fI);
+                 else
+                   state_derivative(a, d, Xv.col(k), Tv.col(k), payload(mp, Ip), Xd);
+                 O.col(k) = Xd;
+               }
+             }
+             return out;
+           },
+           py::arg("X"), py::arg("tau"), py::arg("payload_mass"), py::arg("payload_inertia"),
+           py::arg("jacobians") = false,
+           "f at K states (rows of X, tau); with jacobians=True also evaluates (and discards) "
+           "the exact Jacobians, for timing.")
+      .def("kinetic_energy",
+           [](const ArmModel& a, const Vec& X, double mp, double Ip) { return kinetic_energy(a, X, payload(mp, Ip)); },
+           py::arg("X"), py::arg("payload_mass"), py::arg("payload_inertia"))
+      .def("potential_energy",
+           [](const ArmModel& a, const Vec& z, double mp, double Ip) { return potential_energy(a, z, payload(mp, Ip)); },
+           py::arg("z"), py::arg("payload_mass"), py::arg("payload_inertia"))
+      .def("joint_positions",
+           [](const ArmModel& a, const Vec& z) { return Mat(joint_positions(a, z).transpose()); },
+           py::arg("z"))
+      .def("tip_jacobian", [](const ArmModel& a, const Vec& z) { return tip_jacobian(a, z); }, py::arg("z"))
+      .def("tip_angle", [](const ArmModel& a, const Vec& z) { return tip_angle(a, z); }, py::arg("z"))
+      .def("tip_deviation",
+           [](const ArmModel& a, const Vec& z) {
+             Eigen::Matrix<double, 2, Eigen::Dynamic> J(2, a.n_coordinates());
+             Vec2 d = tip_deviation(a, z, J);
+             return py::make_tuple(d, Mat(J));
+           },
+           py::arg("z"))
+      .def("tip_paths",
+           [](const ArmModel& a, const CArray& X) {
+             auto Xv = series_view(X, a.n_state(), "X");
+             const int n = a.n_links(), n1 = a.n_coordinates();
+             CArray tip = new_series(Xv.cols(), 2), rigid = new_series(Xv.cols(), 2);
+             auto T = series_out(tip), R = series_out(rigid);
+             Eigen::Matrix<double, 2, Eigen::Dynamic> J(2, n1);
+             for (Eigen::Index k = 0; k < Xv.cols(); ++k) {
+               Vec z = Xv.col(k).head(n1);
+               Vec2 d = tip_deviation(a, z, J);
+               T.col(k) = tip_position(a, z);
+               R.col(k) = T.col(k) - d;
+             }
+             (void)n;
+             return py::make_tuple(tip, rigid);
+           },
+           py::arg("X"), "Tip positions (K, 2) and rigid-pose tip positions (K, 2) along states X (K, 2 n1).")
+      .def("link_shape",
+           [](const ArmModel& a, const Vec& z, int samples) { return Mat(link_shape(a, z, samples).transpose()); },
+           py::arg("z"), py::arg("samples_per_link"))
+      .def("max_natural_frequency",
+           [](const ArmModel& a, const Vec& z, double mp, double Ip) { return max_natural_frequency(a, z, payload(mp, Ip)); },
+           py::arg("z"), py::arg("payload_mass"), py::arg("payload_inertia"))
+      .def("interval_map",
+           [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const Vec& X,
+              const Vec& Ta, const Vec& Tb, double mp, double Ip, bool jacobians) -> py::object {
+             DiscreteMap dm = make_map(scheme, n_sub, Omega);
+             DynamicsData d(a);
+             Vec next(a.n_state());
+             if (!jacobians) {
+               interval_map(a, d, dm, X, Ta, Tb, payload(mp, Ip), next, nullptr);
+               return py::cast(next);
+             }
+             IntervalJacobian J;
+             interval_map(a, d, dm, X, Ta, Tb, payload(mp, Ip), next, &J);
+             return py::make_tuple(next, J.Px, J.Pp);
+           },
+           py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("X"), py::arg("Ta"),
+           py::arg("Tb"), py::arg("payload_mass"), py::arg("payload_inertia"), py::arg("jacobians") = true,
+           "One interval of the discrete map; with jacobians, (X_next, Psi_x, Psi_p) where the "
+           "columns of Psi_p are [T(j) (, T(j+1)), m_p, I_p].")
+      .def("rollout",
+           [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const Vec& X1,
+              const CArray& T, double mp, double Ip) {
+             DiscreteMap dm = make_map(scheme, n_sub, Omega);
+             auto Tv = series_view(T, a.n_links(), "T");
+             const bool linear = torque_is_linear(dm.scheme);
+             const int m = static_cast<int>(Tv.cols()) - (linear ? 1 : 0);
+             CArray out = new_series(m + 1, a.n_state());
+             auto O = series_out(out);
+             {
+               py::gil_scoped_release release;
+               O = rollout(a, dm, X1, Tv, payload(mp, Ip), m);
+             }
+             return out;
+           },
+           py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("X1"), py::arg("T"),
+           py::arg("payload_mass"), py::arg("payload_inertia"),
+           "Nonlinear discrete rollout: T (m or m+1, n) -> states (m+1, 2 n1).")
+      .def("linearise",
+           [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const CArray& Xs,
+              const CArray& T, double mp, double Ip, int threads) {
+             DiscreteMap dm = make_map(scheme, n_sub, Omega);
+             auto Xv = series_view(Xs, a.n_state(), "states");
+             auto Tv = series_view(T, a.n_links(), "T");
+             py::gil_scoped_release release;
+             return linearise(a, dm, Xv, Tv, payload(mp, Ip), threads);
+           },
+           py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("states"), py::arg("T"),
+           py::arg("payload_mass"), py::arg("payload_inertia"), py::arg("threads") = 0)
+      .def("simulate",
+           [](const ArmModel& a, const Vec& X0, const Vec& t, const CArray& tau, bool linear,
+              double mp, double Ip, double rtol, double atol, int samples, int stages) {
+             auto Tv = series_view(tau, a.n_links(), "tau");
+             SimulationOptions o;
+             o.rtol = rtol;
+             o.atol = atol;
+             o.samples_per_interval = samples;
+             o.extrapolation_stages = stages;
+             SimulationResult r;
+             {
+               py::gil_scoped_release release;
+               r = simulate(a, X0, t, Tv, linear, payload(mp, Ip), o);
+             }
+             CArray X = new_series(r.X.cols(), a.n_state());
+             series_out(X) = r.X;
+             py::dict stats;
+             stats["steps"] = r.steps;
+             stats["rejected"] = r.rejected;
+             stats["evaluations"] = r.evaluations;
+             return py::make_tuple(r.t, X, stats);
+           },
+           py::arg("X0"), py::arg("t"), py::arg("tau"), py::arg("linear"), py::arg("payload_mass"),
+           py::arg("payload_inertia"), py::arg("rtol"), py::arg("atol"), py::arg("samples_per_interval"),
+           py::arg("extrapolation_stages") = 7);
+
+  py::class_<Linearisation>(mod, "Linearisation")
+      .def_readonly("m", &Linearisation::m)
+      .def_property_readonly("psi_x", [](const Linearisation& l) { return stack_blocks(l.Psi_x, 2 * l.n1, 2 * l.n1, l.m); },
+                             "Psi_x,j stacked (m, 2n1, 2n1) (a copy).")
+      .def_property_readonly("psi_p", [](const Linearisation& l) { return stack_blocks(l.Psi_p, 2 * l.n1, l.np(), l.m); },
+                             "Psi_p,j stacked (m, 2n1, np) (a copy): columns [T(j) (, T(j+1)), m_p, I_p].")
+      .def_property_readonly("next_states", [](const Linearisation& l) {
+        CArray out = new_series(l.m, 2 * l.n1);
+        series_out(out) = l.F;
+        return out;
+      }, "F_j(X(j)) (m, 2n1).");
+}

@@ -1,0 +1,70 @@
+// Discrete maps X(j+1) = F_j(X(j), T, m_p, I_p) over one interval of length Omega with n_sub
+// equal sub-steps, and their exact Jacobians (the Psi matrices of paper eq. 6). SPEC 2.
+#pragma once
+
+#include <string>
+
+#include "flexdlcc/dynamics.hpp"
+
+namespace flexdlcc {
+
+enum class Scheme { Euler, Trapezoid, RK4 };
+
+Scheme scheme_from_string(const std::string& name);
+std::string scheme_name(Scheme s);
+// Trapezoid holds torque linear between nodes T(j), T(j+1); the others hold T(j).
+inline bool torque_is_linear(Scheme s) { return s == Scheme::Trapezoid; }
+
+struct DiscreteMap {
+  Scheme scheme = Scheme::RK4;
+  int n_sub = 1;        // sub-steps per interval (>= 1)
+  double Omega = 0.0;   // interval length [s]
+  double newton_tol = 1e-12;
+  int newton_max_iter = 50;
+  // Torque parameters of one interval: n (held) or 2n (linear: T(j), T(j+1)).
+  int torque_params(int n) const { return torque_is_linear(scheme) ? 2 * n : n; }
+  void validate() const;
+};
+
+// Jacobians of one interval map: Px = dF/dX (2n1 x 2n1), Pp = dF/d[torques, m_p, I_p]
+// (2n1 x (torque_params + 2)).
+struct IntervalJacobian {
+  Mat Px;
+  Mat Pp;
+};
+
+// One interval: Ta = T(j), Tb = T(j+1) (ignored unless the torque is linear).
+// Returns X(j+1); fills J when given.
+void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& map,
+                  const CRefVec& X, const CRefVec& Ta, const CRefVec& Tb, const Payload& pl,
+                  RefVec Xnext, IntervalJacobian* J);
+
+// Nonlinear rollout from X1 under torques T (n x m held, or n x (m+1) linear):
+// returns states 2n1 x (m+1).
+Mat rollout(const ArmModel& model, const DiscreteMap& map, const CRefVec& X1, const Eigen::Ref<const Mat>& T,
+            const Payload& pl, int m);
+
+// Linearisation of all m intervals about an iterate (states Xs 2n1 x (m+1), torques T):
+// Psi_x[j] (2n1 x 2n1), Psi_p[j] (2n1 x (torque_params + 2)), F[j] = F_j(X(j)) (2n1).
+struct Linearisation {
+  int m = 0, n = 0, n1 = 0;
+  DiscreteMap map;
+  Mat Psi_x;   // 2n1 x (2n1 m), block j in columns [2n1 j, 2n1 (j+1))
+  Mat Psi_p;   // 2n1 x (np m), block j in columns [np j, np (j+1)), np = torque_params + 2
+  Mat F;       // 2n1 x m, nonlinear map of each interval at the iterate
+  Mat Xs;      // 2n1 x (m+1), the iterate
+  Mat T;       // n x (m or m+1), the iterate's torques
+  Payload payload;
+  int np() const { return map.torque_params(n) + 2; }
+  Eigen::Block<const Mat> psi_x(int j) const { return Psi_x.block(0, 2 * n1 * j, 2 * n1, 2 * n1); }
+  Eigen::Block<const Mat> psi_p(int j) const { return Psi_p.block(0, np() * j, 2 * n1, np()); }
+};
+
+// threads: worker threads for the independent intervals (0 = hardware concurrency).
+Linearisation linearise(const ArmModel& model, const DiscreteMap& map, const Eigen::Ref<const Mat>& Xs,
+                        const Eigen::Ref<const Mat>& T, const Payload& pl, int threads = 0);
+
+// Highest natural frequency of the linearised model (free joints) at z [rad/s].
+double max_natural_frequency(const ArmModel& model, const CRefVec& z, const Payload& pl);
+
+}  // namespace flexdlcc

@@ -1,0 +1,30 @@
+// Continuous simulation of the nonlinear model (SPEC 5 verification): adaptive
+// Gragg-Bulirsch-Stoer extrapolation (order 2K, default K = 7 -> order 14), restarted at
+// every torque node so that torque corners never sit inside a step.
+#pragma once
+
+#include "flexdlcc/dynamics.hpp"
+
+namespace flexdlcc {
+
+struct SimulationOptions {
+  double rtol = 1e-10;
+  double atol = 1e-12;
+  int extrapolation_stages = 7;  // K: order 2K
+  long max_steps = 10000000;
+  int samples_per_interval = 1;  // output points per torque interval (>= 1)
+};
+
+struct SimulationResult {
+  Vec t;         // output times [s]
+  Mat X;         // 2n1 x len(t) states
+  long steps = 0, rejected = 0, evaluations = 0;
+};
+
+// Torque history: nodes t_nodes (K+1 increasing times), torques n x K (held on
+// [t_j, t_{j+1})) or n x (K+1) (linear between nodes, when `linear`).
+SimulationResult simulate(const ArmModel& model, const CRefVec& X0, const CRefVec& t_nodes,
+                          const Eigen::Ref<const Mat>& torques, bool linear, const Payload& pl,
+                          const SimulationOptions& opt);
+
+}  // namespace flexdlcc

@@ -1,0 +1,277 @@
+#include "flexdlcc/discretisation.hpp"
+
+#include <Eigen/Eigenvalues>
+#include <Eigen/LU>
+#include <algorithm>
+#include <cmath>
+#include <exception>
+#include <mutex>
+#include <stdexcept>
+#include <thread>
+
+namespace flexdlcc {
+
+Scheme scheme_from_string(const std::string& name) {
+  if (name == "euler") return Scheme::Euler;
+  if (name == "trapezoid") return Scheme::Trapezoid;
+  if (name == "rk4") return Scheme::RK4;
+  throw std::invalid_argument("scheme must be one of 'euler', 'trapezoid', 'rk4', got '" + name + "'");
+}
+
+std::string scheme_name(Scheme s) {
+  switch (s) {
+    case Scheme::Euler: return "euler";
+    case Scheme::Trapezoid: return "trapezoid";
+    case Scheme::RK4: return "rk4";
+  }
+  return "?";
+}
+
+void DiscreteMap::validate() const {
+  if (n_sub < 1) throw std::invalid_argument("n_sub must be >= 1, got " + std::to_string(n_sub));
+  if (!(std::isfinite(Omega) && Omega > 0))
+    throw std::invalid_argument("interval length Omega must be finite and > 0");
+}
+
+namespace {
+
+// f and its Jacobians with respect to X and to the parameter vector p = [T-part, m_p, I_p],
+// where the torque applied is tau = wa Ta + wb Tb (wb = 0 for held torque).
+struct Eval {
+  Vec f;
+  Mat fX, fT, fp;
+  Vec fm, fI;
+  explicit Eval(int n1, int n, int np)
+      : f(2 * n1), fX(2 * n1, 2 * n1), fT(2 * n1, n), fp(2 * n1, np), fm(2 * n1), fI(2 * n1) {}
+};
+
+void eval(const ArmModel& model, DynamicsData& data, const Vec& X, const Vec& Ta, const Vec& Tb,
+          double wa, double wb, bool linear, const Payload& pl, Eval& e, bool jac) {
+  const int n = model.n_links();
+  Vec tau = wa * Ta;
+  if (linear) tau += wb * Tb;
+  if (!jac) {
+    state_derivative(model, data, X, tau, pl, e.f);
+    return;
+  }
+  state_derivative_jacobians(model, data, X, tau, pl, e.f, e.fX, e.fT, e.fm, e.fI);
+  e.fp.leftCols(n) = wa * e.fT;
+  int c = n;
+  if (linear) {
+    e.fp.middleCols(n, n) = wb * e.fT;
+    c = 2 * n;
+  }
+  e.fp.col(c) = e.fm;
+  e.fp.col(c + 1) = e.fI;
+}
+
+void check_finite_state(const Vec& X, const char* where) {
+  if (!X.allFinite())
+    throw std::runtime_error(std::string("non-finite state in ") + where +
+                             ": the discrete map diverged (step too large for this arm?)");
+}
+
+}  // namespace
+
+void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& map,
+                  const CRefVec& X, const CRefVec& Ta, const CRefVec& Tb, const Payload& pl,
+                  RefVec Xnext, IntervalJacobian* J) {
+  map.validate();
+  const int n1 = model.n_coordinates(), n = model.n_links(), ns = 2 * n1;
+  const bool linear = torque_is_linear(map.scheme);
+  const int np = map.torque_params(n) + 2;
+  require_size(X, ns, "X");
+  require_size(Ta, n, "T(j)");
+  require_finite(Ta, "T(j)");
+  if (linear) {
+    require_size(Tb, n, "T(j+1)");
+    require_finite(Tb, "T(j+1)");
+  }
+  require_size(Xnext, ns, "Xnext");
+  const double h = map.Omega / map.n_sub;
+  const bool jac = J != nullptr;
+  Vec Y = X;
+  Vec TaV = Ta, TbV = linear ? Vec(Tb) : Vec(Vec::Zero(n));
+  Mat Jx, Jp, Sx, Sp;
+  if (jac) {
+    Jx = Mat::Identity(ns, ns);
+    Jp = Mat::Zero(ns, np);
+    Sx.resize(ns, ns);
+    Sp.resize(ns, np);
+  }
+  Eval e1(n1, n, np), e2(n1, n, np), e3(n1, n, np), e4(n1, n, np);
+  const Mat I = Mat::Identity(ns, ns);
+
+  for (int sub = 0; sub < map.n_sub; ++sub) {
+    // Weights of T(j), T(j+1) at the start and end of this sub-step.
+    const double la = double(sub) / map.n_sub, lb = double(sub + 1) / map.n_sub;
+    switch (map.scheme) {
+      case Scheme::Euler: {
+        eval(model, data, Y, TaV, TbV, 1.0, 0.0, false, pl, e1, jac);
+        if (jac) {
+          Sx = I + h * e1.fX;
+          Sp = h * e1.fp;
+        }
+        Y += h * e1.f;
+        break;
+      }
+      case Scheme::RK4: {
+        Vec Y2(ns), Y3(ns), Y4(ns);
+        eval(model, data, Y, TaV, TbV, 1.0, 0.0, false, pl, e1, jac);
+        Y2 = Y + 0.5 * h * e1.f;
+        eval(model, data, Y2, TaV, TbV, 1.0, 0.0, false, pl, e2, jac);
+        Y3 = Y + 0.5 * h * e2.f;
+        eval(model, data, Y3, TaV, TbV, 1.0, 0.0, false, pl, e3, jac);
+        Y4 = Y + h * e3.f;
+        eval(model, data, Y4, TaV, TbV, 1.0, 0.0, false, pl, e4, jac);
+        if (jac) {
+          // Chain rule through the stages: dk_i = fX(Y_i) dY_i + fp(Y_i).
+          Mat k1x = e1.fX, k1p = e1.fp;
+          Mat k2x = e2.fX * (I + 0.5 * h * k1x), k2p = e2.fX * (0.5 * h * k1p) + e2.fp;
+          Mat k3x = e3.fX * (I + 0.5 * h * k2x), k3p = e3.fX * (0.5 * h * k2p) + e3.fp;
+          Mat k4x = e4.fX * (I + h * k3x), k4p = e4.fX * (h * k3p) + e4.fp;
+          Sx = I + (h / 6) * (k1x + 2 * k2x + 2 * k3x + k4x);
+          Sp = (h / 6) * (k1p + 2 * k2p + 2 * k3p + k4p);
+        }
+        Y += (h / 6) * (e1.f + 2 * e2.f + 2 * e3.f + e4.f);
+        break;
+      }
+      case Scheme::Trapezoid: {
+        // Y+ = Y + h/2 (f(Y, tau_a) + f(Y+, tau_b)), Newton from an explicit Euler predictor.
+        eval(model, data, Y, TaV, TbV, 1 - la, la, true, pl, e1, jac);
+        Vec Yn = Y + h * e1.f;
+        bool converged = false;
+        for (int it = 0; it < map.newton_max_iter; ++it) {
+          eval(model, data, Yn, TaV, TbV, 1 - lb, lb, true, pl, e2, true);
+          Vec G = Yn - Y - 0.5 * h * (e1.f + e2.f);
+          Eigen::PartialPivLU<Mat> lu(I - 0.5 * h * e2.fX);
+          Vec dY = lu.solve(G);
+          Yn -= dY;
+          if (!Yn.allFinite()) break;
+          if (dY.lpNorm<Eigen::Infinity>() <= map.newton_tol * (1 + Yn.lpNorm<Eigen::Infinity>())) {
+            converged = true;
+            break;
+          }
+        }
+        if (!converged)
+          throw std::runtime_error("trapezoid: Newton did not converge to 1e-12 within " +
+                                   std::to_string(map.newton_max_iter) +
+                                   " iterations (step too large for this arm?)");
+        eval(model, data, Yn, TaV, TbV, 1 - lb, lb, true, pl, e2, true);
+        if (jac) {
+          Eigen::PartialPivLU<Mat> lu(I - 0.5 * h * e2.fX);
+          Sx = lu.solve(I + 0.5 * h * e1.fX);
+          Sp = lu.solve(0.5 * h * (e1.fp + e2.fp));
+        }
+        Y = Yn;
+        break;
+      }
+    }
+    check_finite_state(Y, "interval_map");
+    if (jac) {
+      Jp = Sx * Jp + Sp;
+      Jx = Sx * Jx;
+    }
+  }
+  Xnext = Y;
+  if (jac) {
+    J->Px = std::move(Jx);
+    J->Pp = std::move(Jp);
+  }
+}
+
+Mat rollout(const ArmModel& model, const DiscreteMap& map, const CRefVec& X1,
+            const Eigen::Ref<const Mat>& T, const Payload& pl, int m) {
+  const int n = model.n_links(), ns = model.n_state();
+  const bool linear = torque_is_linear(map.scheme);
+  if (m < 1) throw std::invalid_argument("number of intervals m must be >= 1");
+  if (T.rows() != n || T.cols() != (linear ? m + 1 : m))
+    throw std::invalid_argument("torques must be n x " + std::to_string(linear ? m + 1 : m) +
+                                " for scheme " + scheme_name(map.scheme) + ", got " +
+                                std::to_string(T.rows()) + " x " + std::to_string(T.cols()));
+  require_size(X1, ns, "X1");
+  require_finite(X1, "X1");
+  DynamicsData data(model);
+  Mat Xs(ns, m + 1);
+  Xs.col(0) = X1;
+  for (int j = 0; j < m; ++j) {
+    Vec next(ns);
+    interval_map(model, data, map, Xs.col(j), T.col(j), linear ? Vec(T.col(j + 1)) : Vec(T.col(j)),
+                 pl, next, nullptr);
+    Xs.col(j + 1) = next;
+  }
+  return Xs;
+}
+
+Linearisation linearise(const ArmModel& model, const DiscreteMap& map,
+                        const Eigen::Ref<const Mat>& Xs, const Eigen::Ref<const Mat>& T,
+                        const Payload& pl, int threads) {
+  map.validate();
+  const int n = model.n_links(), n1 = model.n_coordinates(), ns = 2 * n1;
+  const bool linear = torque_is_linear(map.scheme);
+  const int m = static_cast<int>(Xs.cols()) - 1;
+  if (Xs.rows() != ns || m < 1)
+    throw std::invalid_argument("states must be 2n1 x (m+1) with m >= 1");
+  if (T.rows() != n || T.cols() != (linear ? m + 1 : m))
+    throw std::invalid_argument("torques must be n x " + std::to_string(linear ? m + 1 : m));
+  if (!Xs.allFinite()) throw std::invalid_argument("states must be finite");
+  if (!T.allFinite()) throw std::invalid_argument("torques must be finite");
+  Linearisation lin;
+  lin.m = m;
+  lin.n = n;
+  lin.n1 = n1;
+  lin.map = map;
+  lin.Xs = Xs;
+  lin.T = T;
+  lin.payload = pl;
+  const int np = lin.np();
+  lin.Psi_x.resize(ns, ns * m);
+  lin.Psi_p.resize(ns, np * m);
+  lin.F.resize(ns, m);
+
+  if (threads <= 0) threads = std::max(1u, std::thread::hardware_concurrency());
+  threads = std::min(threads, m);
+  std::exception_ptr error;
+  std::mutex error_mutex;
+  auto work = [&](int begin, int end) {
+    try {
+      DynamicsData data(model);
+      IntervalJacobian J;
+      Vec next(ns);
+      for (int j = begin; j < end; ++j) {
+        interval_map(model, data, map, Xs.col(j), T.col(j), linear ? Vec(T.col(j + 1)) : Vec(T.col(j)),
+                     pl, next, &J);
+        lin.F.col(j) = next;
+        lin.Psi_x.block(0, ns * j, ns, ns) = J.Px;
+        lin.Psi_p.block(0, np * j, ns, np) = J.Pp;
+      }
+    } catch (...) {
+      std::lock_guard<std::mutex> lock(error_mutex);
+      if (!error) error = std::current_exception();
+    }
+  };
+  if (threads <= 1 || m < 8) {
+    work(0, m);
+  } else {
+    std::vector<std::thread> pool;
+    for (int t = 0; t < threads; ++t)
+      pool.emplace_back(work, m * t / threads, m * (t + 1) / threads);
+    for (auto& th : pool) th.join();
+  }
+  if (error) std::rethrow_exception(error);
+  return lin;
+}
+
+double max_natural_frequency(const ArmModel& model, const CRefVec& z, const Payload& pl) {
+  const int n1 = model.n_coordinates();
+  Mat M(n1, n1), K(n1, n1);
+  mass_matrix(model, z, pl, M);
+  static_stiffness(model, z, pl, K);
+  Mat Ks = 0.5 * (K + K.transpose());
+  Eigen::GeneralizedSelfAdjointEigenSolver<Mat> es(Ks, M, Eigen::EigenvaluesOnly);
+  if (es.info() != Eigen::Success) throw std::runtime_error("eigen solver failed");
+  double lmax = es.eigenvalues().maxCoeff();
+  return std::sqrt(std::max(0.0, lmax));
+}
+
+}  // namespace flexdlcc

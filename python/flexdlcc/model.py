@@ -1,0 +1,363 @@
+"""Robot description: flexible links, the arm, DC motors (SPEC section 1).
+
+Units are SI throughout: metres, kilograms, seconds, radians, newton-metres.
+Coordinates z = [theta_1..theta_n, delta_11..delta_1N1, ..., delta_n1..delta_nNn]: joint
+angles (relative) then modal tip deflections link by link; state X = [z, zdot].
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+from typing import Any, Sequence
+
+import numpy as np
+
+from . import _core
+from . import _validate as V
+
+__all__ = ["Link", "Arm", "Motor", "Simulation", "StateJacobians"]
+
+
+@dataclass(frozen=True)
+class Link:
+    """One flexible link with its joint hub.
+
+    length [m], mass_per_length [kg/m], EI [N m^2], modes: number of clamped-free modes
+    (0 = rigid link), hub_mass [kg] and hub_inertia [kg m^2] of the actuator at the joint,
+    damping_ratio: modal damping ratio (dimensionless).
+    """
+
+    length: float
+    mass_per_length: float
+    EI: float
+    modes: int = 1
+    hub_mass: float = 0.0
+    hub_inertia: float = 0.0
+    damping_ratio: float = 0.0
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        set_(self, "length", V.positive(self.length, "length"))
+        set_(self, "mass_per_length", V.positive(self.mass_per_length, "mass_per_length"))
+        set_(self, "EI", V.positive(self.EI, "EI"))
+        set_(self, "modes", V.integer(self.modes, "modes", 0, _core.MAX_MODES_PER_LINK))
+        set_(self, "hub_mass", V.non_negative(self.hub_mass, "hub_mass"))
+        set_(self, "hub_inertia", V.non_negative(self.hub_inertia, "hub_inertia"))
+        set_(self, "damping_ratio", V.non_negative(self.damping_ratio, "damping_ratio"))
+
+    @property
+    def mass(self) -> float:
+        """Link mass mu L [kg]."""
+        return self.mass_per_length * self.length
+
+
+@dataclass(frozen=True)
+class Motor:
+    """DC motor with a linear torque-speed characteristic (paper eq. 40).
+
+    stall_torque K1 [N m], no_load_speed [rad/s]; K2 = K1 / no_load_speed [N m s/rad].
+    Torque bounds at joint speed qdot: -K1 - K2 qdot <= T <= K1 - K2 qdot.
+    """
+
+    stall_torque: float
+    no_load_speed: float
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "stall_torque", V.positive(self.stall_torque, "stall_torque"))
+        object.__setattr__(self, "no_load_speed", V.positive(self.no_load_speed, "no_load_speed"))
+
+    @property
+    def K1(self) -> float:
+        """Stall torque [N m]."""
+        return self.stall_torque
+
+    @property
+    def K2(self) -> float:
+        """Slope of the torque-speed line [N m s/rad]."""
+        return self.stall_torque / self.no_load_speed
+
+    def torque_bounds(self, qdot: Any) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) torque bounds [N m] at joint speeds qdot [rad/s]."""
+        q = np.asarray(qdot, dtype=float)
+        return -self.K1 - self.K2 * q, self.K1 - self.K2 * q
+
+
+@dataclass
+class StateJacobians:
+    """f = X' and its exact derivatives: fX [2n1 x 2n1], fT [2n1 x n], fm, fI [2n1]."""
+
+    f: np.ndarray
+    fX: np.ndarray
+    fT: np.ndarray
+    fm: np.ndarray
+    fI: np.ndarray
+
+
+@dataclass
+class Simulation:
+    """A continuous simulation: t [s] (K,), states (K, 2 n1), tip_path (K, 2) [m],
+    rigid_tip_path (K, 2) [m] (tip of the rigid pose with the same joint angles), and
+    integrator statistics (steps, rejected, evaluations)."""
+
+    t: np.ndarray
+    states: np.ndarray
+    tip_path: np.ndarray
+    rigid_tip_path: np.ndarray
+    stats: dict = field(default_factory=dict)
+
+    @property
+    def tip_deflection(self) -> np.ndarray:
+        """|p_tip - p_tip,rigid| along the motion [m]."""
+        return np.linalg.norm(self.tip_path - self.rigid_tip_path, axis=1)
+
+
+class Arm:
+    """A planar arm of flexible links (immutable).
+
+    links: sequence of Link; tip_mass m_e [kg] and tip_inertia I_e [kg m^2] of the end
+    effector; gravity: (g_x, g_y) [m/s^2] in the plane of motion (default zero: horizontal arm).
+    """
+
+    def __init__(self, links: Sequence[Link], tip_mass: float = 0.0, tip_inertia: float = 0.0,
+                 gravity: Sequence[float] = (0.0, 0.0)) -> None:
+        links = list(links)
+        if not links:
+            raise ValueError("links must hold at least one Link")
+        for i, l in enumerate(links):
+            if not isinstance(l, Link):
+                raise ValueError(f"links[{i}] must be a flexdlcc.Link, got {type(l).__name__}")
+        self._links = tuple(links)
+        self._tip_mass = V.non_negative(tip_mass, "tip_mass")
+        self._tip_inertia = V.non_negative(tip_inertia, "tip_inertia")
+        self._gravity = V.array(gravity, "gravity", (2,))
+        self._core = _core.ArmModel(
+            [l.length for l in links], [l.mass_per_length for l in links], [l.EI for l in links],
+            [l.modes for l in links], [l.hub_mass for l in links], [l.hub_inertia for l in links],
+            [l.damping_ratio for l in links], self._tip_mass, self._tip_inertia, self._gravity)
+
+    # ---- description -------------------------------------------------------------------
+    @property
+    def links(self) -> tuple[Link, ...]:
+        return self._links
+
+    @property
+    def tip_mass(self) -> float:
+        """End-effector mass m_e [kg]."""
+        return self._tip_mass
+
+    @property
+    def tip_inertia(self) -> float:
+        """End-effector inertia I_e [kg m^2]."""
+        return self._tip_inertia
+
+    @property
+    def gravity(self) -> np.ndarray:
+        """Gravity vector [m/s^2]."""
+        return self._gravity.copy()
+
+    @property
+    def n_links(self) -> int:
+        return self._core.n_links
+
+    @property
+    def n_coordinates(self) -> int:
+        """n_1 = n + sum N_i generalised coordinates."""
+        return self._core.n_coordinates
+
+    @property
+    def n_state(self) -> int:
+        """2 n_1."""
+        return self._core.n_state
+
+    @property
+    def core(self) -> Any:
+        """The C++ model (flexdlcc._core.ArmModel)."""
+        return self._core
+
+    def to_dict(self) -> dict:
+        """Plain-data description (JSON-serialisable)."""
+        return {"links": [asdict(l) for l in self._links], "tip_mass": self._tip_mass,
+                "tip_inertia": self._tip_inertia, "gravity": self._gravity.tolist()}
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "Arm":
+        return cls([Link(**l) for l in d["links"]], d.get("tip_mass", 0.0), d.get("tip_inertia", 0.0),
+                   d.get("gravity", (0.0, 0.0)))
+
+    def __repr__(self) -> str:
+        return (f"Arm(n_links={self.n_links}, modes={[l.modes for l in self._links]}, "
+                f"tip_mass={self._tip_mass}, gravity={self._gravity.tolist()})")
+
+    def link_constants(self, i: int) -> dict:
+        """Modal integrals of link i: mass, first/second moments, S_k, Sx_k, Mphi, K, mode
+        frequencies omega [rad/s] (clamped-free), damping coefficients."""
+        return self._core.link_constants(V.integer(i, "link index", 0, self.n_links - 1))
+
+    # ---- argument checks ---------------------------------------------------------------
+    def _z(self, z: Any, name: str = "z") -> np.ndarray:
+        return V.array(z, name, (self.n_coordinates,))
+
+    def _X(self, X: Any, name: str = "X") -> np.ndarray:
+        return V.array(X, name, (self.n_state,))
+
+    def _tau(self, tau: Any, name: str = "tau") -> np.ndarray:
+        return V.array(tau, name, (self.n_links,))
+
+    @staticmethod
+    def _payload(payload_mass: float, payload_inertia: float) -> tuple[float, float]:
+        return (V.non_negative(payload_mass, "payload_mass"),
+                V.non_negative(payload_inertia, "payload_inertia"))
+
+    # ---- dynamics ----------------------------------------------------------------------
+    def mass_matrix(self, z: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0) -> np.ndarray:
+        """Mass matrix M(z) [SI, n1 x n1] with payload mass [kg] and inertia [kg m^2]."""
+        return self._core.mass_matrix(self._z(z), *self._payload(payload_mass, payload_inertia))
+
+    def inverse_dynamics(self, z: Any, zdot: Any, zddot: Any, payload_mass: float = 0.0,
+                         payload_inertia: float = 0.0) -> np.ndarray:
+        """Generalised forces M z'' + c + K z + dV_g/dz + D z' (n1): joint torques [N m]
+        first, then modal forces [N]."""
+        return self._core.inverse_dynamics(self._z(z), self._z(zdot, "zdot"), self._z(zddot, "zddot"),
+                                           *self._payload(payload_mass, payload_inertia))
+
+    def static_stiffness(self, z: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0) -> np.ndarray:
+        """d(K z + dV_g/dz)/dz at z (n1 x n1), exact."""
+        return self._core.static_stiffness(self._z(z), *self._payload(payload_mass, payload_inertia))
+
+    def state_derivative(self, X: Any, tau: Any, payload_mass: float = 0.0,
+                         payload_inertia: float = 0.0) -> np.ndarray:
+        """X' = f(X, tau, m_p, I_p) (2 n1); tau: joint torques [N m]."""
+        return self._core.state_derivative(self._X(X), self._tau(tau), *self._payload(payload_mass, payload_inertia))
+
+    def state_derivative_jacobians(self, X: Any, tau: Any, payload_mass: float = 0.0,
+                                   payload_inertia: float = 0.0) -> StateJacobians:
+        """f and its exact Jacobians with respect to X, tau, m_p and I_p (AutoDiff)."""
+        return StateJacobians(*self._core.state_derivative_jacobians(
+            self._X(X), self._tau(tau), *self._payload(payload_mass, payload_inertia)))
+
+    def kinetic_energy(self, X: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0) -> float:
+        """T [J]."""
+        return self._core.kinetic_energy(self._X(X), *self._payload(payload_mass, payload_inertia))
+
+    def potential_energy(self, z: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0) -> float:
+        """V = elastic + gravitational [J] (gravitational zero at the base)."""
+        return self._core.potential_energy(self._z(z), *self._payload(payload_mass, payload_inertia))
+
+    def energy(self, X: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0) -> float:
+        """Total mechanical energy T + V [J]."""
+        X = self._X(X)
+        return (self.kinetic_energy(X, payload_mass, payload_inertia)
+                + self.potential_energy(X[: self.n_coordinates], payload_mass, payload_inertia))
+
+    # ---- kinematics --------------------------------------------------------------------
+    def tip_position(self, z: Any) -> np.ndarray:
+        """End-effector position p_tip(z) [m] (2,)."""
+        return self._core.joint_positions(self._z(z))[-1]
+
+    def joint_positions(self, z: Any) -> np.ndarray:
+        """Positions of joints 1..n and the tip [m], shape (n+1, 2)."""
+        return self._core.joint_positions(self._z(z))
+
+    def tip_jacobian(self, z: Any) -> np.ndarray:
+        """dp_tip/dz (2 x n1)."""
+        return self._core.tip_jacobian(self._z(z))
+
+    def tip_angle(self, z: Any) -> float:
+        """End-effector orientation A_n + s_n [rad]."""
+        return self._core.tip_angle(self._z(z))
+
+    def tip_deviation(self, z: Any) -> tuple[np.ndarray, np.ndarray]:
+        """Tip deviation from the rigid pose d = p_tip(z) - p_tip(theta, 0) [m] and dd/dz (2 x n1)."""
+        return self._core.tip_deviation(self._z(z))
+
+    def tip_paths(self, states: Any) -> tuple[np.ndarray, np.ndarray]:
+        """(tip, rigid-pose tip) positions [m], each (K, 2), along states (K, 2 n1)."""
+        return self._core.tip_paths(V.array(states, "states", (None, self.n_state)))
+
+    def link_shape(self, z: Any, samples_per_link: int = 21) -> np.ndarray:
+        """Points along the deflected links [m], shape (n * samples_per_link, 2)."""
+        return self._core.link_shape(self._z(z), V.integer(samples_per_link, "samples_per_link", 2))
+
+    # ---- linear analysis ---------------------------------------------------------------
+    def natural_frequencies(self, z: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0,
+                            joints: str = "locked") -> tuple[np.ndarray, np.ndarray]:
+        """Natural frequencies of the model linearised at rest at z: (Hz, rad/s), ascending.
+
+        joints='locked': the joints held (modal coordinates only; sum N_i values);
+        joints='free': all n1 coordinates free (zero-torque joints; the n rigid-body
+        modes give zeros when gravity is off).
+        """
+        z = self._z(z)
+        mp, Ip = self._payload(payload_mass, payload_inertia)
+        M = self._core.mass_matrix(z, mp, Ip)
+        K = self._core.static_stiffness(z, mp, Ip)
+        K = 0.5 * (K + K.T)
+        if joints == "locked":
+            sel = slice(self.n_links, self.n_coordinates)
+            M, K = M[sel, sel], K[sel, sel]
+        elif joints != "free":
+            raise ValueError(f"joints must be 'locked' or 'free', got {joints!r}")
+        if M.shape[0] == 0:
+            return np.zeros(0), np.zeros(0)
+        from scipy.linalg import eigh
+        lam = eigh(K, M, eigvals_only=True)
+        w = np.sqrt(np.clip(lam, 0.0, None))
+        return w / (2 * np.pi), w
+
+    def max_natural_frequency(self, z: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0) -> float:
+        """Highest natural frequency with free joints [rad/s] (SPEC 2, step-size choice)."""
+        return self._core.max_natural_frequency(self._z(z), *self._payload(payload_mass, payload_inertia))
+
+    # ---- time integration --------------------------------------------------------------
+    def simulate(self, X0: Any, t: Any, tau: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0,
+                 torque: str = "hold", rtol: float = 1e-10, atol: float = 1e-12,
+                 samples_per_interval: int = 1) -> Simulation:
+        """Integrate the continuous nonlinear model from X0 under a torque history.
+
+        t: (K+1,) increasing time nodes [s]; tau: joint torques [N m], (K, n) held on each
+        interval when torque='hold', or (K+1, n) linear between nodes when torque='linear'.
+        Adaptive extrapolation integrator (order 14) with relative tolerance rtol and absolute
+        tolerance atol, restarted at every node; samples_per_interval output points per
+        interval. Returns a Simulation.
+        """
+        if torque not in ("hold", "linear"):
+            raise ValueError(f"torque must be 'hold' or 'linear', got {torque!r}")
+        X0 = self._X(X0, "X0")
+        t = V.array(t, "t", (None,))
+        if t.size < 2:
+            raise ValueError(f"t must have at least 2 time points, got {t.size}")
+        K = t.size - 1
+        tau = V.array(tau, "tau", (K + 1 if torque == "linear" else K, self.n_links))
+        rtol = V.finite_scalar(rtol, "rtol")
+        if not 1e-14 <= rtol < 1:
+            raise ValueError(f"rtol must be in [1e-14, 1), got {rtol}")
+        atol = V.positive(atol, "atol")
+        mp, Ip = self._payload(payload_mass, payload_inertia)
+        ts, X, stats = self._core.simulate(X0, t, tau, torque == "linear", mp, Ip, rtol, atol,
+                                           V.integer(samples_per_interval, "samples_per_interval", 1))
+        tip, rigid = self._core.tip_paths(X)
+        return Simulation(ts, X, tip, rigid, stats)
+
+    # ---- discrete maps (SPEC 2) ----------------------------------------------------------
+    def discrete_map(self, X: Any, Ta: Any, Tb: Any = None, *, scheme: str = "rk4", n_sub: int = 1,
+                     interval: float, payload_mass: float = 0.0, payload_inertia: float = 0.0,
+                     jacobians: bool = True):
+        """One interval of the discrete map, X(j+1) = F_j(X(j), T, m_p, I_p).
+
+        interval: Omega [s]; Ta = T(j) [N m]; Tb = T(j+1) (trapezoid only). With jacobians,
+        returns (X_next, Psi_x, Psi_p), Psi_p's columns being [T(j), (T(j+1),) m_p, I_p]."""
+        X = self._X(X)
+        Ta = self._tau(Ta, "Ta")
+        Tb = Ta if Tb is None else self._tau(Tb, "Tb")
+        mp, Ip = self._payload(payload_mass, payload_inertia)
+        return self._core.interval_map(scheme, V.integer(n_sub, "n_sub", 1), V.positive(interval, "interval"),
+                                       X, Ta, Tb, mp, Ip, jacobians)
+
+    def rollout(self, X1: Any, T: Any, *, scheme: str = "rk4", n_sub: int = 1, interval: float,
+                payload_mass: float = 0.0, payload_inertia: float = 0.0) -> np.ndarray:
+        """Nonlinear discrete rollout from X1: T (m, n) held or (m+1, n) linear (trapezoid)
+        -> states (m+1, 2 n1)."""
+        X1 = self._X(X1, "X1")
+        T = V.array(T, "T", (None, self.n_links))
+        mp, Ip = self._payload(payload_mass, payload_inertia)
+        return self._core.rollout(scheme, V.integer(n_sub, "n_sub", 1), V.positive(interval, "interval"),
+                                  X1, T, mp, Ip)
