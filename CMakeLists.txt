@@ -37,6 +37,8 @@ add_library(flexdlcc_core STATIC
   cpp/src/dynamics.cpp
   cpp/src/discretisation.cpp
   cpp/src/simulation.cpp
+  cpp/src/transition.cpp
+  cpp/src/lp_assembly.cpp
 )
 target_include_directories(flexdlcc_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cpp/include)
 target_link_libraries(flexdlcc_core PUBLIC Eigen3::Eigen)
@@ -61,6 +63,12 @@ if(FLEXDLCC_BUILD_TESTS)
     tests/cpp/test_discretisation.cpp
   )
   target_link_libraries(flexdlcc_tests PRIVATE flexdlcc_core GTest::gtest GTest::gtest_main)
+  if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
+    # Test builds keep assertions (Eigen's bounds and size checks) on in the core as well,
+    # whatever the build type: an out-of-range access then aborts the test instead of passing.
+    target_compile_options(flexdlcc_core PRIVATE -UNDEBUG)
+    target_compile_options(flexdlcc_tests PRIVATE -UNDEBUG -Wall -Wextra)
+  endif()
   include(GoogleTest)
-  gtest_discover_tests(flexdlcc_tests)
+  gtest_discover_tests(flexdlcc_tests DISCOVERY_TIMEOUT 60)
 endif()

@@ -8,6 +8,8 @@
 
 #include "flexdlcc/discretisation.hpp"
 #include "flexdlcc/dynamics.hpp"
+#include "flexdlcc/lp_assembly.hpp"
+#include "flexdlcc/transition.hpp"
 #include "flexdlcc/model.hpp"
 #include "flexdlcc/simulation.hpp"
 
@@ -309,6 +311,18 @@ PYBIND11_MODULE(_core, mod) {
 
   py::class_<Linearisation>(mod, "Linearisation")
       .def_readonly("m", &Linearisation::m)
+      .def("transition",
+           [](const Linearisation& l) {
+             py::gil_scoped_release release;
+             return transition_recursion(l);
+           },
+           "The condensed state-transition recursion (X0, gamma, alpha) of this linearisation.")
+      .def_property_readonly("affine_terms", [](const Linearisation& l) {
+        Mat psi = affine_terms(l);
+        CArray out = new_series(l.m, 2 * l.n1);
+        series_out(out) = psi;
+        return out;
+      }, "Psi_j = F_j - Psi_x X^k(j) - Psi_p p^k (m, 2n1).")
       .def_property_readonly("psi_x", [](const Linearisation& l) { return stack_blocks(l.Psi_x, 2 * l.n1, 2 * l.n1, l.m); },
                              "Psi_x,j stacked (m, 2n1, 2n1) (a copy).")
       .def_property_readonly("psi_p", [](const Linearisation& l) { return stack_blocks(l.Psi_p, 2 * l.n1, l.np(), l.m); },
@@ -318,4 +332,96 @@ PYBIND11_MODULE(_core, mod) {
         series_out(out) = l.F;
         return out;
       }, "F_j(X(j)) (m, 2n1).");
+
+  py::class_<Transition>(mod, "Transition")
+      .def_readonly("m", &Transition::m)
+      .def_property_readonly("X0", [](const Transition& t) {
+        CArray out = new_series(t.m + 1, 2 * t.n1);
+        series_out(out) = t.X0;
+        return out;
+      }, "X0(j) (m+1, 2n1).")
+      .def_property_readonly("gamma_m", [](const Transition& t) {
+        CArray out = new_series(t.m + 1, 2 * t.n1);
+        series_out(out) = t.gamma_m;
+        return out;
+      }, "gamma_j (m+1, 2n1); row 0 is gamma_0 = 0.")
+      .def_property_readonly("gamma_I", [](const Transition& t) {
+        CArray out = new_series(t.m + 1, 2 * t.n1);
+        series_out(out) = t.gamma_I;
+        return out;
+      })
+      .def("alpha", [](const Transition& t, int j) {
+        if (j < 0 || j > t.m) throw std::invalid_argument("alpha: state index must be in [0, m]");
+        return t.alpha[j];
+      }, py::arg("j"), "d X(j+1) / d[T(1), ..., T(c_j)] (2n1 x n c_j), 0-based state index j.")
+      .def_property_readonly("nbytes", &Transition::bytes);
+
+  py::enum_<LpForm>(mod, "LpForm").value("condensed", LpForm::Condensed).value("sparse", LpForm::Sparse);
+
+  py::class_<LpSettings>(mod, "LpSettings")
+      .def(py::init<>())
+      .def_readwrite("form", &LpSettings::form)
+      .def_readwrite("torque_limits", &LpSettings::torque_limits)
+      .def_readwrite("K1", &LpSettings::K1)
+      .def_readwrite("K2", &LpSettings::K2)
+      .def_readwrite("torque_bound_both_ends", &LpSettings::torque_bound_both_ends)
+      .def_readwrite("q_lo", &LpSettings::q_lo)
+      .def_readwrite("q_hi", &LpSettings::q_hi)
+      .def_readwrite("qd_max", &LpSettings::qd_max)
+      .def_readwrite("delta_max", &LpSettings::delta_max)
+      .def_readwrite("d_max", &LpSettings::d_max)
+      .def_readwrite("polygon_sides", &LpSettings::polygon_sides)
+      .def_readwrite("X_final", &LpSettings::X_final)
+      .def_readwrite("final_tol", &LpSettings::final_tol)
+      .def_readwrite("slack_scale", &LpSettings::slack_scale)
+      .def_readwrite("rho", &LpSettings::rho)
+      .def_readwrite("optimise_inertia", &LpSettings::optimise_inertia)
+      .def_readwrite("w_I", &LpSettings::w_I)
+      .def_readwrite("payload_max", &LpSettings::payload_max)
+      .def_readwrite("Delta_T", &LpSettings::Delta_T)
+      .def_readwrite("Delta_jump", &LpSettings::Delta_jump)
+      .def_readwrite("Delta_m", &LpSettings::Delta_m)
+      .def_readwrite("Delta_I", &LpSettings::Delta_I)
+      .def_readwrite("q_path", &LpSettings::q_path)
+      .def_readwrite("eps_path", &LpSettings::eps_path);
+
+  std::vector<std::string> groups;
+  for (int g = 0; g < static_cast<int>(RowGroup::Count); ++g) groups.push_back(row_group_name(static_cast<RowGroup>(g)));
+  mod.attr("ROW_GROUPS") = groups;
+
+  mod.def("assemble_lp",
+          [](const ArmModel& a, const Linearisation& lin, const LpSettings& s, const Transition* tr) {
+            LpData lp;
+            {
+              py::gil_scoped_release release;
+              lp = assemble_lp(a, lin, s, tr);
+            }
+            const auto nnz = lp.A.nonZeros();
+            py::array_t<int> start(lp.n_col + 1), index(nnz);
+            py::array_t<double> value(nnz);
+            std::copy(lp.A.outerIndexPtr(), lp.A.outerIndexPtr() + lp.n_col + 1, start.mutable_data());
+            std::copy(lp.A.innerIndexPtr(), lp.A.innerIndexPtr() + nnz, index.mutable_data());
+            std::copy(lp.A.valuePtr(), lp.A.valuePtr() + nnz, value.mutable_data());
+            py::dict d;
+            d["n_col"] = lp.n_col;
+            d["n_row"] = lp.n_row;
+            d["cost"] = lp.cost;
+            d["col_lower"] = lp.col_lower;
+            d["col_upper"] = lp.col_upper;
+            d["row_lower"] = lp.row_lower;
+            d["row_upper"] = lp.row_upper;
+            d["a_start"] = start;
+            d["a_index"] = index;
+            d["a_value"] = value;
+            d["row_group"] = py::array_t<int>(lp.row_group.size(), lp.row_group.data());
+            d["col_mp"] = lp.col_mp;
+            d["col_Ip"] = lp.col_Ip;
+            d["col_T"] = lp.col_T;
+            d["col_zeta"] = lp.col_zeta;
+            d["col_X"] = lp.col_X;
+            d["torque_nodes"] = lp.torque_nodes;
+            return d;
+          },
+          py::arg("arm"), py::arg("linearisation"), py::arg("settings"), py::arg("transition") = nullptr,
+          "Assemble the LP of one ILP iteration as column-wise sparse arrays (HiGHS layout).");
 }

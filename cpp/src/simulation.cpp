@@ -135,6 +135,12 @@ SimulationResult simulate(const ArmModel& model, const CRefVec& X0, const CRefVe
                                 (linear ? "linear between time points" : "held on each interval") +
                                 "), got " + std::to_string(torques.rows()) + " x " + std::to_string(torques.cols()));
   if (!torques.allFinite()) throw std::invalid_argument("tau must be finite");
+  // The integrator treats an exception inside a trial step as a rejected step, so a bad
+  // payload must be caught here (it would otherwise end as a step-size underflow).
+  if (!(std::isfinite(pl.mass) && pl.mass >= 0))
+    throw std::invalid_argument("payload_mass must be finite and >= 0, got " + std::to_string(pl.mass));
+  if (!(std::isfinite(pl.inertia) && pl.inertia >= 0))
+    throw std::invalid_argument("payload_inertia must be finite and >= 0, got " + std::to_string(pl.inertia));
   if (!(opt.rtol > 0 && opt.rtol < 1)) throw std::invalid_argument("rtol must be in (0, 1)");
   if (!(opt.atol > 0)) throw std::invalid_argument("atol must be > 0");
   if (opt.extrapolation_stages < 2 || opt.extrapolation_stages > 12)

@@ -8,3 +8,10 @@ from . import cases
 
 __version__ = "0.1.0"
 __all__ = ["Arm", "Link", "Motor", "Simulation", "StateJacobians", "cases"]
+from .kinematics import TipPoint, inverse_kinematics
+from .problem import FinalTolerance, Problem, static_load_capacity
+from .ilp import SolverOptions, solve
+from .result import IterationRecord, Result, Verification
+
+__all__ += ["TipPoint", "inverse_kinematics", "FinalTolerance", "Problem", "static_load_capacity",
+            "SolverOptions", "solve", "IterationRecord", "Result", "Verification"]

@@ -23,3 +23,37 @@ def paper_two_link_arm(modes: int = 1) -> tuple[Arm, list[Motor]]:
     arm = Arm([link, link], tip_mass=PAPER_TIP_MASS)
     motor = Motor(PAPER_STALL_TORQUE, PAPER_NO_LOAD_SPEED)
     return arm, [motor, motor]
+
+#: Paper eq. 41 with a = b = 1: x_d = L + a(-t^2/2 + t^3/3), y_d = L + b(-t^3/3 + t^4/4).
+PAPER_T_FINAL = 1.0
+PAPER_SET_POINTS = 30
+
+
+def paper_tip_path(t, a: float = 1.0, b: float = 1.0, L: float = PAPER_L):
+    """The paper's prescribed tip path (eq. 41) at times t [s] -> (len(t), 2) [m]: rest to rest
+    on [0, 1] s from (L, L) to (L - a/6, L - b/12)."""
+    import numpy as np
+    t = np.asarray(t, dtype=float)
+    return np.column_stack([L + a * (-t ** 2 / 2 + t ** 3 / 3), L + b * (-t ** 3 / 3 + t ** 4 / 4)])
+
+
+def paper_two_link(d_max: float | None = None, set_points: int = PAPER_SET_POINTS, **kwargs):
+    """SPEC 6, optimal trajectory: the paper's arm from joint angles (0, 90 deg) (tip at
+    (L, L)) to the tip point (L - 1/6, L - 1/12) m in 1 s, m = 30 set points, with the
+    end-effector deflection bound d_max [m] (None: actuator constraints only). Further
+    Problem fields may be given as keyword arguments."""
+    import numpy as np
+    from .kinematics import TipPoint
+    from .problem import Problem
+    arm, motors = paper_two_link_arm()
+    end = paper_tip_path([PAPER_T_FINAL])[0]
+    kwargs.setdefault("name", "paper-two-link")
+    return Problem(arm, motors, start=np.array([0.0, np.pi / 2]), goal=TipPoint(end[0], end[1]),
+                   t_final=PAPER_T_FINAL, set_points=set_points, d_max=d_max, **kwargs)
+
+
+def paper_two_link_path(d_max: float | None = None, set_points: int = PAPER_SET_POINTS, **kwargs):
+    """SPEC 6, given path: the same task with the tip on the paper's path (eq. 41); the
+    payload is the DLCC along that path (paper: 1.2 kg)."""
+    kwargs.setdefault("name", "paper-two-link-path")
+    return paper_two_link(d_max, set_points, path=paper_tip_path, **kwargs)

@@ -1,0 +1,93 @@
+// The LP of one ILP iteration (paper eqs. 14-34, SPEC 4), assembled as a column-wise sparse
+// matrix ready for HiGHS, in either form:
+//  - condensed: only m_p, I_p, torques and slacks are variables; every state is expanded by
+//    the transition recursion X(j) = X0(j) + gamma m_p + sum alpha T (dense rows, O(m^2));
+//  - sparse simultaneous: the states X(2..m+1) are variables too and the linearised dynamics
+//    are equality rows (O(m) non-zeros).
+// Both give the same LP optimum.
+#pragma once
+
+#include <Eigen/SparseCore>
+#include <limits>
+#include <vector>
+
+#include "flexdlcc/transition.hpp"
+
+namespace flexdlcc {
+
+enum class LpForm { Condensed, Sparse };
+
+// Constraint families, to say which one makes an LP infeasible.
+enum class RowGroup : int {
+  TorqueSpeed = 0,
+  JointPosition,
+  JointSpeed,
+  Deflection,
+  TipDeflection,
+  FinalPosition,
+  FinalVelocity,
+  FinalDeflection,
+  FinalDeflectionRate,
+  Path,
+  Dynamics,
+  MoveLimit,
+  Count
+};
+const char* row_group_name(RowGroup g);
+
+constexpr double kInf = std::numeric_limits<double>::infinity();
+
+struct LpSettings {
+  LpForm form = LpForm::Sparse;
+  // Actuators (paper eq. 40): -K1 - K2 qdot <= T <= K1 - K2 qdot, per joint.
+  bool torque_limits = true;
+  Vec K1, K2;
+  // Held torque T(j) acts on [t_j, t_j+1]: bound it with the joint speed at both ends.
+  bool torque_bound_both_ends = true;
+  // Optional state bounds (+-inf: none).
+  Vec q_lo, q_hi;    // n [rad]
+  Vec qd_max;        // n [rad/s]
+  Vec delta_max;     // n1 - n, per modal coordinate [m]
+  // End-effector deflection: |d(j)| <= d_max as a regular polygon inscribed in the circle.
+  double d_max = kInf;
+  int polygon_sides = 8;
+  // Final state: |X(m+1) - X_f| <= tol + scale_g zeta_g (g: joint position, joint velocity,
+  // deflection, deflection rate).
+  Vec X_final;       // 2 n1
+  Vec final_tol;     // 2 n1
+  Eigen::Vector4d slack_scale = Eigen::Vector4d::Ones();
+  double rho = 1e3;
+  // Objective m_p + w_I I_p.
+  bool optimise_inertia = false;
+  double w_I = 0.0;
+  double payload_max = kInf;  // eq. 20
+  // Move limits around the iterate.
+  Vec Delta_T;                 // n [N m]
+  // Optional move limit on the step's jumps between consecutive torque nodes,
+  // |(T - T^k)(j+1) - (T - T^k)(j)| <= Delta_jump: keeps each LP step smooth in time so that
+  // it excites modes above the grid frequency less (empty or +inf: off).
+  Vec Delta_jump;
+  double Delta_m = kInf, Delta_I = kInf;
+  // Given path (empty = free path): joint angles n x (m+1), tolerance eps_path [rad].
+  Mat q_path;
+  double eps_path = 1e-4;
+
+  void validate(int n, int n1, int m) const;
+};
+
+struct LpData {
+  int n_col = 0, n_row = 0;
+  Vec cost, col_lower, col_upper, row_lower, row_upper;
+  Eigen::SparseMatrix<double, Eigen::ColMajor, int> A;
+  std::vector<int> row_group;
+  // Column layout: [m_p, I_p, T(1..K) (n each, node-major), zeta (4), X(2..m+1) (sparse form)].
+  int col_mp = 0, col_Ip = 1, col_T = 2, col_zeta = 0, col_X = -1;
+  int torque_nodes = 0;
+};
+
+// Assemble the LP about the iterate held in `lin` (states, torques, payload). For the
+// condensed form pass the transition recursion of the same linearisation.
+LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSettings& s,
+                   const Transition* transition);
+
+}  // namespace flexdlcc

@@ -1,0 +1,280 @@
+#include "flexdlcc/lp_assembly.hpp"
+
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+namespace flexdlcc {
+
+const char* row_group_name(RowGroup g) {
+  switch (g) {
+    case RowGroup::TorqueSpeed: return "torque_speed";
+    case RowGroup::JointPosition: return "joint_position";
+    case RowGroup::JointSpeed: return "joint_speed";
+    case RowGroup::Deflection: return "deflection";
+    case RowGroup::TipDeflection: return "tip_deflection";
+    case RowGroup::FinalPosition: return "final_joint_position";
+    case RowGroup::FinalVelocity: return "final_joint_velocity";
+    case RowGroup::FinalDeflection: return "final_deflection";
+    case RowGroup::FinalDeflectionRate: return "final_deflection_rate";
+    case RowGroup::Path: return "path";
+    case RowGroup::Dynamics: return "dynamics";
+    case RowGroup::MoveLimit: return "move_limits";
+    default: return "?";
+  }
+}
+
+void LpSettings::validate(int n, int n1, int m) const {
+  auto need = [](const Vec& v, Eigen::Index size, const char* name) {
+    if (v.size() != size)
+      throw std::invalid_argument(std::string(name) + " must have length " + std::to_string(size) +
+                                  ", got " + std::to_string(v.size()));
+  };
+  if (torque_limits) {
+    need(K1, n, "K1");
+    need(K2, n, "K2");
+  }
+  need(q_lo, n, "q_lo");
+  need(q_hi, n, "q_hi");
+  need(qd_max, n, "qd_max");
+  need(delta_max, n1 - n, "delta_max");
+  need(X_final, 2 * n1, "X_final");
+  need(final_tol, 2 * n1, "final_tol");
+  need(Delta_T, n, "Delta_T");
+  if (Delta_jump.size() != 0) need(Delta_jump, n, "Delta_jump");
+  if (!X_final.allFinite()) throw std::invalid_argument("X_final must be finite");
+  if (!((final_tol.array() >= 0).all() && final_tol.allFinite()))
+    throw std::invalid_argument("final_tol must be finite and >= 0");
+  if (!((slack_scale.array() > 0).all() && slack_scale.allFinite()))
+    throw std::invalid_argument("slack_scale must be finite and > 0");
+  if (!((Delta_T.array() > 0).all())) throw std::invalid_argument("Delta_T must be > 0");
+  if (!(Delta_m > 0) || !(Delta_I > 0)) throw std::invalid_argument("Delta_m, Delta_I must be > 0");
+  if (!(d_max > 0)) throw std::invalid_argument("d_max must be > 0");
+  if (polygon_sides < 3) throw std::invalid_argument("polygon_sides must be >= 3");
+  if (!(rho > 0 && std::isfinite(rho))) throw std::invalid_argument("rho must be finite and > 0");
+  if (!(payload_max >= 0)) throw std::invalid_argument("payload_max must be >= 0");
+  if (q_path.size() > 0 && (q_path.rows() != n || q_path.cols() != m + 1))
+    throw std::invalid_argument("q_path must be n x (m+1)");
+  if (q_path.size() > 0 && !(eps_path > 0)) throw std::invalid_argument("eps_path must be > 0");
+}
+
+namespace {
+
+using Triplet = Eigen::Triplet<double, int>;
+
+// Collects rows "c . X(j) + sum direct <= / >= bounds" and expands the state part by the
+// chosen form.
+class RowBuilder {
+ public:
+  RowBuilder(const Linearisation& lin, const LpData& lp, LpForm form, const Transition* tr)
+      : lin_(lin), lp_(lp), form_(form), tr_(tr), ns_(2 * lin.n1) {}
+
+  // state: (index into X, coefficient) pairs at state column j (0 = the given X(1));
+  // direct: (column, coefficient) pairs.
+  void add(int j, const std::vector<std::pair<int, double>>& state,
+           const std::vector<std::pair<int, double>>& direct, double lo, double hi, RowGroup g) {
+    const int r = static_cast<int>(lower.size());
+    double shift = 0;  // constant part of the state term
+    if (j == 0) {
+      for (auto& [s, c] : state) shift += c * lin_.Xs(s, 0);
+    } else if (form_ == LpForm::Sparse) {
+      for (auto& [s, c] : state) trip.emplace_back(r, lp_.col_X + ns_ * (j - 1) + s, c);
+    } else {
+      const Mat& a = tr_->alpha[j];
+      double cg = 0, cgI = 0;
+      for (auto& [s, c] : state) {
+        shift += c * tr_->X0(s, j);
+        cg += c * tr_->gamma_m(s, j);
+        cgI += c * tr_->gamma_I(s, j);
+      }
+      if (cg != 0) trip.emplace_back(r, lp_.col_mp, cg);
+      if (cgI != 0) trip.emplace_back(r, lp_.col_Ip, cgI);
+      for (Eigen::Index col = 0; col < a.cols(); ++col) {
+        double v = 0;
+        for (auto& [s, c] : state) v += c * a(s, col);
+        if (v != 0) trip.emplace_back(r, lp_.col_T + static_cast<int>(col), v);
+      }
+    }
+    for (auto& [col, c] : direct) trip.emplace_back(r, col, c);
+    lower.push_back(lo - shift);
+    upper.push_back(hi - shift);
+    group.push_back(static_cast<int>(g));
+  }
+
+  std::vector<Triplet> trip;
+  std::vector<double> lower, upper;
+  std::vector<int> group;
+
+ private:
+  const Linearisation& lin_;
+  const LpData& lp_;
+  LpForm form_;
+  const Transition* tr_;
+  int ns_;
+};
+
+}  // namespace
+
+LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSettings& s,
+                   const Transition* transition) {
+  const int n = lin.n, n1 = lin.n1, ns = 2 * n1, m = lin.m;
+  s.validate(n, n1, m);
+  if (n != model.n_links() || n1 != model.n_coordinates())
+    throw std::invalid_argument("linearisation does not belong to this arm");
+  if (s.form == LpForm::Condensed && (transition == nullptr || transition->m != m))
+    throw std::invalid_argument("the condensed form needs the transition recursion of this linearisation");
+  if (!s.torque_limits && !std::isfinite(s.d_max) && !std::isfinite(s.payload_max))
+    throw std::invalid_argument(
+        "with torque limits off and no d_max the payload is unbounded: set d_max or payload_max");
+  const bool linear = torque_is_linear(lin.map.scheme);
+  const int K = linear ? m + 1 : m;
+
+  LpData lp;
+  lp.torque_nodes = K;
+  lp.col_mp = 0;
+  lp.col_Ip = 1;
+  lp.col_T = 2;
+  lp.col_zeta = 2 + n * K;
+  lp.col_X = s.form == LpForm::Sparse ? lp.col_zeta + 4 : -1;
+  lp.n_col = lp.col_zeta + 4 + (s.form == LpForm::Sparse ? ns * m : 0);
+
+  // Columns: bounds from the move limits, cost of "maximise m_p + w_I I_p - rho sum zeta".
+  lp.cost = Vec::Zero(lp.n_col);
+  lp.col_lower = Vec::Constant(lp.n_col, -kInf);
+  lp.col_upper = Vec::Constant(lp.n_col, kInf);
+  const double mk = lin.payload.mass, Ik = lin.payload.inertia;
+  lp.cost[lp.col_mp] = -1.0;
+  lp.col_lower[lp.col_mp] = std::max(0.0, mk - s.Delta_m);
+  lp.col_upper[lp.col_mp] = std::min(s.payload_max, mk + s.Delta_m);
+  if (lp.col_lower[lp.col_mp] > lp.col_upper[lp.col_mp]) lp.col_lower[lp.col_mp] = lp.col_upper[lp.col_mp];
+  if (s.optimise_inertia) {
+    lp.cost[lp.col_Ip] = -s.w_I;
+    lp.col_lower[lp.col_Ip] = std::max(0.0, Ik - s.Delta_I);
+    lp.col_upper[lp.col_Ip] = Ik + s.Delta_I;
+  } else {
+    lp.col_lower[lp.col_Ip] = lp.col_upper[lp.col_Ip] = Ik;
+  }
+  for (int i = 0; i < K; ++i)
+    for (int a = 0; a < n; ++a) {
+      const int c = lp.col_T + n * i + a;
+      lp.col_lower[c] = lin.T(a, i) - s.Delta_T[a];
+      lp.col_upper[c] = lin.T(a, i) + s.Delta_T[a];
+    }
+  for (int g = 0; g < 4; ++g) {
+    lp.cost[lp.col_zeta + g] = s.rho;
+    lp.col_lower[lp.col_zeta + g] = 0.0;
+  }
+
+  RowBuilder rows(lin, lp, s.form, transition);
+  using Terms = std::vector<std::pair<int, double>>;
+
+  // Linearised dynamics (sparse form): X(j+1) - Psi_x X(j) - Psi_p p = Psi_j.
+  if (s.form == LpForm::Sparse) {
+    const Mat psi = affine_terms(lin);
+    const int nT = lin.map.torque_params(n);
+    for (int j = 0; j < m; ++j) {
+      const auto Px = lin.psi_x(j);
+      const auto Pp = lin.psi_p(j);
+      Vec rhs = psi.col(j);
+      if (j == 0) rhs += Px * lin.Xs.col(0);
+      for (int r = 0; r < ns; ++r) {
+        const int row = static_cast<int>(rows.lower.size());
+        rows.trip.emplace_back(row, lp.col_X + ns * j + r, 1.0);
+        if (j > 0)
+          for (int c = 0; c < ns; ++c)
+            if (Px(r, c) != 0) rows.trip.emplace_back(row, lp.col_X + ns * (j - 1) + c, -Px(r, c));
+        for (int a = 0; a < n; ++a) {
+          if (Pp(r, a) != 0) rows.trip.emplace_back(row, lp.col_T + n * j + a, -Pp(r, a));
+          if (nT == 2 * n && Pp(r, n + a) != 0)
+            rows.trip.emplace_back(row, lp.col_T + n * (j + 1) + a, -Pp(r, n + a));
+        }
+        if (Pp(r, nT) != 0) rows.trip.emplace_back(row, lp.col_mp, -Pp(r, nT));
+        if (Pp(r, nT + 1) != 0) rows.trip.emplace_back(row, lp.col_Ip, -Pp(r, nT + 1));
+        rows.lower.push_back(rhs[r]);
+        rows.upper.push_back(rhs[r]);
+        rows.group.push_back(static_cast<int>(RowGroup::Dynamics));
+      }
+    }
+  }
+
+  // Motor torque-speed bounds with the LP's own joint speeds: -K1 <= T + K2 qdot <= K1.
+  if (s.torque_limits)
+    for (int i = 0; i < K; ++i)
+      for (int a = 0; a < n; ++a) {
+        const Terms direct{{lp.col_T + n * i + a, 1.0}};
+        rows.add(i, {{n1 + a, s.K2[a]}}, direct, -s.K1[a], s.K1[a], RowGroup::TorqueSpeed);
+        if (!linear && s.torque_bound_both_ends)
+          rows.add(i + 1, {{n1 + a, s.K2[a]}}, direct, -s.K1[a], s.K1[a], RowGroup::TorqueSpeed);
+      }
+
+  // Smooth steps: bound the jumps of the step between consecutive torque nodes.
+  if (s.Delta_jump.size() == n)
+    for (int a = 0; a < n; ++a) {
+      if (!std::isfinite(s.Delta_jump[a])) continue;
+      for (int i = 0; i + 1 < K; ++i) {
+        const double base = lin.T(a, i + 1) - lin.T(a, i);
+        rows.add(0, {}, {{lp.col_T + n * (i + 1) + a, 1.0}, {lp.col_T + n * i + a, -1.0}},
+                 base - s.Delta_jump[a], base + s.Delta_jump[a], RowGroup::MoveLimit);
+      }
+    }
+
+  // State bounds along the motion, X(2..m+1).
+  for (int j = 1; j <= m; ++j) {
+    for (int a = 0; a < n; ++a) {
+      if (std::isfinite(s.q_lo[a]) || std::isfinite(s.q_hi[a]))
+        rows.add(j, {{a, 1.0}}, {}, s.q_lo[a], s.q_hi[a], RowGroup::JointPosition);
+      if (std::isfinite(s.qd_max[a]))
+        rows.add(j, {{n1 + a, 1.0}}, {}, -s.qd_max[a], s.qd_max[a], RowGroup::JointSpeed);
+    }
+    for (int k = 0; k < n1 - n; ++k)
+      if (std::isfinite(s.delta_max[k]))
+        rows.add(j, {{n + k, 1.0}}, {}, -s.delta_max[k], s.delta_max[k], RowGroup::Deflection);
+    if (s.q_path.size() > 0)
+      for (int a = 0; a < n; ++a)
+        rows.add(j, {{a, 1.0}}, {}, s.q_path(a, j) - s.eps_path, s.q_path(a, j) + s.eps_path, RowGroup::Path);
+  }
+
+  // End-effector deflection polygon, linearised at the iterate:
+  // n_s . (d(z^k) + Jd (z - z^k)) <= d_max cos(pi / P).
+  if (std::isfinite(s.d_max) && n1 > n) {
+    const int P = s.polygon_sides;
+    const double apothem = s.d_max * std::cos(M_PI / P);
+    Eigen::Matrix<double, 2, Eigen::Dynamic> Jd(2, n1);
+    for (int j = 1; j <= m; ++j) {
+      const Vec zk = lin.Xs.col(j).head(n1);
+      const Vec2 d = tip_deviation(model, zk, Jd);
+      for (int side = 0; side < P; ++side) {
+        const double ang = 2 * M_PI * side / P;
+        const Vec2 nrm(std::cos(ang), std::sin(ang));
+        const Eigen::RowVectorXd c = nrm.transpose() * Jd;
+        Terms state;
+        for (int q = 0; q < n1; ++q)
+          if (c[q] != 0) state.emplace_back(q, c[q]);
+        rows.add(j, state, {}, -kInf, apothem - nrm.dot(d) + c.dot(zk), RowGroup::TipDeflection);
+      }
+    }
+  }
+
+  // Final state with slacks: X_s - scale zeta <= X_f + tol, X_s + scale zeta >= X_f - tol.
+  for (int q = 0; q < ns; ++q) {
+    const bool vel = q >= n1;
+    const bool modal = (vel ? q - n1 : q) >= n;
+    const int g = modal ? (vel ? 3 : 2) : (vel ? 1 : 0);
+    const RowGroup rg = static_cast<RowGroup>(static_cast<int>(RowGroup::FinalPosition) + g);
+    const int zc = lp.col_zeta + g;
+    const double sc = s.slack_scale[g];
+    rows.add(m, {{q, 1.0}}, {{zc, -sc}}, -kInf, s.X_final[q] + s.final_tol[q], rg);
+    rows.add(m, {{q, 1.0}}, {{zc, sc}}, s.X_final[q] - s.final_tol[q], kInf, rg);
+  }
+
+  lp.n_row = static_cast<int>(rows.lower.size());
+  lp.row_lower = Eigen::Map<Vec>(rows.lower.data(), lp.n_row);
+  lp.row_upper = Eigen::Map<Vec>(rows.upper.data(), lp.n_row);
+  lp.row_group = std::move(rows.group);
+  lp.A.resize(lp.n_row, lp.n_col);
+  lp.A.setFromTriplets(rows.trip.begin(), rows.trip.end());
+  lp.A.makeCompressed();
+  return lp;
+}
+
+}  // namespace flexdlcc

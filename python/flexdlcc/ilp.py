@@ -1,0 +1,498 @@
+"""Iterative Linear Programming (paper Figure 1, SPEC 5).
+
+Each iteration: linearise the discrete dynamics about the current trajectory (C++), assemble
+the LP (C++), solve it (HiGHS), roll out the nonlinear discrete dynamics with the new torques
+and payload, accept or reject by an l1 merit function, adapt the move limits. Stop on the
+tests of paper eqs. 35-37.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import time
+from dataclasses import asdict, dataclass
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from . import _core
+from . import _validate as V
+from .lp import LpSolver
+from .problem import Problem
+from .result import IterationRecord, Result
+from .verify import verify
+
+__all__ = ["SolverOptions", "solve", "initial_torques"]
+
+
+@dataclass
+class SolverOptions:
+    """Settings of the ILP iteration.
+
+    form: 'sparse' (states as LP variables) or 'condensed' (transition recursion).
+    max_iterations; slack_tol e1 (max scaled final-state slack), state_tol e2 (max change of
+    any state between iterates), payload_tol e3 [kg] (change of the payload) — paper eqs. 35-37.
+    rho: penalty per unit of scaled slack (and of scaled nonlinear violation in the merit).
+    slack_scale: units of the four slacks (joint position [rad], joint velocity [rad/s],
+      deflection [m], deflection rate [m/s]).
+    initial_torque: 'auto' (given path: its inverse dynamics; free path on a flexible arm with
+      torque limits: 'rigid'; else zero), 'zero', 'path', 'rigid' (solve the rigid counterpart
+      of the arm, same task, from zero torque, and start from its torques and payload), or an
+      array (K, n) [N m]; initial_payload [kg] (ignored by 'rigid').
+    torque_move_limit [N m] (default: each motor's stall torque), payload_move_limit [kg]
+      (default: a rigid bang-bang estimate of the capacity): initial move limits.
+    min_move_limit: relative size at which the trust region counts as collapsed.
+    step_smoothing: if given, each LP step's jump between consecutive torque nodes is bounded
+      by this fraction of the torque move limit (a trust-region shape; None: off).
+    lp_tolerance_fraction: the LP aims at this fraction of the final-state tolerances, leaving
+      the rest for the discretisation error that the verification measures.
+    mesh: grid sizes to solve on first, coarse to fine (the problem's own set_points last).
+    verify: re-simulate the result with the continuous model (rtol verify_rtol).
+    lp_method: HiGHS solver ('simplex', 'ipm', 'choose'); threads: C++ linearisation threads
+      (0: all cores). callback(record) after each iteration; progress: print one line per
+      iteration to stderr (None: only on a terminal).
+    """
+
+    form: str = "sparse"
+    max_iterations: int = 100
+    slack_tol: float = 1e-6
+    state_tol: float = 1e-4
+    payload_tol: float = 1e-4
+    rho: float = 1e3
+    slack_scale: Sequence[float] = (1.0, 1.0, 1e-3, 1e-2)
+    initial_torque: Any = "auto"
+    initial_payload: float = 0.0
+    torque_move_limit: float | None = None
+    payload_move_limit: float | None = None
+    min_move_limit: float = 1e-7
+    step_smoothing: float | None = None
+    second_order_correction: bool = True
+    lp_tolerance_fraction: float = 0.5
+    mesh: Sequence[int] | None = None
+    verify: bool = True
+    verify_rtol: float = 1e-9
+    lp_method: str = "simplex"
+    threads: int = 0
+    callback: Callable[[IterationRecord], None] | None = None
+    progress: bool | None = None
+
+    def __post_init__(self) -> None:
+        if self.form not in ("sparse", "condensed"):
+            raise ValueError(f"form must be 'sparse' or 'condensed', got {self.form!r}")
+        self.max_iterations = V.integer(self.max_iterations, "max_iterations", 1)
+        if not 0 < self.lp_tolerance_fraction <= 1:
+            raise ValueError(f"lp_tolerance_fraction must be in (0, 1], got {self.lp_tolerance_fraction}")
+        for k in ("slack_tol", "state_tol", "payload_tol", "rho", "min_move_limit", "verify_rtol"):
+            setattr(self, k, V.positive(getattr(self, k), k))
+        self.slack_scale = tuple(V.array(self.slack_scale, "slack_scale", (4,)).tolist())
+        if min(self.slack_scale) <= 0:
+            raise ValueError(f"slack_scale must be > 0, got {self.slack_scale}")
+        self.initial_payload = V.non_negative(self.initial_payload, "initial_payload")
+        if self.torque_move_limit is not None:
+            self.torque_move_limit = V.positive(self.torque_move_limit, "torque_move_limit")
+        if self.payload_move_limit is not None:
+            self.payload_move_limit = V.positive(self.payload_move_limit, "payload_move_limit")
+        self.threads = V.integer(self.threads, "threads", 0, 256)
+
+    def describe(self) -> dict:
+        d = asdict(self)
+        d.pop("callback")
+        if not isinstance(d["initial_torque"], str):
+            d["initial_torque"] = "array"
+        return d
+
+
+def initial_torques(problem: Problem, how: Any, payload_mass: float = 0.0) -> np.ndarray:
+    """Initial torque guess (K, n) [N m]: 'zero'; 'path': rigid-pose inverse dynamics of the
+    prescribed joint path (deflections zero) at the interval midpoints (held torque) or
+    at the nodes (linear torque); or a given array."""
+    n, n1, K = problem.arm.n_links, problem.arm.n_coordinates, problem.torque_nodes
+    if isinstance(how, str):
+        if how == "auto":
+            how = "path" if problem.q_path is not None else "zero"
+        if how == "zero":
+            return np.zeros((K, n))
+        if how != "path":
+            raise ValueError(f"initial_torque must be 'auto', 'zero', 'path', 'rigid' or an array, got {how!r}")
+        if problem.q_path is None:
+            raise ValueError("initial_torque='path' needs a problem with a prescribed path")
+        t = problem.t
+        tt = t if problem.linear_torque else 0.5 * (t[:-1] + t[1:])
+        # Joint path derivatives by a cubic spline through the grid points.
+        from scipy.interpolate import CubicSpline
+        sp = CubicSpline(t, problem.q_path, axis=0, bc_type="clamped")
+        q, qd, qdd = sp(tt), sp(tt, 1), sp(tt, 2)
+        out = np.empty((K, n))
+        z, zd, zdd = (np.zeros(n1) for _ in range(3))
+        for k in range(K):  # once per solve, not per iteration
+            z[:n], zd[:n], zdd[:n] = q[k], qd[k], qdd[k]
+            out[k] = problem.arm.inverse_dynamics(z, zd, zdd, payload_mass, problem.payload_inertia)[:n]
+        return out
+    return V.array(how, "initial_torque", (K, n))
+
+
+def _payload_scale(problem: Problem) -> float:
+    """Rough capacity [kg]: per joint, the rigid bang-bang payload of its reach."""
+    L = np.array([l.length for l in problem.arm.links])
+    reach = np.cumsum(L[::-1])[::-1]
+    dq = np.maximum(np.abs(problem.q_goal - problem.q_start), 0.1)
+    T = problem.t_final - problem.t_start
+    est = problem.K1 * T * T / (4 * dq * reach ** 2)
+    return float(max(est.min(), 1e-3))
+
+
+class _Evaluator:
+    """Nonlinear measures of a trajectory: the l1 merit and its parts."""
+
+    def __init__(self, problem: Problem, opt: SolverOptions) -> None:
+        self.p = problem
+        self.opt = opt
+        n, n1 = problem.arm.n_links, problem.arm.n_coordinates
+        self.n, self.n1 = n, n1
+        self.tol = opt.lp_tolerance_fraction * problem.tolerance_vector()
+        g = np.concatenate([np.zeros(n), np.full(n1 - n, 2), np.ones(n), np.full(n1 - n, 3)]).astype(int)
+        self.group = g
+        self.scale = np.asarray(opt.slack_scale)[g]
+        self.w_I = problem.inertia_weight or 0.0
+
+    def final_slacks(self, X: np.ndarray) -> np.ndarray:
+        """The four scaled slacks the final state needs (zeta of the LP)."""
+        e = np.maximum(np.abs(X[-1] - self.p.X_final) - self.tol, 0.0) / self.scale
+        return np.array([e[self.group == k].max() if np.any(self.group == k) else 0.0 for k in range(4)])
+
+    def path_violation(self, X: np.ndarray, T: np.ndarray) -> float:
+        """Scaled violation of the LP's hard constraints by the nonlinear trajectory."""
+        p, n, n1 = self.p, self.n, self.n1
+        v = 0.0
+        qd = X[:, n1:n1 + n]
+        if p.torque_limits:
+            if p.linear_torque:
+                viol = np.abs(T + p.K2 * qd) - p.K1
+            else:
+                viol = np.maximum(np.abs(T + p.K2 * qd[:-1]), np.abs(T + p.K2 * qd[1:])) - p.K1
+            v += float(np.maximum(viol / p.K1, 0.0).max())
+        q = X[1:, :n]
+        v += float(np.maximum(np.maximum(p.q_lower - q, q - p.q_upper), 0.0).max())
+        if np.any(np.isfinite(p.qd_max)):
+            v += float(np.maximum(np.abs(qd[1:]) - p.qd_max, 0.0).max())
+        if np.any(np.isfinite(p.delta_max)):
+            v += float(np.maximum(np.abs(X[1:, n:n1]) - p.delta_max, 0.0).max() / 1e-3)
+        if p.d_max is not None and n1 > n:
+            tip, rigid = p.arm.tip_paths(X)
+            d = np.linalg.norm(tip - rigid, axis=1)
+            v += float(np.maximum(d - p.d_max, 0.0).max() / p.d_max)
+        if p.q_path is not None:
+            v += float(np.maximum(np.abs(X[1:, :n] - p.q_path[1:]) - p.eps_path, 0.0).max())
+        return v
+
+    def merit(self, X: np.ndarray, T: np.ndarray, mp: float, Ip: float) -> tuple[float, float]:
+        slack = self.final_slacks(X)
+        viol = float(slack.sum()) + self.path_violation(X, T)
+        return mp + self.w_I * Ip - self.opt.rho * viol, float(slack.max())
+
+
+def _lp_settings(problem: Problem, opt: SolverOptions) -> Any:
+    s = _core.LpSettings()
+    n = problem.arm.n_links
+    s.form = _core.LpForm.sparse if opt.form == "sparse" else _core.LpForm.condensed
+    s.torque_limits = bool(problem.torque_limits)
+    s.K1 = problem.K1
+    s.K2 = problem.K2
+    s.q_lo = problem.q_lower
+    s.q_hi = problem.q_upper
+    s.qd_max = problem.qd_max
+    s.delta_max = problem.delta_max
+    s.d_max = math.inf if problem.d_max is None else problem.d_max
+    s.polygon_sides = problem.polygon_sides
+    s.X_final = problem.X_final
+    # The LP aims inside the final-state tolerances (lp_tolerance_fraction of them) and leaves
+    # the rest for the gap between the discrete map and the continuous model.
+    s.final_tol = opt.lp_tolerance_fraction * problem.tolerance_vector()
+    s.slack_scale = np.asarray(opt.slack_scale, dtype=float)
+    s.rho = opt.rho
+    s.optimise_inertia = problem.inertia_weight is not None
+    s.w_I = problem.inertia_weight or 0.0
+    s.payload_max = problem.payload_bound
+    if problem.q_path is not None:
+        s.q_path = np.ascontiguousarray(problem.q_path.T)
+        s.eps_path = problem.eps_path
+    s.Delta_T = np.ones(n)
+    return s
+
+
+class _Progress:
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.header = False
+
+    def __call__(self, r: IterationRecord) -> None:
+        if not self.enabled:
+            return
+        if not self.header:
+            print(f"{'iter':>4} {'payload kg':>11} {'max slack':>10} {'merit':>11} {'ratio':>7} "
+                  f"{'step':>6} {'dT N m':>9} {'dm kg':>9} {'LP s':>7}", file=sys.stderr)
+            self.header = True
+        print(f"{r.iteration:4d} {r.payload_mass:11.6f} {r.max_slack:10.3e} {r.merit_new:11.5g} "
+              f"{r.ratio:7.3f} {'accept' if r.accepted else 'reject':>6} {r.move_limit_torque:9.3g} "
+              f"{r.move_limit_payload:9.3g} {r.lp_seconds:7.3f}", file=sys.stderr, flush=True)
+
+
+def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any) -> Result:
+    """Maximum payload of `problem` by Iterative Linear Programming.
+
+    options: SolverOptions (or its fields as keyword arguments). With options.mesh the
+    problem is solved on each coarser grid first and the torques interpolated to the next.
+    Returns a Result (payload [kg], trajectory, history, verification)."""
+    if options is None:
+        options = SolverOptions(**kwargs)
+    elif kwargs:
+        raise ValueError("pass either options or keyword arguments, not both")
+    if not isinstance(problem, Problem):
+        raise ValueError(f"problem must be a flexdlcc.Problem, got {type(problem).__name__}")
+    grids = [int(m) for m in (options.mesh or [])] + [problem.set_points]
+    for m in grids:
+        V.integer(m, "mesh entry", 2)
+    t0 = time.perf_counter()
+    result = None
+    history: list[IterationRecord] = []
+    for level, m in enumerate(grids):
+        prob = problem if m == problem.set_points else problem.with_set_points(m)
+        if result is None:
+            how = options.initial_torque
+            if isinstance(how, str) and how == "auto":
+                flexible = prob.arm.n_coordinates > prob.arm.n_links
+                how = "path" if prob.q_path is not None else ("rigid" if flexible and prob.torque_limits else "zero")
+            mp0, dT, dm = options.initial_payload, options.torque_move_limit, options.payload_move_limit
+            if isinstance(how, str) and how == "rigid":
+                T0, mp0, rigid = _rigid_start(prob, options)
+                history.extend(rigid.history)
+                if options.initial_torque == "auto":
+                    # Keep the rigid guess only where it is one: on a very flexible arm the
+                    # rigid optimum shakes the arm worse than standing still.
+                    ev = _Evaluator(prob, options)
+                    core = prob.arm.core
+                    T_zero = np.zeros_like(T0)
+                    X_r = core.rollout(prob.scheme_used, prob.n_sub_used, prob.interval, prob.X_initial, T0, mp0, prob.payload_inertia)
+                    X_z = core.rollout(prob.scheme_used, prob.n_sub_used, prob.interval, prob.X_initial, T_zero,
+                                       options.initial_payload, prob.payload_inertia)
+                    if ev.merit(X_r, T0, mp0, prob.payload_inertia)[0] < ev.merit(X_z, T_zero, options.initial_payload,
+                                                                                  prob.payload_inertia)[0]:
+                        T0, mp0 = T_zero, options.initial_payload
+            else:
+                T0 = initial_torques(prob, how, options.initial_payload)
+        else:
+            T0 = _interpolate_torques(result, prob)
+            mp0 = result.payload_mass
+            dT = 0.25 * float(prob.K1.max()) if options.torque_move_limit is None else options.torque_move_limit
+            dm = max(0.05 * mp0, 1e-3) if options.payload_move_limit is None else options.payload_move_limit
+        result = _solve_grid(prob, options, T0, mp0, dT, dm, len(history), level == len(grids) - 1)
+        history.extend(result.history)
+        if result.status not in ("converged", "not_verified") and level < len(grids) - 1:
+            break
+    result.history = history
+    result.iterations = len(history)
+    result.solve_seconds = time.perf_counter() - t0
+    result.settings = options.describe()
+    return result
+
+
+def rigid_counterpart(problem: Problem) -> Problem:
+    """The same task for the arm with every link rigid (modes = 0) and no deflection
+    constraints."""
+    from .model import Arm, Link
+    arm = problem.arm
+    links = [Link(l.length, l.mass_per_length, l.EI, 0, l.hub_mass, l.hub_inertia, 0.0) for l in arm.links]
+    kw = {f: getattr(problem, f) for f in problem.__dataclass_fields__}
+    kw.update(arm=Arm(links, arm.tip_mass, arm.tip_inertia, arm.gravity), d_max=None, deflection_max=None,
+              scheme=None if problem.scheme_used == "rk4" else problem.scheme_used, n_sub=None,
+              start=problem.q_start, goal=problem.q_goal)
+    kw["name"] = (problem.name or "problem") + " (rigid counterpart)"
+    return Problem(**kw)
+
+
+def _rigid_start(problem: Problem, options: SolverOptions) -> tuple[np.ndarray, float, Result]:
+    """Initial guess from the rigid counterpart solved from zero torque: its torques, and
+    95% of its payload (flexibility costs capacity; the margin keeps the first LP feasible)."""
+    from dataclasses import replace
+    rigid = rigid_counterpart(problem)
+    opt = replace(options, initial_torque="zero", mesh=None, verify=False, callback=options.callback)
+    r = _solve_grid(rigid, opt, np.zeros((rigid.torque_nodes, rigid.arm.n_links)), options.initial_payload,
+                    options.torque_move_limit, options.payload_move_limit, 0, False)
+    for h in r.history:
+        h.phase = "rigid"
+    if r.status != "converged":
+        return np.zeros((problem.torque_nodes, problem.arm.n_links)), options.initial_payload, r
+    T = r.torques
+    if rigid.torque_nodes != problem.torque_nodes:
+        T = _interpolate_torques(r, problem)
+    return T, 0.95 * r.payload_mass, r
+
+
+def _interpolate_torques(coarse: Result, fine: Problem) -> np.ndarray:
+    """Coarse torques on a finer grid (mesh refinement): held values at interval midpoints,
+    linear values at nodes, interpolated linearly in time."""
+    t = coarse.t
+    tc = t if coarse.torques.shape[0] == len(t) else 0.5 * (t[:-1] + t[1:])
+    tf = fine.t if fine.linear_torque else 0.5 * (fine.t[:-1] + fine.t[1:])
+    return np.column_stack([np.interp(tf, tc, coarse.torques[:, a]) for a in range(coarse.torques.shape[1])])
+
+
+def _lp_final_state(lp: dict, x: np.ndarray, tr: Any, n_state: int, m: int, n: int) -> np.ndarray:
+    """The LP's prediction of X(m+1)."""
+    if lp["col_X"] >= 0:
+        c = int(lp["col_X"]) + n_state * (m - 1)
+        return x[c:c + n_state]
+    a = tr.alpha(m)
+    T = x[int(lp["col_T"]):int(lp["col_T"]) + a.shape[1]]
+    return tr.X0[m] + tr.gamma_m[m] * x[int(lp["col_mp"])] + tr.gamma_I[m] * x[int(lp["col_Ip"])] + a @ T
+
+
+def _second_order_correction(problem, core, lin, tr, settings, lp, x, X_new, lp_solver, evaluator,
+                             scheme, n_sub, Omega):
+    n, ns, m = problem.arm.n_links, problem.arm.n_state, problem.set_points
+    defect = X_new[-1] - _lp_final_state(lp, x, tr, ns, m, n)
+    settings.X_final = problem.X_final - defect
+    try:
+        lp2 = _core.assemble_lp(core, lin, settings, tr)
+        sol = lp_solver.solve(lp2)
+    finally:
+        settings.X_final = problem.X_final
+    if sol.status != "optimal":
+        return None
+    x2 = sol.x
+    c_T = lp2["col_T"]
+    T2 = x2[c_T:c_T + n * problem.torque_nodes].reshape(problem.torque_nodes, n)
+    mp2, Ip2 = max(0.0, float(x2[lp2["col_mp"]])), max(0.0, float(x2[lp2["col_Ip"]]))
+    try:
+        X2 = core.rollout(scheme, n_sub, Omega, problem.X_initial, T2, mp2, Ip2)
+    except (RuntimeError, ValueError):
+        return None
+    merit2, slack2 = evaluator.merit(X2, T2, mp2, Ip2)
+    return T2, mp2, Ip2, merit2, slack2, X2, x2[lp2["col_zeta"]:lp2["col_zeta"] + 4]
+
+
+def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, dT: float | None,
+                dm: float | None, it0: int, final_level: bool) -> Result:
+    arm, core = problem.arm, problem.arm.core
+    n = arm.n_links
+    scheme, n_sub, Omega = problem.scheme_used, problem.n_sub_used, problem.interval
+    Ip = problem.payload_inertia
+    K1 = problem.K1
+    dT_vec = (K1.copy() if dT is None else np.full(n, dT)).astype(float)
+    dT0 = dT_vec.copy()
+    dm = _payload_scale(problem) if dm is None else dm
+    dm0 = dm
+    dI = max(Ip, 1e-3)
+    evaluator = _Evaluator(problem, opt)
+    settings = _lp_settings(problem, opt)
+    lp_solver = LpSolver(opt.lp_method)
+    progress = _Progress(sys.stderr.isatty() if opt.progress is None else bool(opt.progress))
+
+    X = core.rollout(scheme, n_sub, Omega, problem.X_initial, T, mp, Ip)
+    merit, max_slack = evaluator.merit(X, T, mp, Ip)
+    history: list[IterationRecord] = []
+    status, message, groups = "max_iterations", f"stopped after {opt.max_iterations} iterations without meeting eqs. 35-37", []
+    t_start = time.perf_counter()
+    k = 0
+    try:
+        for k in range(1, opt.max_iterations + 1):
+            lin = core.linearise(scheme, n_sub, Omega, X, T, mp, Ip, opt.threads)
+            tr = lin.transition() if opt.form == "condensed" else None
+            settings.Delta_T = dT_vec
+            if opt.step_smoothing is not None:
+                settings.Delta_jump = opt.step_smoothing * dT_vec
+            settings.Delta_m = dm
+            settings.Delta_I = dI
+            lp = _core.assemble_lp(core, lin, settings, tr)
+            sol = lp_solver.solve(lp)
+            if sol.status != "optimal":
+                if sol.status == "infeasible":
+                    groups = lp_solver.diagnose_infeasible(lp)
+                    status = "lp_infeasible"
+                    blame = ", ".join(groups) if groups else "no single constraint family (a combination)"
+                    message = f"the LP of iteration {k} is infeasible; relaxing {blame} alone would make it feasible"
+                else:
+                    status, message = "lp_failed", f"HiGHS returned '{sol.status}' at iteration {k}"
+                break
+            x = sol.x
+            c_T = lp["col_T"]
+            T_new = x[c_T:c_T + n * problem.torque_nodes].reshape(problem.torque_nodes, n)
+            mp_new = max(0.0, float(x[lp["col_mp"]]))
+            Ip_new = max(0.0, float(x[lp["col_Ip"]]))
+            zeta = x[lp["col_zeta"]:lp["col_zeta"] + 4]
+            predicted = -sol.objective
+            try:
+                X_new = core.rollout(scheme, n_sub, Omega, problem.X_initial, T_new, mp_new, Ip_new)
+                merit_new, slack_new = evaluator.merit(X_new, T_new, mp_new, Ip_new)
+            except (RuntimeError, ValueError):  # the step left the model's domain
+                X_new, merit_new, slack_new = None, -math.inf, math.inf
+            gain_pred = predicted - merit
+            gain = merit_new - merit
+            tiny = 1e-12 * max(1.0, abs(merit))
+            ratio = gain / gain_pred if gain_pred > tiny else (1.0 if gain >= -tiny else -1.0)
+            accepted = X_new is not None and (ratio > 0.1 or (gain_pred <= tiny and gain >= -tiny))
+            if X_new is not None and ratio < 0.25 and opt.second_order_correction:
+                # Second-order correction: aim the same linear model at X_f minus the final-state
+                # defect of the rejected step, so that the nonlinear rollout lands nearer X_f.
+                soc = _second_order_correction(problem, core, lin, tr, settings, lp, x, X_new, lp_solver,
+                                               evaluator, scheme, n_sub, Omega)
+                if soc is not None and soc[3] - merit > max(0.1 * gain_pred, gain):
+                    T_new, mp_new, Ip_new, merit_new, slack_new, X_new, zeta = soc
+                    gain = merit_new - merit
+                    ratio = gain / gain_pred if gain_pred > tiny else 1.0
+                    accepted = ratio > 0.1
+            state_change = float(np.abs(X_new - X).max()) if X_new is not None else math.inf
+            payload_change = abs(mp_new - mp)
+            step_T = float((np.abs(T_new - T) / dT_vec).max())
+            step_m = payload_change / dm
+            rec = IterationRecord(it0 + k, mp_new, Ip_new, float(zeta.max()), merit, merit_new, predicted,
+                                  float(ratio), bool(accepted), float(dT_vec.max()), float(dm), sol.seconds,
+                                  sol.simplex_iterations, state_change, payload_change,
+                                  time.perf_counter() - t_start)
+            history.append(rec)
+            progress(rec)
+            if opt.callback is not None:
+                opt.callback(rec)
+            # Move limits (trust region).
+            if not accepted or ratio < 0.25:
+                f = 0.25 if not accepted else 0.5
+                dT_vec *= f
+                dm *= f
+                dI *= f
+            elif ratio > 0.75 and max(step_T, step_m) > 0.9:
+                dT_vec = np.minimum(dT_vec * 2, 4 * dT0)
+                dm = min(dm * 2, 1e3 * dm0)
+                dI *= 2
+            if accepted:
+                # Eqs. 35-37, and a step that the move limits did not cut short (a small step
+                # forced by a small trust region is no sign of convergence).
+                converged = (zeta.max() <= opt.slack_tol and state_change <= opt.state_tol
+                             and payload_change <= opt.payload_tol and slack_new <= opt.slack_tol
+                             and (max(step_T, step_m) < 0.99 or gain_pred <= opt.payload_tol * 1e-3))
+                X, T, mp, Ip, merit = X_new, T_new, mp_new, Ip_new, merit_new
+                if converged:
+                    status, message = "converged", f"eqs. 35-37 met after {k} iterations"
+                    break
+            if dT_vec.max() < opt.min_move_limit * dT0.max() and dm < opt.min_move_limit * dm0:
+                status = "trust_region_collapsed"
+                message = (f"move limits shrank below {opt.min_move_limit:g} of their initial size at iteration {k}: "
+                           "the linearisation does not predict the nonlinear rollout")
+                break
+    except KeyboardInterrupt:
+        status, message = "interrupted", f"interrupted by the user at iteration {k}; the last accepted iterate is returned"
+
+    verification = None
+    if opt.verify and final_level:
+        verification = verify(problem, T, mp, Ip, X, rtol=opt.verify_rtol)
+        if status == "converged" and not verification.verified:
+            status = "not_verified"
+            message += "; but the continuous re-simulation breaks: " + "; ".join(verification.reasons)
+    K2 = problem.K2
+    qd = X[:, arm.n_coordinates:arm.n_coordinates + n]
+    qd_nodes = qd if problem.linear_torque else qd[:-1]
+    bounds = (-K1 - K2 * qd_nodes, K1 - K2 * qd_nodes)
+    tip, rigid = arm.tip_paths(X)
+    return Result(status=status, message=message, payload_mass=mp, payload_inertia=Ip, iterations=len(history),
+                  history=history, t=problem.t.copy(), states=X, torques=T, torque_bounds=bounds, tip_path=tip,
+                  rigid_tip_path=rigid, verification=verification, problem=problem.describe(),
+                  solve_seconds=time.perf_counter() - t_start, infeasible_groups=groups)

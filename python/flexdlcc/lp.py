@@ -1,0 +1,123 @@
+"""HiGHS for the LP of one ILP iteration: deterministic options, warm starts, and a
+diagnosis of which constraint family makes an infeasible LP infeasible."""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import highspy
+import numpy as np
+
+from . import _core
+
+__all__ = ["LpSolution", "LpSolver", "ROW_GROUPS"]
+
+ROW_GROUPS: list[str] = list(_core.ROW_GROUPS)
+
+
+@dataclass
+class LpSolution:
+    status: str            # 'optimal', 'infeasible', 'unbounded', or HiGHS's status text
+    x: np.ndarray | None   # column values
+    objective: float       # minimised objective (the negative of m_p + w_I I_p - rho sum zeta)
+    seconds: float
+    simplex_iterations: int
+
+
+class LpSolver:
+    """One HiGHS instance reused across iterations (warm-started from the last basis when
+    the LP keeps its shape). method: 'simplex' (dual simplex), 'ipm' or 'choose'."""
+
+    def __init__(self, method: str = "simplex", time_limit: float | None = None) -> None:
+        if method not in ("simplex", "ipm", "choose", "pdlp"):
+            raise ValueError(f"lp_method must be 'simplex', 'ipm', 'choose' or 'pdlp', got {method!r}")
+        self._h = highspy.Highs()
+        h = self._h
+        h.setOptionValue("output_flag", False)
+        h.setOptionValue("threads", 1)          # bit-for-bit reproducible
+        h.setOptionValue("random_seed", 0)
+        h.setOptionValue("solver", method)
+        if time_limit is not None:
+            h.setOptionValue("time_limit", float(time_limit))
+        self._basis = None
+        self._shape: tuple[int, int] | None = None
+
+    def _pass(self, lp: dict, row_lower: np.ndarray | None = None, row_upper: np.ndarray | None = None,
+              col_lower: np.ndarray | None = None, col_upper: np.ndarray | None = None) -> None:
+        m = highspy.HighsLp()
+        m.num_col_ = int(lp["n_col"])
+        m.num_row_ = int(lp["n_row"])
+        m.sense_ = highspy.ObjSense.kMinimize
+        m.col_cost_ = lp["cost"]
+        m.col_lower_ = lp["col_lower"] if col_lower is None else col_lower
+        m.col_upper_ = lp["col_upper"] if col_upper is None else col_upper
+        m.row_lower_ = lp["row_lower"] if row_lower is None else row_lower
+        m.row_upper_ = lp["row_upper"] if row_upper is None else row_upper
+        m.a_matrix_.format_ = highspy.MatrixFormat.kColwise
+        m.a_matrix_.num_col_ = m.num_col_
+        m.a_matrix_.num_row_ = m.num_row_
+        m.a_matrix_.start_ = lp["a_start"]
+        m.a_matrix_.index_ = lp["a_index"]
+        m.a_matrix_.value_ = lp["a_value"]
+        status = self._h.passModel(m)
+        if status == highspy.HighsStatus.kError:
+            raise RuntimeError("HiGHS rejected the assembled LP (passModel returned an error)")
+
+    def _run(self) -> LpSolution:
+        h = self._h
+        t0 = time.perf_counter()
+        h.run()
+        dt = time.perf_counter() - t0
+        st = h.getModelStatus()
+        info = h.getInfo()
+        if st == highspy.HighsModelStatus.kOptimal:
+            x = np.asarray(h.getSolution().col_value, dtype=float)
+            return LpSolution("optimal", x, float(info.objective_function_value), dt, int(info.simplex_iteration_count))
+        text = {highspy.HighsModelStatus.kInfeasible: "infeasible",
+                highspy.HighsModelStatus.kUnbounded: "unbounded",
+                highspy.HighsModelStatus.kUnboundedOrInfeasible: "infeasible"}.get(st, h.modelStatusToString(st))
+        return LpSolution(text, None, float("nan"), dt, int(info.simplex_iteration_count))
+
+    def solve(self, lp: dict) -> LpSolution:
+        """Solve the assembled LP (dict from flexdlcc._core.assemble_lp)."""
+        self._pass(lp)
+        shape = (int(lp["n_col"]), int(lp["n_row"]))
+        if self._basis is not None and self._shape == shape:
+            self._h.setBasis(self._basis)
+        sol = self._run()
+        if sol.status == "optimal":
+            self._basis = self._h.getBasis()
+            self._shape = shape
+        return sol
+
+    def diagnose_infeasible(self, lp: dict) -> list[str]:
+        """Constraint families whose removal alone makes the LP feasible (the move limits
+        count as the family 'move_limits'). Empty if no single family explains it."""
+        groups = np.asarray(lp["row_group"])
+        culprits = []
+        present = [g for g in np.unique(groups) if ROW_GROUPS[g] not in ("dynamics", "move_limits")]
+        for g in present:
+            lo = lp["row_lower"].copy()
+            hi = lp["row_upper"].copy()
+            sel = groups == g
+            lo[sel] = -np.inf
+            hi[sel] = np.inf
+            self._pass(lp, lo, hi)
+            if self._run().status == "optimal":
+                culprits.append(ROW_GROUPS[g])
+        lo = lp["row_lower"].copy()
+        hi = lp["row_upper"].copy()
+        sel = groups == ROW_GROUPS.index("move_limits")
+        lo[sel] = -np.inf
+        hi[sel] = np.inf
+        cl = lp["col_lower"].copy()
+        cu = lp["col_upper"].copy()
+        tcols = slice(int(lp["col_T"]), int(lp["col_zeta"]))
+        cl[tcols] = -np.inf
+        cu[tcols] = np.inf
+        cl[int(lp["col_mp"])] = 0.0
+        self._pass(lp, lo, hi, col_lower=cl, col_upper=cu)
+        if self._run().status == "optimal":
+            culprits.append("move_limits")
+        self._basis = None
+        return culprits

@@ -1,0 +1,324 @@
+"""The maximum-payload problem (SPEC 4): arm, motors, end points, time, set points, constraints."""
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from . import _validate as V
+from .kinematics import TipPoint, inverse_kinematics, joint_path
+from .model import Arm, Motor
+
+__all__ = ["Problem", "FinalTolerance", "static_load_capacity", "choose_sub_steps"]
+
+SCHEMES = ("euler", "trapezoid", "rk4")
+#: h * w_max bounds of SPEC 2: accurate (rk4, trapezoid) and stable (rk4) step sizes.
+ACCURATE_H_OMEGA = 0.5
+RK4_STABLE_H_OMEGA = 2.8
+#: Accumulated phase error [rad] of the fastest mode allowed by the default n_sub.
+PHASE_TOL = 0.01
+
+
+@dataclass(frozen=True)
+class FinalTolerance:
+    """Final-state tolerances |X(m+1) - X_f| <= tol per group: joint_position [rad],
+    joint_velocity [rad/s], deflection [m], deflection_rate [m/s]."""
+
+    joint_position: float = 1e-3
+    joint_velocity: float = 1e-3
+    deflection: float = 1e-4
+    deflection_rate: float = 1e-3
+
+    def __post_init__(self) -> None:
+        for k in ("joint_position", "joint_velocity", "deflection", "deflection_rate"):
+            object.__setattr__(self, k, V.positive(getattr(self, k), f"final_tolerance.{k}"))
+
+    def as_tuple(self) -> tuple[float, float, float, float]:
+        return (self.joint_position, self.joint_velocity, self.deflection, self.deflection_rate)
+
+
+def _per_joint(value: Any, n: int, name: str, allow_inf: bool = True) -> np.ndarray:
+    """A scalar or n values -> (n,) float array (None -> +inf)."""
+    if value is None:
+        return np.full(n, np.inf)
+    a = np.asarray(value, dtype=float)
+    if a.ndim == 0:
+        a = np.full(n, float(a))
+    if a.shape != (n,):
+        raise ValueError(f"{name} must be a scalar or {n} values (one per joint), got shape {a.shape}")
+    if np.any(np.isnan(a)) or (not allow_inf and not np.all(np.isfinite(a))):
+        raise ValueError(f"{name} must be {'finite' if not allow_inf else 'not NaN'}, got {a.tolist()}")
+    return a
+
+
+def static_load_capacity(arm: Arm, motors: Sequence[Motor], q: np.ndarray, upper: float = 1e6) -> float:
+    """Static load carrying capacity [kg] at joint angles q [rad] (paper eq. 20): the largest
+    payload whose static gravity torques, in the flexible static equilibrium, stay within
+    every motor's stall torque. +inf when gravity is off."""
+    if not np.any(arm.gravity):
+        return math.inf
+    n, n1 = arm.n_links, arm.n_coordinates
+    K1 = np.array([mt.K1 for mt in motors])
+
+    def holding_torque(mp: float) -> np.ndarray:
+        z = np.zeros(n1)
+        z[:n] = q
+        zero = np.zeros(n1)
+        for _ in range(50):  # Newton on the modal equilibrium K delta + dV_g/d delta = 0
+            Q = arm.inverse_dynamics(z, zero, zero, mp)
+            if n1 == n or np.abs(Q[n:]).max() < 1e-13 * max(1.0, np.abs(Q).max()):
+                break
+            Ks = arm.static_stiffness(z, mp)[n:, n:]
+            z[n:] -= np.linalg.solve(Ks, Q[n:])
+        return arm.inverse_dynamics(z, zero, zero, mp)[:n]
+
+    if np.any(np.abs(holding_torque(0.0)) > K1):
+        return 0.0
+    lo, hi = 0.0, 1.0
+    while np.all(np.abs(holding_torque(hi)) <= K1):
+        lo, hi = hi, 2 * hi
+        if hi > upper:
+            return math.inf
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if np.all(np.abs(holding_torque(mid)) <= K1):
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def _phase_error(scheme: str, hw: float, steps: int) -> float:
+    """Accumulated phase error [rad] of an undamped mode over `steps` steps of h w = hw."""
+    if scheme == "rk4":
+        return steps * hw ** 5 / 120
+    if scheme == "trapezoid":
+        return steps * hw ** 3 / 12
+    return math.inf
+
+
+def choose_sub_steps(scheme: str, interval: float, w_max: float, n_sub: int | None,
+                     intervals: int = 1, phase_tol: float = PHASE_TOL) -> tuple[int, str | None]:
+    """n_sub for a scheme at the model's highest frequency w_max [rad/s] (SPEC 2), and a
+    warning text when an explicit n_sub is unstable or inaccurate.
+
+    Default: the smallest n_sub with h w_max <= 0.5 whose accumulated phase error of the
+    w_max mode over the `intervals` intervals stays below phase_tol [rad] (the fast mode of a
+    light arm is excited by every torque step, so its phase decides the final state)."""
+    need = max(1, math.ceil(interval * w_max / ACCURATE_H_OMEGA))
+    if scheme in ("rk4", "trapezoid") and w_max > 0:
+        while _phase_error(scheme, interval * w_max / need, intervals * need) > phase_tol:
+            need = max(need + 1, int(need * 1.1))
+    if n_sub is None:
+        return need, None
+    hw = interval / n_sub * w_max
+    msg = None
+    if scheme == "euler" and hw > 0:
+        growth = (1 + hw * hw) ** 0.5
+        msg = (f"explicit Euler amplifies the {w_max:.4g} rad/s mode by {growth:.4g} per sub-step "
+               f"(h w_max = {hw:.3g}); it is never stable for undamped modes, and accurate only for "
+               f"h w_max <= {ACCURATE_H_OMEGA} (n_sub >= {need} with rk4)")
+    elif scheme == "rk4" and hw > RK4_STABLE_H_OMEGA:
+        msg = (f"rk4 is unstable at h w_max = {hw:.3g} > {RK4_STABLE_H_OMEGA} (w_max = {w_max:.4g} rad/s); "
+               f"use n_sub >= {math.ceil(interval * w_max / RK4_STABLE_H_OMEGA)} for stability, "
+               f">= {need} for accuracy")
+    elif n_sub < need:
+        msg = (f"{scheme} is inaccurate at h w_max = {hw:.3g}: the {w_max:.4g} rad/s mode drifts by "
+               f"{_phase_error(scheme, hw, intervals * n_sub):.3g} rad of phase over the motion; "
+               f"the minimum n_sub for h w_max <= {ACCURATE_H_OMEGA} and {phase_tol} rad is {need}")
+    return n_sub, msg
+
+
+@dataclass
+class Problem:
+    """Maximum payload carried rest to rest from `start` to `goal` in t_final seconds.
+
+    arm, motors (one Motor per joint); start, goal: joint angles [rad] (n values) or a
+    TipPoint [m]; t_final [s]; set_points m (intervals of the time grid, >= 2).
+    path: None (free, optimal trajectory) or a prescribed tip path (callable t [s] ->
+      (len(t), 2) [m], or an (m+1, 2) array): the joint angles then follow its inverse
+      kinematics within eps_path [rad] at every grid point (given-path DLCC).
+    scheme: 'euler', 'trapezoid' or 'rk4' (None: rk4); n_sub: sub-steps per interval (None:
+      chosen so that h w_max <= 0.5, w_max the highest linearised frequency).
+    Constraints: torque_limits (motor torque-speed bounds on/off); d_max [m]: end-effector
+      deflection bound (None: off), as a polygon of polygon_sides sides inscribed in the circle;
+      joint_lower/joint_upper [rad], joint_speed_max [rad/s] (scalar or per joint);
+      deflection_max [m] (scalar or per link) on every modal coordinate;
+      final_tolerance (FinalTolerance); payload_max [kg] (besides the SLCC bound with gravity).
+    Objective: m_p + inertia_weight I_p when inertia_weight is given (I_p optimised), else
+      m_p with I_p fixed at payload_inertia [kg m^2].
+    """
+
+    arm: Arm
+    motors: Sequence[Motor]
+    start: Any
+    goal: Any
+    t_final: float
+    set_points: int = 30
+    path: Callable[[np.ndarray], np.ndarray] | np.ndarray | None = None
+    scheme: str | None = None
+    n_sub: int | None = None
+    torque_limits: bool = True
+    d_max: float | None = None
+    polygon_sides: int = 8
+    joint_lower: Any = None
+    joint_upper: Any = None
+    joint_speed_max: Any = None
+    deflection_max: Any = None
+    final_tolerance: FinalTolerance = field(default_factory=FinalTolerance)
+    payload_max: float | None = None
+    inertia_weight: float | None = None
+    payload_inertia: float = 0.0
+    eps_path: float = 1e-4
+    t_start: float = 0.0
+    name: str = ""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.arm, Arm):
+            raise ValueError(f"arm must be a flexdlcc.Arm, got {type(self.arm).__name__}")
+        n = self.arm.n_links
+        self.motors = list(self.motors) if not isinstance(self.motors, Motor) else [self.motors] * n
+        if len(self.motors) != n or not all(isinstance(mt, Motor) for mt in self.motors):
+            raise ValueError(f"motors must be {n} flexdlcc.Motor (one per joint), got {len(self.motors)}")
+        self.t_start = V.finite_scalar(self.t_start, "t_start")
+        self.t_final = V.positive(self.t_final, "t_final")
+        if self.t_final <= self.t_start:
+            raise ValueError(f"t_final must be > t_start = {self.t_start}, got {self.t_final}")
+        self.set_points = V.integer(self.set_points, "set_points", 2)
+        if self.scheme is not None and self.scheme not in SCHEMES:
+            raise ValueError(f"scheme must be one of {SCHEMES} or None, got {self.scheme!r}")
+        if self.n_sub is not None:
+            self.n_sub = V.integer(self.n_sub, "n_sub", 1)
+        if not isinstance(self.torque_limits, (bool, np.bool_)):
+            raise ValueError(f"torque_limits must be True or False, got {self.torque_limits!r}")
+        if self.d_max is not None:
+            self.d_max = V.positive(self.d_max, "d_max")
+        self.polygon_sides = V.integer(self.polygon_sides, "polygon_sides", 3, 1000)
+        if not isinstance(self.final_tolerance, FinalTolerance):
+            raise ValueError("final_tolerance must be a flexdlcc.FinalTolerance")
+        if self.payload_max is not None:
+            self.payload_max = V.non_negative(self.payload_max, "payload_max")
+        if self.inertia_weight is not None:
+            self.inertia_weight = V.positive(self.inertia_weight, "inertia_weight")
+        self.payload_inertia = V.non_negative(self.payload_inertia, "payload_inertia")
+        self.eps_path = V.positive(self.eps_path, "eps_path")
+        if not self.torque_limits and self.d_max is None and self.payload_max is None:
+            raise ValueError("torque_limits is False and d_max is None: nothing bounds the payload; "
+                             "set d_max or payload_max")
+        self.q_lower = _per_joint(self.joint_lower, n, "joint_lower")
+        self.q_upper = _per_joint(self.joint_upper, n, "joint_upper")
+        self.q_lower = np.where(np.isinf(self.q_lower), -np.inf, self.q_lower)
+        if np.any(self.q_lower >= self.q_upper):
+            raise ValueError(f"joint_lower must be < joint_upper, got {self.q_lower.tolist()} and {self.q_upper.tolist()}")
+        self.qd_max = _per_joint(self.joint_speed_max, n, "joint_speed_max")
+        if np.any(self.qd_max <= 0):
+            raise ValueError(f"joint_speed_max must be > 0, got {self.qd_max.tolist()}")
+        dm = _per_joint(self.deflection_max, n, "deflection_max (per link)")
+        if np.any(dm <= 0):
+            raise ValueError(f"deflection_max must be > 0, got {dm.tolist()}")
+        self.delta_max = np.concatenate([np.full(l.modes, dm[i]) for i, l in enumerate(self.arm.links)])
+
+        # End points: the goal's inverse kinematics branch follows the start unless said.
+        self.q_start = self._end_point(self.start, "start", None)
+        self.q_goal = self._end_point(self.goal, "goal", self.q_start)
+        for name, q in (("start", self.q_start), ("goal", self.q_goal)):
+            if np.any(q < self.q_lower) or np.any(q > self.q_upper):
+                raise ValueError(f"{name} joint angles {q.tolist()} violate the joint bounds "
+                                 f"[{self.q_lower.tolist()}, {self.q_upper.tolist()}]")
+        n1 = self.arm.n_coordinates
+        self.X_initial = np.zeros(2 * n1)
+        self.X_initial[:n] = self.q_start
+        self.X_final = np.zeros(2 * n1)
+        self.X_final[:n] = self.q_goal
+        self.t = self.t_start + (self.t_final - self.t_start) * np.arange(self.set_points + 1) / self.set_points
+
+        self.q_path = None
+        if self.path is not None:
+            self.q_path = joint_path(self.arm, self.path, self.t, self.q_start)
+            if np.abs(self.q_path[0] - self.q_start).max() > self.eps_path:
+                raise ValueError(f"path starts at joint angles {self.q_path[0].tolist()}, not at start {self.q_start.tolist()}")
+            if np.abs(self.q_path[-1] - self.q_goal).max() > max(self.eps_path, self.final_tolerance.joint_position):
+                raise ValueError(f"path ends at joint angles {self.q_path[-1].tolist()}, not at goal {self.q_goal.tolist()}")
+
+        slcc = min(static_load_capacity(self.arm, self.motors, self.q_start),
+                   static_load_capacity(self.arm, self.motors, self.q_goal))
+        self.slcc = slcc
+        self.payload_bound = min(slcc, math.inf if self.payload_max is None else self.payload_max)
+
+        # Step size from the highest linearised frequency along the motion (free joints).
+        poses = [self.q_start, self.q_goal] + ([] if self.q_path is None else list(self.q_path[:: max(1, self.set_points // 10)]))
+        loads = [0.0] + ([self.payload_bound] if math.isfinite(self.payload_bound) else [])
+        z = np.zeros(n1)
+        w = 0.0
+        for q in poses:
+            z[:n] = q
+            for mp in loads:
+                w = max(w, self.arm.max_natural_frequency(z, mp, self.payload_inertia))
+        self.w_max = w
+        self.scheme_used = self.scheme or "rk4"
+        self.n_sub_used, msg = choose_sub_steps(self.scheme_used, self.interval, w, self.n_sub, self.set_points)
+        self.step_warning = msg
+        if msg:
+            warnings.warn(msg, stacklevel=3)
+
+    def _end_point(self, value: Any, name: str, q_ref: np.ndarray | None) -> np.ndarray:
+        n = self.arm.n_links
+        if isinstance(value, TipPoint):
+            return inverse_kinematics(self.arm, (value.x, value.y), value.elbow, q_ref, name=f"{name} tip point")
+        return V.array(value, f"{name} (joint angles)", (n,))
+
+    @property
+    def interval(self) -> float:
+        """Omega = (t_final - t_start) / m [s]."""
+        return (self.t_final - self.t_start) / self.set_points
+
+    @property
+    def linear_torque(self) -> bool:
+        """Torque linear between nodes (trapezoid) instead of held on each interval."""
+        return self.scheme_used == "trapezoid"
+
+    @property
+    def torque_nodes(self) -> int:
+        return self.set_points + 1 if self.linear_torque else self.set_points
+
+    @property
+    def K1(self) -> np.ndarray:
+        return np.array([mt.K1 for mt in self.motors])
+
+    @property
+    def K2(self) -> np.ndarray:
+        return np.array([mt.K2 for mt in self.motors])
+
+    def with_set_points(self, m: int) -> "Problem":
+        """The same problem on a grid of m intervals (mesh refinement)."""
+        kw = {f: getattr(self, f) for f in self.__dataclass_fields__}
+        kw["set_points"] = m
+        return Problem(**kw)
+
+    def tolerance_vector(self) -> np.ndarray:
+        """Per-component final-state tolerances (2 n1)."""
+        n, n1 = self.arm.n_links, self.arm.n_coordinates
+        tp, tv, td, tr = self.final_tolerance.as_tuple()
+        return np.concatenate([np.full(n, tp), np.full(n1 - n, td), np.full(n, tv), np.full(n1 - n, tr)])
+
+    def describe(self) -> dict:
+        """Plain-data summary of the problem (JSON-serialisable)."""
+        f = lambda a: [None if not math.isfinite(x) else float(x) for x in np.asarray(a, float).ravel()]
+        return {
+            "name": self.name, "arm": self.arm.to_dict(),
+            "motors": [{"stall_torque": mt.stall_torque, "no_load_speed": mt.no_load_speed} for mt in self.motors],
+            "q_start": self.q_start.tolist(), "q_goal": self.q_goal.tolist(),
+            "t_start": self.t_start, "t_final": self.t_final, "set_points": self.set_points,
+            "scheme": self.scheme_used, "n_sub": self.n_sub_used, "w_max": self.w_max,
+            "given_path": self.q_path is not None, "eps_path": self.eps_path,
+            "torque_limits": bool(self.torque_limits), "d_max": self.d_max, "polygon_sides": self.polygon_sides,
+            "joint_lower": f(self.q_lower), "joint_upper": f(self.q_upper), "joint_speed_max": f(self.qd_max),
+            "deflection_max": f(self.delta_max),
+            "final_tolerance": dict(zip(("joint_position", "joint_velocity", "deflection", "deflection_rate"),
+                                        self.final_tolerance.as_tuple())),
+            "payload_max": self.payload_max, "slcc": None if not math.isfinite(self.slcc) else self.slcc,
+            "inertia_weight": self.inertia_weight, "payload_inertia": self.payload_inertia,
+        }

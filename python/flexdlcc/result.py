@@ -1,0 +1,211 @@
+"""Results as plain data: per-iteration history, verification, the optimal trajectory.
+Serialise to JSON (summary and arrays) and NPZ/CSV (trajectory)."""
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import asdict, dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+__all__ = ["IterationRecord", "Verification", "Result"]
+
+
+def _plain(v: Any) -> Any:
+    """JSON-safe: numpy -> lists, non-finite floats -> None."""
+    if isinstance(v, np.ndarray):
+        return _plain(v.tolist())
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (np.floating, float)):
+        f = float(v)
+        return f if math.isfinite(f) else None
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    return v
+
+
+@dataclass
+class IterationRecord:
+    """One ILP iteration: LP payload [kg] and inertia [kg m^2], max final-state slack (scaled),
+    merit before/after and as predicted by the LP, the step ratio, accepted or not, move limits
+    (torque [N m, max over joints], payload [kg]) used, LP wall time [s] and simplex iterations,
+    and the change of the trajectory max |X^{k+1} - X^k| and of the payload; phase: 'rigid'
+    for the iterations on the rigid counterpart that made the initial guess, else 'main'."""
+
+    iteration: int
+    payload_mass: float
+    payload_inertia: float
+    max_slack: float
+    merit: float
+    merit_new: float
+    merit_predicted: float
+    ratio: float
+    accepted: bool
+    move_limit_torque: float
+    move_limit_payload: float
+    lp_seconds: float
+    lp_iterations: int
+    state_change: float
+    payload_change: float
+    seconds: float
+    phase: str = "main"
+
+
+@dataclass
+class Verification:
+    """Continuous re-simulation of the optimal torques (adaptive integrator, rtol):
+    final_error per group (joint_position [rad], joint_velocity [rad/s], deflection [m],
+    deflection_rate [m/s]) against the tolerance; peak tip deflection from the rigid pose [m];
+    residual vibration: peak tip deflection after the stop with the joints locked [m];
+    worst torque-bound violation [N m] (negative: margin); gap between the discrete map and
+    the continuous model at the grid points (max |X_discrete - X_continuous|)."""
+
+    rtol: float
+    final_error: dict
+    final_tolerance: dict
+    peak_tip_deflection: float
+    d_max: float | None
+    residual_vibration: float
+    worst_torque_violation: float
+    torque_violation_allowed: float
+    discretisation_gap: float
+    verified: bool
+    reasons: list = field(default_factory=list)
+
+
+@dataclass
+class Result:
+    """Outcome of flexdlcc.solve.
+
+    status: 'converged', 'max_iterations', 'trust_region_collapsed', 'lp_infeasible',
+    'lp_failed', 'interrupted' or 'not_verified' (converged, but the continuous re-simulation
+    breaks a tolerance); message says why in words.
+    payload_mass [kg], payload_inertia [kg m^2]; t (m+1,) [s]; states (m+1, 2 n1) of the
+    discrete map; torques (K, n) [N m] (K = m held, m+1 linear); torque_bounds (lower,
+    upper) each (K, n) [N m] at the nodes' joint speeds; tip_path and rigid_tip_path
+    (m+1, 2) [m]; history: IterationRecord per iteration; verification; problem: the
+    problem's description; infeasible_groups: constraint families blamed for an infeasible LP."""
+
+    status: str
+    message: str
+    payload_mass: float
+    payload_inertia: float
+    iterations: int
+    history: list
+    t: np.ndarray
+    states: np.ndarray
+    torques: np.ndarray
+    torque_bounds: tuple
+    tip_path: np.ndarray
+    rigid_tip_path: np.ndarray
+    verification: Verification | None
+    problem: dict
+    solve_seconds: float
+    infeasible_groups: list = field(default_factory=list)
+    settings: dict = field(default_factory=dict)
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
+
+    @property
+    def verified(self) -> bool:
+        return self.verification is not None and self.verification.verified
+
+    def summary(self) -> dict:
+        """Scalars and the history (JSON-ready), without the trajectory arrays."""
+        d = {
+            "status": self.status, "message": self.message, "payload_mass": self.payload_mass,
+            "payload_inertia": self.payload_inertia, "iterations": self.iterations,
+            "solve_seconds": self.solve_seconds, "verified": self.verified,
+            "verification": None if self.verification is None else asdict(self.verification),
+            "infeasible_groups": self.infeasible_groups,
+            "history": [asdict(h) for h in self.history], "problem": self.problem, "settings": self.settings,
+        }
+        return _plain(d)
+
+    def to_dict(self) -> dict:
+        """Everything, arrays as nested lists."""
+        d = self.summary()
+        d.update(_plain({"t": self.t, "states": self.states, "torques": self.torques,
+                         "torque_lower": self.torque_bounds[0], "torque_upper": self.torque_bounds[1],
+                         "tip_path": self.tip_path, "rigid_tip_path": self.rigid_tip_path}))
+        return d
+
+    def to_json(self, indent: int | None = 2) -> str:
+        """The full result as JSON text."""
+        return json.dumps(self.to_dict(), indent=indent)
+
+    def save(self, path: str) -> str:
+        """Save: 'x.json' (everything as JSON), 'x.npz' (arrays, with the summary as JSON
+        text under 'summary'), or a directory (result.json, trajectory.npz, trajectory.csv).
+        Returns the path written."""
+        if path.endswith(".json"):
+            with open(path, "w") as f:
+                f.write(self.to_json())
+            return path
+        if path.endswith(".npz"):
+            np.savez(path, **self._arrays(), summary=json.dumps(self.summary()))
+            return path
+        os.makedirs(path, exist_ok=True)
+        with open(os.path.join(path, "result.json"), "w") as f:
+            json.dump(self.summary(), f, indent=2)
+        np.savez(os.path.join(path, "trajectory.npz"), **self._arrays())
+        header, table = self._table()
+        np.savetxt(os.path.join(path, "trajectory.csv"), table, delimiter=",", header=",".join(header), comments="")
+        return path
+
+    def _arrays(self) -> dict:
+        return {"t": self.t, "states": self.states, "torques": self.torques,
+                "torque_lower": self.torque_bounds[0], "torque_upper": self.torque_bounds[1],
+                "tip_path": self.tip_path, "rigid_tip_path": self.rigid_tip_path}
+
+    def _table(self) -> tuple[list, np.ndarray]:
+        """One row per grid point: t, states, torques and bounds (last row repeats the last
+        held torque), tip paths."""
+        m1, ns = self.states.shape
+        n = self.torques.shape[1]
+        pad = lambda a: a if a.shape[0] == m1 else np.vstack([a, a[-1:]])
+        n1 = ns // 2
+        hdr = ["t_s"] + [f"z{i}" for i in range(n1)] + [f"zdot{i}" for i in range(n1)]
+        hdr += [f"torque{i}_Nm" for i in range(n)] + [f"torque{i}_lower_Nm" for i in range(n)]
+        hdr += [f"torque{i}_upper_Nm" for i in range(n)] + ["tip_x_m", "tip_y_m", "rigid_tip_x_m", "rigid_tip_y_m"]
+        table = np.column_stack([self.t, self.states, pad(self.torques), pad(self.torque_bounds[0]),
+                                 pad(self.torque_bounds[1]), self.tip_path, self.rigid_tip_path])
+        return hdr, table
+
+    @classmethod
+    def load(cls, path: str) -> "Result":
+        """Load a result saved as .json or as a directory."""
+        if os.path.isdir(path):
+            with open(os.path.join(path, "result.json")) as f:
+                d = json.load(f)
+            arr = dict(np.load(os.path.join(path, "trajectory.npz")))
+        elif path.endswith(".npz"):
+            z = np.load(path)
+            d = json.loads(str(z["summary"]))
+            arr = {k: z[k] for k in z.files if k != "summary"}
+        else:
+            with open(path) as f:
+                d = json.load(f)
+            arr = {k: np.asarray(d[k], dtype=float) for k in ("t", "states", "torques", "torque_lower",
+                                                               "torque_upper", "tip_path", "rigid_tip_path")}
+        nan = lambda v: float("nan") if v is None else v
+        ver = d.get("verification")
+        return cls(
+            status=d["status"], message=d["message"], payload_mass=nan(d["payload_mass"]),
+            payload_inertia=nan(d["payload_inertia"]), iterations=d["iterations"],
+            history=[IterationRecord(**{k: nan(v) for k, v in h.items()}) for h in d["history"]],
+            t=arr["t"], states=arr["states"], torques=arr["torques"],
+            torque_bounds=(arr["torque_lower"], arr["torque_upper"]), tip_path=arr["tip_path"],
+            rigid_tip_path=arr["rigid_tip_path"],
+            verification=None if ver is None else Verification(**{k: ver[k] for k in (f.name for f in fields(Verification))}),
+            problem=d["problem"], solve_seconds=d["solve_seconds"],
+            infeasible_groups=d.get("infeasible_groups", []), settings=d.get("settings", {}))

@@ -1,0 +1,96 @@
+"""Verification of a result by the continuous model (SPEC 5): re-simulate the optimal torques
+with the adaptive integrator and measure what the discrete map may have hidden."""
+from __future__ import annotations
+
+import numpy as np
+from scipy.linalg import eigh
+
+from .problem import Problem
+from .result import Verification
+
+__all__ = ["verify", "residual_vibration"]
+
+GROUPS = ("joint_position", "joint_velocity", "deflection", "deflection_rate")
+
+
+def group_errors(problem: Problem, X_end: np.ndarray) -> dict:
+    """max |X(t_f) - X_f| per final-state group."""
+    n, n1 = problem.arm.n_links, problem.arm.n_coordinates
+    e = np.abs(X_end - problem.X_final)
+    parts = {"joint_position": e[:n], "joint_velocity": e[n1:n1 + n],
+             "deflection": e[n:n1], "deflection_rate": e[n1 + n:]}
+    return {k: float(v.max()) if v.size else 0.0 for k, v in parts.items()}
+
+
+def residual_vibration(problem: Problem, X_end: np.ndarray, payload_mass: float, payload_inertia: float,
+                       periods: float = 2.0, samples: int = 4000) -> float:
+    """Peak tip deflection [m] after the stop with the joints locked: the modal state at t_f
+    evolved by the linearised locked-joint model over `periods` of its slowest mode."""
+    arm = problem.arm
+    n, n1 = arm.n_links, arm.n_coordinates
+    if n1 == n:
+        return 0.0
+    z = X_end[:n1]
+    M = arm.mass_matrix(z, payload_mass, payload_inertia)[n:, n:]
+    K = arm.static_stiffness(z, payload_mass, payload_inertia)[n:, n:]
+    lam, Phi = eigh(0.5 * (K + K.T), M)  # Phi^T M Phi = I
+    w = np.sqrt(np.clip(lam, 1e-300, None))
+    eta = Phi.T @ M @ X_end[n:n1]
+    eta_d = Phi.T @ M @ X_end[n1 + n:]
+    _, Jd = arm.tip_deviation(z)
+    G = Jd[:, n:] @ Phi  # tip deviation per modal amplitude
+    t = np.linspace(0.0, periods * 2 * np.pi / w.min(), samples)
+    modal = eta[:, None] * np.cos(np.outer(w, t)) + (eta_d / w)[:, None] * np.sin(np.outer(w, t))
+    d0 = arm.tip_deviation(z)[0] - Jd[:, n:] @ X_end[n:n1]  # higher-order part at t_f
+    return float(np.linalg.norm(G @ modal + d0[:, None], axis=0).max())
+
+
+def verify(problem: Problem, torques: np.ndarray, payload_mass: float, payload_inertia: float,
+           discrete_states: np.ndarray, rtol: float = 1e-9, samples_per_interval: int = 8,
+           torque_violation_allowed: float | None = None) -> Verification:
+    """Re-simulate with the continuous model and check final-state tolerances, d_max and the
+    motor bounds. torque_violation_allowed [N m] defaults to 1e-3 of the smallest stall torque
+    (the bound is imposed at the grid points only)."""
+    arm = problem.arm
+    n, n1 = arm.n_links, arm.n_coordinates
+    sim = arm.simulate(problem.X_initial, problem.t, torques, payload_mass, payload_inertia,
+                       torque="linear" if problem.linear_torque else "hold", rtol=rtol, atol=1e-12,
+                       samples_per_interval=samples_per_interval)
+    S = samples_per_interval
+    errors = group_errors(problem, sim.states[-1])
+    tol = dict(zip(GROUPS, problem.final_tolerance.as_tuple()))
+    reasons = [f"final {g} error {errors[g]:.3g} > tolerance {tol[g]:.3g}" for g in GROUPS if errors[g] > tol[g]]
+
+    peak = float(sim.tip_deflection.max())
+    if problem.d_max is not None and peak > problem.d_max:
+        reasons.append(f"peak tip deflection {peak:.4g} m > d_max {problem.d_max:.4g} m")
+
+    # Torque at every output sample (held or linear within each interval).
+    m = problem.set_points
+    frac = np.tile(np.arange(S) / S, m)
+    idx = np.repeat(np.arange(m), S)
+    if problem.linear_torque:
+        tau = (1 - frac)[:, None] * torques[idx] + frac[:, None] * torques[idx + 1]
+        tau = np.vstack([tau, torques[-1:]])
+    else:
+        tau = np.vstack([torques[idx], torques[-1:]])
+    # Interval ends carry the torque of the interval on their left too.
+    qd = sim.states[:, n1:n1 + n]
+    K1, K2 = problem.K1, problem.K2
+    viol = np.abs(tau + K2 * qd) - K1
+    if not problem.linear_torque:
+        ends = np.arange(1, m + 1) * S
+        viol_end = np.abs(torques + K2 * qd[ends]) - K1
+        worst = float(max(viol.max(), viol_end.max()))
+    else:
+        worst = float(viol.max())
+    allowed = 1e-3 * float(K1.min()) if torque_violation_allowed is None else float(torque_violation_allowed)
+    if problem.torque_limits and worst > allowed:
+        reasons.append(f"torque bound violated by {worst:.3g} N m (allowed {allowed:.3g})")
+
+    gap = float(np.abs(sim.states[::S] - discrete_states).max())
+    resid = residual_vibration(problem, sim.states[-1], payload_mass, payload_inertia)
+    return Verification(rtol=rtol, final_error=errors, final_tolerance=tol, peak_tip_deflection=peak,
+                        d_max=problem.d_max, residual_vibration=resid, worst_torque_violation=worst,
+                        torque_violation_allowed=allowed, discretisation_gap=gap,
+                        verified=not reasons, reasons=reasons)

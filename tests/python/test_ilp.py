@@ -1,0 +1,129 @@
+"""The ILP solver against closed forms and physical limits (issue 3 item 5)."""
+import math
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+import flexdlcc
+from flexdlcc import _core
+from flexdlcc.ilp import SolverOptions, _lp_settings
+from flexdlcc.lp import LpSolver
+
+L, MU, THETA_F, T_F = 1.0, 1.0, 1.0, 1.0
+J_ARM = MU * L ** 3 / 3
+
+
+def single_link(modes=0, EI=1.0, **kw):
+    return flexdlcc.Arm([flexdlcc.Link(L, MU, EI, modes=modes, **kw)])
+
+
+def bang_bang_payload_k2(K1, K2, theta_f=THETA_F, t_f=T_F):
+    """Largest inertia J moved rest to rest over theta_f in t_f by J w' = T with
+    -K1 - K2 w <= T <= K1 - K2 w: accelerate on the upper bound, decelerate on the lower one.
+    Returns the tip payload (J - J_arm) / L^2."""
+    w0 = K1 / K2
+
+    def travel(J):
+        tau = J / K2
+        # switching time ts: deceleration from ws reaches zero exactly at t_f.
+        def stop_gap(ts):
+            ws = w0 * (1 - math.exp(-ts / tau))
+            return -w0 + (ws + w0) * math.exp(-(t_f - ts) / tau)  # speed at t_f
+        ts = brentq(stop_gap, 1e-12, t_f)
+        ws = w0 * (1 - math.exp(-ts / tau))
+        th_acc = w0 * ts - w0 * tau * (1 - math.exp(-ts / tau))
+        d = t_f - ts
+        th_dec = -w0 * d + (ws + w0) * tau * (1 - math.exp(-d / tau))
+        return th_acc + th_dec
+
+    J = brentq(lambda J: travel(J) - theta_f, 1e-6, 1e3)
+    return (J - J_ARM) / L ** 2
+
+
+def rigid_problem(K1, no_load_speed, m, **kw):
+    arm = single_link()
+    return flexdlcc.Problem(arm, [flexdlcc.Motor(K1, no_load_speed)], start=[0.0], goal=[THETA_F],
+                            t_final=T_F, set_points=m, **kw)
+
+
+def test_rigid_single_link_bang_bang_closed_form():
+    K1 = 4.0
+    exact = (K1 * T_F ** 2 / (4 * THETA_F) - J_ARM) / L ** 2
+    r = flexdlcc.solve(rigid_problem(K1, 1e12, 200))
+    assert r.converged, r.message
+    assert r.verified
+    assert abs(r.payload_mass - exact) / exact < 5e-3
+    # bang-bang: the torque sits on its bounds except around the single switch
+    on_bound = np.isclose(np.abs(r.torques[:, 0]), K1, rtol=1e-6)
+    assert on_bound.mean() > 0.95
+
+
+def test_rigid_single_link_with_speed_dependent_bound():
+    K1, w0 = 4.0, 3.0
+    exact = bang_bang_payload_k2(K1, K1 / w0)
+    r = flexdlcc.solve(rigid_problem(K1, w0, 200))
+    assert r.converged, r.message
+    assert r.verified
+    assert abs(r.payload_mass - exact) / exact < 1e-2
+    # the speed term costs payload against K2 = 0
+    assert r.payload_mass < (K1 / 4 - J_ARM)
+
+
+def test_condensed_and_sparse_forms_give_the_same_lp_optimum():
+    arm, motors = flexdlcc.cases.paper_two_link_arm()
+    p = flexdlcc.Problem(arm, motors, [0.0, np.pi / 2], [0.1, 1.4], 1.0, 12, d_max=0.05)
+    rng = np.random.default_rng(3)
+    T = 0.02 * rng.standard_normal((12, 2))
+    core = arm.core
+    X = core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.1, 0.0)
+    lin = core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, 0.1, 0.0, 1)
+    values = {}
+    for form in ("sparse", "condensed"):
+        s = _lp_settings(p, SolverOptions(form=form))
+        s.Delta_T = np.full(2, 0.05)
+        s.Delta_m = 0.05
+        s.Delta_I = 1e-3
+        lp = _core.assemble_lp(core, lin, s, lin.transition() if form == "condensed" else None)
+        sol = LpSolver().solve(lp)
+        assert sol.status == "optimal"
+        values[form] = (sol.objective, sol.x[:2 + 2 * 12])
+    obj_s, obj_c = values["sparse"][0], values["condensed"][0]
+    assert abs(obj_s - obj_c) <= 1e-8 * max(1.0, abs(obj_s))
+
+
+HUB = 0.1  # hub inertia [kg m^2]: a massless hub lets a joint torque ring the link's free-joint mode
+
+
+def hub_problem(modes, EI, d_max=None, m=40):
+    arm = single_link(modes=modes, EI=EI, hub_inertia=HUB)
+    return flexdlcc.Problem(arm, [flexdlcc.Motor(4.0, 1e12)], [0.0], [THETA_F], T_F, m, d_max=d_max)
+
+
+def test_flexible_tends_to_rigid_as_EI_grows():
+    rigid = flexdlcc.solve(hub_problem(0, 1.0))
+    assert rigid.converged
+    exact = (4.0 * T_F ** 2 / (4 * THETA_F) - J_ARM - HUB) / L ** 2
+    assert abs(rigid.payload_mass - exact) / exact < 1e-2
+    gaps = []
+    for EI in (30.0, 3e2, 3e3):
+        r = flexdlcc.solve(hub_problem(1, EI), initial_torque="rigid", max_iterations=200)
+        assert r.status == "converged", r.message
+        assert r.verified, r.verification.reasons
+        gaps.append(abs(r.payload_mass - rigid.payload_mass) / rigid.payload_mass)
+    assert gaps[-1] < 5e-3
+    assert max(gaps[1:]) < gaps[0]
+
+
+def test_tighter_d_max_never_raises_payload_and_is_respected():
+    payloads = []
+    for d_max in (None, 0.02, 0.01):
+        r = flexdlcc.solve(hub_problem(1, 300.0, d_max), initial_torque="rigid", max_iterations=300)
+        assert r.status == "converged", r.message
+        payloads.append(r.payload_mass)
+        if d_max is not None:
+            # the polygon is inscribed in the circle; between grid points the continuous model
+            # may exceed it by the discretisation error only
+            assert r.verification.peak_tip_deflection <= d_max * 1.02
+    assert payloads[1] <= payloads[0] * (1 + 1e-6)
+    assert payloads[2] <= payloads[1] * (1 + 1e-6)
