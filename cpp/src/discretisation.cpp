@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cmath>
 #include <exception>
+#include <limits>
 #include <mutex>
 #include <stdexcept>
 #include <thread>
@@ -137,10 +138,12 @@ void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& 
         break;
       }
       case Scheme::Trapezoid: {
-        // Y+ = Y + h/2 (f(Y, tau_a) + f(Y+, tau_b)), Newton from an explicit Euler predictor.
+        // Y+ = Y + h/2 (f(Y, tau_a) + f(Y+, tau_b)), Newton from Y itself: on a stiff arm an
+        // explicit predictor lands far outside Newton's basin (h w ~ 10 on the paper's arm).
         eval(model, data, Y, TaV, TbV, 1 - la, la, true, pl, e1, jac);
-        Vec Yn = Y + h * e1.f;
+        Vec Yn = Y;
         bool converged = false;
+        double prev_step = std::numeric_limits<double>::infinity();
         for (int it = 0; it < map.newton_max_iter; ++it) {
           eval(model, data, Yn, TaV, TbV, 1 - lb, lb, true, pl, e2, true);
           Vec G = Yn - Y - 0.5 * h * (e1.f + e2.f);
@@ -148,10 +151,14 @@ void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& 
           Vec dY = lu.solve(G);
           Yn -= dY;
           if (!Yn.allFinite()) break;
-          if (dY.lpNorm<Eigen::Infinity>() <= map.newton_tol * (1 + Yn.lpNorm<Eigen::Infinity>())) {
+          const double step = dY.lpNorm<Eigen::Infinity>(), scale = 1 + Yn.lpNorm<Eigen::Infinity>();
+          // Converged at 1e-12; or stalled at the round-off floor of f (which grows with
+          // cond(M)): the Newton step no longer shrinks and is already below 1e-9.
+          if (step <= map.newton_tol * scale || (step <= 1e-9 * scale && step >= 0.5 * prev_step)) {
             converged = true;
             break;
           }
+          prev_step = step;
         }
         if (!converged)
           throw std::runtime_error("trapezoid: Newton did not converge to 1e-12 within " +

@@ -243,6 +243,8 @@ DynamicsData::DynamicsData(const ArmModel& model)
 void mass_matrix(const ArmModel& model, const CRefVec& z, const Payload& pl, RefMat M) {
   const int n1 = model.n_coordinates();
   require_size(z, n1, "z");
+  require_finite(z, "z");
+  check_payload(pl);
   if (M.rows() != n1 || M.cols() != n1) throw std::invalid_argument("M must be n1 x n1");
   M.setZero();
   // M = sum over mass elements of mu J^T J, J = dr/dz = Jp + S R u JA + R [0;1] phi E.
@@ -286,6 +288,10 @@ void inverse_dynamics(const ArmModel& model, const CRefVec& z, const CRefVec& zd
   require_size(zd, n1, "zdot");
   require_size(zdd, n1, "zddot");
   require_size(Q, n1, "Q");
+  require_finite(z, "z");
+  require_finite(zd, "zdot");
+  require_finite(zdd, "zddot");
+  check_payload(pl);
   VecT<double> zz = z, zzd = zd, zzdd = zdd, out;
   inverse_dynamics_t<double>(model, zz, zzd, zzdd, pl.mass, pl.inertia, 0.0, out);
   Q = out;
@@ -294,6 +300,9 @@ void inverse_dynamics(const ArmModel& model, const CRefVec& z, const CRefVec& zd
 void static_stiffness(const ArmModel& model, const CRefVec& z, const Payload& pl, RefMat Kz) {
   const int n1 = model.n_coordinates();
   require_size(z, n1, "z");
+  require_finite(z, "z");
+  check_payload(pl);
+  if (Kz.rows() != n1 || Kz.cols() != n1) throw std::invalid_argument("Kz must be n1 x n1");
   Vec zero = Vec::Zero(n1);
   Mat d;
   id_jacobian_dispatch(model, z, zero, zero, pl, d);
@@ -358,6 +367,8 @@ double kinetic_energy(const ArmModel& model, const CRefVec& X, const Payload& pl
 
 double potential_energy(const ArmModel& model, const CRefVec& z, const Payload& pl) {
   require_size(z, model.n_coordinates(), "z");
+  require_finite(z, "z");
+  check_payload(pl);
   double V = 0;
   const Vec2& g = model.gravity();
   Kinematics k = kinematics(model, z, [&](int i, const Vec2& p, double c, double s,

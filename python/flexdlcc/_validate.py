@@ -41,9 +41,26 @@ def integer(value: Any, name: str, lo: int, hi: int | None = None) -> int:
 
 
 def array(value: Any, name: str, shape: tuple[int | None, ...]) -> np.ndarray:
-    """A finite float64 C-contiguous array of the given shape (None: any length)."""
+    """A finite float64 C-contiguous array of the given shape (None: any length).
+
+    Booleans, strings and complex numbers are rejected, not converted (True -> 1.0, "1" -> 1.0
+    and 1+2j -> 1.0 would otherwise pass silently)."""
+    if isinstance(value, (list, tuple)):
+        found, bad = _first_non_real(value)
+        if found:
+            raise ValueError(f"{name} must hold real numbers, got {type(bad).__name__} {bad!r}")
     try:
-        a = np.asarray(value, dtype=np.float64)
+        raw = np.asarray(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be an array of real numbers: {exc}") from None
+    if raw.dtype.kind == "O":
+        found, bad = _first_non_real(raw.ravel().tolist())
+        if found:
+            raise ValueError(f"{name} must hold real numbers, got {type(bad).__name__} {bad!r}")
+    elif raw.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must hold real numbers, got an array of dtype {raw.dtype}")
+    try:
+        a = raw.astype(np.float64, copy=False)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be an array of real numbers: {exc}") from None
     if a.ndim != len(shape) or any(s is not None and s != d for s, d in zip(shape, a.shape)):
@@ -53,3 +70,23 @@ def array(value: Any, name: str, shape: tuple[int | None, ...]) -> np.ndarray:
         bad = np.argwhere(~np.isfinite(a))[0]
         raise ValueError(f"{name} must be finite; entry {tuple(int(i) for i in bad)} is {a[tuple(bad)]!r}")
     return np.ascontiguousarray(a)
+
+
+def _first_non_real(seq: Any) -> tuple[bool, Any]:
+    """(True, the first element of a (nested) list/tuple that is not a real number -- bool
+    counts as not real), or (False, None)."""
+    stack = [seq]
+    while stack:
+        s = stack.pop()
+        for v in s:
+            if isinstance(v, (list, tuple)):
+                stack.append(v)
+            elif isinstance(v, np.ndarray):
+                if v.dtype.kind not in "iuf":
+                    if v.dtype.kind == "O":
+                        stack.append(v.ravel().tolist())
+                    else:
+                        return True, v
+            elif isinstance(v, (bool, np.bool_)) or not isinstance(v, (int, float, np.integer, np.floating)):
+                return True, v
+    return False, None

@@ -22,7 +22,11 @@ from .problem import Problem
 from .result import IterationRecord, Result
 from .verify import verify
 
-__all__ = ["SolverOptions", "solve", "initial_torques"]
+__all__ = ["SolverOptions", "solve", "initial_torques", "RolloutError"]
+
+
+class RolloutError(RuntimeError):
+    """The nonlinear discrete rollout left the model's domain (diverged)."""
 
 
 @dataclass
@@ -35,10 +39,13 @@ class SolverOptions:
     rho: penalty per unit of scaled slack (and of scaled nonlinear violation in the merit).
     slack_scale: units of the four slacks (joint position [rad], joint velocity [rad/s],
       deflection [m], deflection rate [m/s]).
-    initial_torque: 'auto' (given path: its inverse dynamics; free path on a flexible arm with
-      torque limits: 'rigid'; else zero), 'zero', 'path', 'rigid' (solve the rigid counterpart
-      of the arm, same task, from zero torque, and start from its torques and payload), or an
-      array (K, n) [N m]; initial_payload [kg] (ignored by 'rigid').
+    initial_torque: 'auto' (given path: 'path'; free path, flexible arm: 'best'; rigid arm:
+      'zero'), 'zero', 'smooth' (inverse dynamics of a quintic rest-to-rest joint motion),
+      'path' (inverse dynamics of the prescribed path), 'rigid' (solve the rigid counterpart of
+      the arm, same task, from zero torque, and start from its torques and 95% of its payload),
+      'best' (probe_iterations ILP iterations from each of zero, smooth and rigid, then on
+      from the one that reached the best merit), or an
+      array (K, n) [N m]; initial_payload [kg] (replaced by the rigid payload for 'rigid').
     torque_move_limit [N m] (default: each motor's stall torque), payload_move_limit [kg]
       (default: a rigid bang-bang estimate of the capacity): initial move limits.
     min_move_limit: relative size at which the trust region counts as collapsed.
@@ -47,6 +54,8 @@ class SolverOptions:
     lp_tolerance_fraction: the LP aims at this fraction of the final-state tolerances, leaving
       the rest for the discretisation error that the verification measures.
     mesh: grid sizes to solve on first, coarse to fine (the problem's own set_points last).
+    path_continuation: given-path mode: path tolerances [rad] solved for first, loosest first
+      (those above the problem's eps_path), each from the previous solution.
     verify: re-simulate the result with the continuous model (rtol verify_rtol).
     lp_method: HiGHS solver ('simplex', 'ipm', 'choose'); threads: C++ linearisation threads
       (0: all cores). callback(record) after each iteration; progress: print one line per
@@ -67,6 +76,8 @@ class SolverOptions:
     min_move_limit: float = 1e-7
     step_smoothing: float | None = None
     second_order_correction: bool = True
+    probe_iterations: int = 20
+    path_continuation: Sequence[float] = (1e-1, 1e-2, 1e-3)
     lp_tolerance_fraction: float = 0.5
     mesh: Sequence[int] | None = None
     verify: bool = True
@@ -105,23 +116,35 @@ class SolverOptions:
 def initial_torques(problem: Problem, how: Any, payload_mass: float = 0.0) -> np.ndarray:
     """Initial torque guess (K, n) [N m]: 'zero'; 'path': rigid-pose inverse dynamics of the
     prescribed joint path (deflections zero) at the interval midpoints (held torque) or
-    at the nodes (linear torque); or a given array."""
+    at the nodes (linear torque); 'smooth': the same for a quintic rest-to-rest joint motion
+    from start to goal; or a given array."""
     n, n1, K = problem.arm.n_links, problem.arm.n_coordinates, problem.torque_nodes
     if isinstance(how, str):
         if how == "auto":
             how = "path" if problem.q_path is not None else "zero"
         if how == "zero":
             return np.zeros((K, n))
-        if how != "path":
-            raise ValueError(f"initial_torque must be 'auto', 'zero', 'path', 'rigid' or an array, got {how!r}")
-        if problem.q_path is None:
-            raise ValueError("initial_torque='path' needs a problem with a prescribed path")
         t = problem.t
         tt = t if problem.linear_torque else 0.5 * (t[:-1] + t[1:])
-        # Joint path derivatives by a cubic spline through the grid points.
-        from scipy.interpolate import CubicSpline
-        sp = CubicSpline(t, problem.q_path, axis=0, bc_type="clamped")
-        q, qd, qdd = sp(tt), sp(tt, 1), sp(tt, 2)
+        if how == "smooth":
+            # Quintic rest-to-rest joint motion from start to goal (zero end speeds and accelerations).
+            T = problem.t_final - problem.t_start
+            s = (tt - problem.t_start) / T
+            dq = problem.q_goal - problem.q_start
+            h = 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
+            hd = (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) / T
+            hdd = (60 * s - 180 * s ** 2 + 120 * s ** 3) / T ** 2
+            q = problem.q_start + np.outer(h, dq)
+            qd, qdd = np.outer(hd, dq), np.outer(hdd, dq)
+        elif how == "path":
+            if problem.q_path is None:
+                raise ValueError("initial_torque='path' needs a problem with a prescribed path")
+            # Joint path derivatives by a cubic spline through the grid points.
+            from scipy.interpolate import CubicSpline
+            sp = CubicSpline(t, problem.q_path, axis=0, bc_type="clamped")
+            q, qd, qdd = sp(tt), sp(tt, 1), sp(tt, 2)
+        else:
+            raise ValueError(f"initial_torque must be 'auto', 'zero', 'smooth', 'path', 'rigid' or an array, got {how!r}")
         out = np.empty((K, n))
         z, zd, zdd = (np.zeros(n1) for _ in range(3))
         for k in range(K):  # once per solve, not per iteration
@@ -252,32 +275,60 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
     grids = [int(m) for m in (options.mesh or [])] + [problem.set_points]
     for m in grids:
         V.integer(m, "mesh entry", 2)
+    # Given path: tighten the path tolerance step by step on the first grid (a ringing
+    # initial rollout is far from any trajectory within 1e-4 rad of the path).
+    stages = [(grids[0], eps) for eps in options.path_continuation
+              if problem.q_path is not None and eps > problem.eps_path]
+    stages += [(m, problem.eps_path) for m in grids]
     t0 = time.perf_counter()
     result = None
     history: list[IterationRecord] = []
-    for level, m in enumerate(grids):
-        prob = problem if m == problem.set_points else problem.with_set_points(m)
+    for level, (m, eps) in enumerate(stages):
+        prob = problem if (m == problem.set_points and eps == problem.eps_path) else problem.with_set_points(m, eps_path=eps)
         if result is None:
             how = options.initial_torque
             if isinstance(how, str) and how == "auto":
                 flexible = prob.arm.n_coordinates > prob.arm.n_links
-                how = "path" if prob.q_path is not None else ("rigid" if flexible and prob.torque_limits else "zero")
+                how = "path" if prob.q_path is not None else ("best" if flexible else "zero")
             mp0, dT, dm = options.initial_payload, options.torque_move_limit, options.payload_move_limit
-            if isinstance(how, str) and how == "rigid":
-                T0, mp0, rigid = _rigid_start(prob, options)
-                history.extend(rigid.history)
-                if options.initial_torque == "auto":
-                    # Keep the rigid guess only where it is one: on a very flexible arm the
-                    # rigid optimum shakes the arm worse than standing still.
-                    ev = _Evaluator(prob, options)
-                    core = prob.arm.core
-                    T_zero = np.zeros_like(T0)
-                    X_r = core.rollout(prob.scheme_used, prob.n_sub_used, prob.interval, prob.X_initial, T0, mp0, prob.payload_inertia)
-                    X_z = core.rollout(prob.scheme_used, prob.n_sub_used, prob.interval, prob.X_initial, T_zero,
-                                       options.initial_payload, prob.payload_inertia)
-                    if ev.merit(X_r, T0, mp0, prob.payload_inertia)[0] < ev.merit(X_z, T_zero, options.initial_payload,
-                                                                                  prob.payload_inertia)[0]:
-                        T0, mp0 = T_zero, options.initial_payload
+            if isinstance(how, str) and how in ("rigid", "best"):
+                candidates = [(initial_torques(prob, "zero"), options.initial_payload),
+                              (initial_torques(prob, "smooth", options.initial_payload), options.initial_payload)]
+                if prob.torque_limits:
+                    T_r, mp_r, rigid = _rigid_start(prob, options)
+                    history.extend(rigid.history)
+                    if how == "rigid":
+                        candidates = []
+                    candidates.append((T_r, mp_r))
+                # 'best': a short probe ILP from each guess; go on from the best merit reached
+                # (the merit of the guesses themselves says little: a guess that stops short
+                # of the goal looks better than one that arrives ringing).
+                ev = _Evaluator(prob, options)
+                core = prob.arm.core
+                from dataclasses import replace
+                probe_opt = replace(options, max_iterations=options.probe_iterations, verify=False)
+                best = None
+                for T_c, mp_c in candidates:
+                    if len(candidates) == 1:
+                        best = (None, T_c, mp_c)
+                        break
+                    try:
+                        r = _solve_grid(prob, probe_opt, T_c, mp_c, dT, dm, 0, False)
+                    except RolloutError:
+                        continue
+                    for h in r.history:
+                        h.phase = "probe"
+                    history.extend(r.history)
+                    X = core.rollout(prob.scheme_used, prob.n_sub_used, prob.interval, prob.X_initial, r.torques,
+                                     r.payload_mass, r.payload_inertia)
+                    score = ev.merit(X, r.torques, r.payload_mass, r.payload_inertia)[0]
+                    if best is None or score > best[0]:
+                        best = (score, r.torques, r.payload_mass)
+                if best is None:
+                    raise RolloutError("the nonlinear rollout of every initial guess failed (zero, smooth, rigid): "
+                                       "the discrete map is unstable for this arm"
+                                       + (f"; {prob.step_warning}" if prob.step_warning else ""))
+                T0, mp0 = best[1], best[2]
             else:
                 T0 = initial_torques(prob, how, options.initial_payload)
         else:
@@ -285,9 +336,10 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
             mp0 = result.payload_mass
             dT = 0.25 * float(prob.K1.max()) if options.torque_move_limit is None else options.torque_move_limit
             dm = max(0.05 * mp0, 1e-3) if options.payload_move_limit is None else options.payload_move_limit
-        result = _solve_grid(prob, options, T0, mp0, dT, dm, len(history), level == len(grids) - 1)
+        result = _solve_grid(prob, options, T0, mp0, dT, dm, len(history), level == len(stages) - 1)
         history.extend(result.history)
-        if result.status not in ("converged", "not_verified") and level < len(grids) - 1:
+        if result.status not in ("converged", "not_verified", "max_iterations", "trust_region_collapsed") \
+                and level < len(stages) - 1:
             break
     result.history = history
     result.iterations = len(history)
@@ -388,12 +440,18 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
     lp_solver = LpSolver(opt.lp_method)
     progress = _Progress(sys.stderr.isatty() if opt.progress is None else bool(opt.progress))
 
-    X = core.rollout(scheme, n_sub, Omega, problem.X_initial, T, mp, Ip)
+    try:
+        X = core.rollout(scheme, n_sub, Omega, problem.X_initial, T, mp, Ip)
+    except (RuntimeError, ValueError) as exc:
+        raise RolloutError(f"the nonlinear rollout of the initial guess failed ({exc}); with scheme "
+                           f"{scheme}, n_sub = {n_sub} at w_max = {problem.w_max:.4g} rad/s the discrete "
+                           f"map is likely unstable" + (f": {problem.step_warning}" if problem.step_warning else "")) from None
     merit, max_slack = evaluator.merit(X, T, mp, Ip)
     history: list[IterationRecord] = []
     status, message, groups = "max_iterations", f"stopped after {opt.max_iterations} iterations without meeting eqs. 35-37", []
     t_start = time.perf_counter()
     k = 0
+    widen = 0  # trust-region widenings forced by infeasible LPs since the last accepted step
     try:
         for k in range(1, opt.max_iterations + 1):
             lin = core.linearise(scheme, n_sub, Omega, X, T, mp, Ip, opt.threads)
@@ -408,6 +466,14 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
             if sol.status != "optimal":
                 if sol.status == "infeasible":
                     groups = lp_solver.diagnose_infeasible(lp)
+                    if "move_limits" in groups and widen < 6:
+                        # Infeasible only inside the trust region: widen it and try again.
+                        widen += 1
+                        dT_vec *= 4.0
+                        dm *= 4.0
+                        dI *= 4.0
+                        groups = []
+                        continue
                     status = "lp_infeasible"
                     blame = ", ".join(groups) if groups else "no single constraint family (a combination)"
                     message = f"the LP of iteration {k} is infeasible; relaxing {blame} alone would make it feasible"
@@ -464,6 +530,7 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
                 dm = min(dm * 2, 1e3 * dm0)
                 dI *= 2
             if accepted:
+                widen = 0
                 # Eqs. 35-37, and a step that the move limits did not cut short (a small step
                 # forced by a small trust region is no sign of convergence).
                 converged = (zeta.max() <= opt.slack_tol and state_change <= opt.state_tol

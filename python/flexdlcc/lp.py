@@ -2,6 +2,7 @@
 diagnosis of which constraint family makes an infeasible LP infeasible."""
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass
 
@@ -24,6 +25,20 @@ class LpSolution:
     simplex_iterations: int
 
 
+def _quiet_highs() -> "highspy.Highs":
+    """A Highs instance without its start-up banner on stdout (stdout may carry JSON)."""
+    import os
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 1)
+            return highspy.Highs()
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 class LpSolver:
     """One HiGHS instance reused across iterations (warm-started from the last basis when
     the LP keeps its shape). method: 'simplex' (dual simplex), 'ipm' or 'choose'."""
@@ -31,7 +46,7 @@ class LpSolver:
     def __init__(self, method: str = "simplex", time_limit: float | None = None) -> None:
         if method not in ("simplex", "ipm", "choose", "pdlp"):
             raise ValueError(f"lp_method must be 'simplex', 'ipm', 'choose' or 'pdlp', got {method!r}")
-        self._h = highspy.Highs()
+        self._h = _quiet_highs()
         h = self._h
         h.setOptionValue("output_flag", False)
         h.setOptionValue("threads", 1)          # bit-for-bit reproducible

@@ -77,7 +77,7 @@ class Motor:
 
     def torque_bounds(self, qdot: Any) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper) torque bounds [N m] at joint speeds qdot [rad/s]."""
-        q = np.asarray(qdot, dtype=float)
+        q = V.array(qdot, "qdot", (None,) * np.ndim(qdot)).reshape(np.shape(qdot))
         return -self.K1 - self.K2 * q, self.K1 - self.K2 * q
 
 
@@ -119,7 +119,10 @@ class Arm:
 
     def __init__(self, links: Sequence[Link], tip_mass: float = 0.0, tip_inertia: float = 0.0,
                  gravity: Sequence[float] = (0.0, 0.0)) -> None:
-        links = list(links)
+        try:
+            links = list(links)
+        except TypeError:
+            raise ValueError(f"links must be a sequence of flexdlcc.Link, got {type(links).__name__}") from None
         if not links:
             raise ValueError("links must hold at least one Link")
         for i, l in enumerate(links):
@@ -133,6 +136,11 @@ class Arm:
             [l.length for l in links], [l.mass_per_length for l in links], [l.EI for l in links],
             [l.modes for l in links], [l.hub_mass for l in links], [l.hub_inertia for l in links],
             [l.damping_ratio for l in links], self._tip_mass, self._tip_inertia, self._gravity)
+        for i in range(len(links)):
+            c = self._core.link_constants(i)
+            if not all(np.all(np.isfinite(np.asarray(v, dtype=float))) for v in c.values()):
+                raise ValueError(f"links[{i}]: length/mass_per_length/EI out of range, its modal integrals "
+                                 f"overflow double precision ({links[i]})")
 
     # ---- description -------------------------------------------------------------------
     @property
@@ -203,6 +211,12 @@ class Arm:
         return V.array(tau, name, (self.n_links,))
 
     @staticmethod
+    def _finite(result: Any, what: str, inputs: str) -> Any:
+        if not np.all(np.isfinite(result)):
+            raise ValueError(f"{what} overflows (non-finite result): {inputs} too large in magnitude")
+        return result
+
+    @staticmethod
     def _payload(payload_mass: float, payload_inertia: float) -> tuple[float, float]:
         return (V.non_negative(payload_mass, "payload_mass"),
                 V.non_negative(payload_inertia, "payload_inertia"))
@@ -210,37 +224,47 @@ class Arm:
     # ---- dynamics ----------------------------------------------------------------------
     def mass_matrix(self, z: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0) -> np.ndarray:
         """Mass matrix M(z) [SI, n1 x n1] with payload mass [kg] and inertia [kg m^2]."""
-        return self._core.mass_matrix(self._z(z), *self._payload(payload_mass, payload_inertia))
+        return self._finite(self._core.mass_matrix(self._z(z), *self._payload(payload_mass, payload_inertia)),
+                            "mass_matrix", "z or the payload")
 
     def inverse_dynamics(self, z: Any, zdot: Any, zddot: Any, payload_mass: float = 0.0,
                          payload_inertia: float = 0.0) -> np.ndarray:
         """Generalised forces M z'' + c + K z + dV_g/dz + D z' (n1): joint torques [N m]
         first, then modal forces [N]."""
-        return self._core.inverse_dynamics(self._z(z), self._z(zdot, "zdot"), self._z(zddot, "zddot"),
-                                           *self._payload(payload_mass, payload_inertia))
+        return self._finite(self._core.inverse_dynamics(self._z(z), self._z(zdot, "zdot"), self._z(zddot, "zddot"),
+                                                        *self._payload(payload_mass, payload_inertia)),
+                            "inverse_dynamics", "z, zdot, zddot or the payload")
 
     def static_stiffness(self, z: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0) -> np.ndarray:
         """d(K z + dV_g/dz)/dz at z (n1 x n1), exact."""
-        return self._core.static_stiffness(self._z(z), *self._payload(payload_mass, payload_inertia))
+        return self._finite(self._core.static_stiffness(self._z(z), *self._payload(payload_mass, payload_inertia)),
+                            "static_stiffness", "z or the payload")
 
     def state_derivative(self, X: Any, tau: Any, payload_mass: float = 0.0,
                          payload_inertia: float = 0.0) -> np.ndarray:
         """X' = f(X, tau, m_p, I_p) (2 n1); tau: joint torques [N m]."""
-        return self._core.state_derivative(self._X(X), self._tau(tau), *self._payload(payload_mass, payload_inertia))
+        return self._finite(self._core.state_derivative(self._X(X), self._tau(tau),
+                                                        *self._payload(payload_mass, payload_inertia)),
+                            "state_derivative", "X, tau or the payload")
 
     def state_derivative_jacobians(self, X: Any, tau: Any, payload_mass: float = 0.0,
                                    payload_inertia: float = 0.0) -> StateJacobians:
         """f and its exact Jacobians with respect to X, tau, m_p and I_p (AutoDiff)."""
-        return StateJacobians(*self._core.state_derivative_jacobians(
-            self._X(X), self._tau(tau), *self._payload(payload_mass, payload_inertia)))
+        out = self._core.state_derivative_jacobians(self._X(X), self._tau(tau),
+                                                    *self._payload(payload_mass, payload_inertia))
+        for a in out:
+            self._finite(a, "state_derivative_jacobians", "X, tau or the payload")
+        return StateJacobians(*out)
 
     def kinetic_energy(self, X: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0) -> float:
         """T [J]."""
-        return self._core.kinetic_energy(self._X(X), *self._payload(payload_mass, payload_inertia))
+        return self._finite(self._core.kinetic_energy(self._X(X), *self._payload(payload_mass, payload_inertia)),
+                            "kinetic_energy", "X or the payload")
 
     def potential_energy(self, z: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0) -> float:
         """V = elastic + gravitational [J] (gravitational zero at the base)."""
-        return self._core.potential_energy(self._z(z), *self._payload(payload_mass, payload_inertia))
+        return self._finite(self._core.potential_energy(self._z(z), *self._payload(payload_mass, payload_inertia)),
+                            "potential_energy", "z or the payload")
 
     def energy(self, X: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0) -> float:
         """Total mechanical energy T + V [J]."""
@@ -288,8 +312,8 @@ class Arm:
         """
         z = self._z(z)
         mp, Ip = self._payload(payload_mass, payload_inertia)
-        M = self._core.mass_matrix(z, mp, Ip)
-        K = self._core.static_stiffness(z, mp, Ip)
+        M = self._finite(self._core.mass_matrix(z, mp, Ip), "natural_frequencies", "z or the payload")
+        K = self._finite(self._core.static_stiffness(z, mp, Ip), "natural_frequencies", "z or the payload")
         K = 0.5 * (K + K.T)
         if joints == "locked":
             sel = slice(self.n_links, self.n_coordinates)
@@ -345,6 +369,9 @@ class Arm:
 
         interval: Omega [s]; Ta = T(j) [N m]; Tb = T(j+1) (trapezoid only). With jacobians,
         returns (X_next, Psi_x, Psi_p), Psi_p's columns being [T(j), (T(j+1),) m_p, I_p]."""
+        scheme = _scheme(scheme)
+        if not isinstance(jacobians, (bool, np.bool_)):
+            raise ValueError(f"jacobians must be True or False, got {type(jacobians).__name__} {jacobians!r}")
         X = self._X(X)
         Ta = self._tau(Ta, "Ta")
         Tb = Ta if Tb is None else self._tau(Tb, "Tb")
@@ -356,8 +383,22 @@ class Arm:
                 payload_mass: float = 0.0, payload_inertia: float = 0.0) -> np.ndarray:
         """Nonlinear discrete rollout from X1: T (m, n) held or (m+1, n) linear (trapezoid)
         -> states (m+1, 2 n1)."""
+        scheme = _scheme(scheme)
         X1 = self._X(X1, "X1")
         T = V.array(T, "T", (None, self.n_links))
+        rows = 2 if scheme == "trapezoid" else 1
+        if T.shape[0] < rows:
+            raise ValueError(f"T must have at least {rows} row(s) for scheme {scheme!r} "
+                             f"(m intervals: {'m + 1 node torques' if rows == 2 else 'm held torques'}), got {T.shape[0]}")
         mp, Ip = self._payload(payload_mass, payload_inertia)
         return self._core.rollout(scheme, V.integer(n_sub, "n_sub", 1), V.positive(interval, "interval"),
                                   X1, T, mp, Ip)
+
+
+_SCHEMES = ("euler", "trapezoid", "rk4")
+
+
+def _scheme(scheme: Any) -> str:
+    if not isinstance(scheme, str) or scheme not in _SCHEMES:
+        raise ValueError(f"scheme must be one of {', '.join(repr(x) for x in _SCHEMES)}, got {scheme!r}")
+    return scheme

@@ -292,10 +292,11 @@ class Problem:
     def K2(self) -> np.ndarray:
         return np.array([mt.K2 for mt in self.motors])
 
-    def with_set_points(self, m: int) -> "Problem":
-        """The same problem on a grid of m intervals (mesh refinement)."""
+    def with_set_points(self, m: int, **changes: Any) -> "Problem":
+        """The same problem on a grid of m intervals (mesh refinement), with other fields
+        changed as given."""
         kw = {f: getattr(self, f) for f in self.__dataclass_fields__}
-        kw["set_points"] = m
+        kw.update(set_points=m, start=self.q_start, goal=self.q_goal, **changes)
         return Problem(**kw)
 
     def tolerance_vector(self) -> np.ndarray:

@@ -37,7 +37,8 @@ class IterationRecord:
     merit before/after and as predicted by the LP, the step ratio, accepted or not, move limits
     (torque [N m, max over joints], payload [kg]) used, LP wall time [s] and simplex iterations,
     and the change of the trajectory max |X^{k+1} - X^k| and of the payload; phase: 'rigid'
-    for the iterations on the rigid counterpart that made the initial guess, else 'main'."""
+    for iterations on the rigid counterpart that made an initial guess, 'probe' for the short
+    runs that chose between initial guesses, else 'main'."""
 
     iteration: int
     payload_mass: float

@@ -1,0 +1,153 @@
+// Shared helpers for the C++ unit tests: reference arms, seeded random states, finite
+// differences and matrix comparisons. Header-only; included by every tests/cpp/test_*.cpp.
+#pragma once
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <functional>
+#include <limits>
+#include <random>
+#include <sstream>
+#include <string>
+
+#include "flexdlcc/discretisation.hpp"
+#include "flexdlcc/dynamics.hpp"
+#include "flexdlcc/model.hpp"
+#include "flexdlcc/simulation.hpp"
+
+namespace flexdlcc_test {
+
+using flexdlcc::ArmModel;
+using flexdlcc::ArmParams;
+using flexdlcc::LinkParams;
+using flexdlcc::Mat;
+using flexdlcc::Payload;
+using flexdlcc::Vec;
+using flexdlcc::Vec2;
+
+constexpr double kPi = 3.14159265358979323846;
+const double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+inline LinkParams link(double L, double mu, double EI, int modes, double hub_mass = 0,
+                       double hub_inertia = 0, double damping = 0) {
+  LinkParams p;
+  p.length = L;
+  p.mass_per_length = mu;
+  p.EI = EI;
+  p.modes = modes;
+  p.hub_mass = hub_mass;
+  p.hub_inertia = hub_inertia;
+  p.damping_ratio = damping;
+  return p;
+}
+
+// Two links, modes (2, 1), every kind of lumped mass, damping and an oblique gravity vector.
+// Its fastest free-joint mode is a few hundred rad/s: a moderately stiff test arm.
+inline ArmParams two_link_params(bool gravity = true, bool damping = true) {
+  ArmParams a;
+  a.links.push_back(link(0.8, 0.9, 40.0, 2, 0.5, 0.01, damping ? 0.02 : 0.0));
+  a.links.push_back(link(0.6, 0.6, 20.0, 1, 0.3, 0.005, damping ? 0.01 : 0.0));
+  a.tip_mass = 0.2;
+  a.tip_inertia = 0.003;
+  if (gravity) a.gravity = Vec2(0.7, -9.81);
+  return a;
+}
+
+// Three links, modes (1, 0, 2): a rigid link in the middle exercises the coordinate indexing.
+inline ArmParams three_link_params(bool gravity = true) {
+  ArmParams a;
+  a.links.push_back(link(0.5, 1.2, 30.0, 1, 0.0, 0.02, 0.01));
+  a.links.push_back(link(0.4, 0.8, 25.0, 0, 0.4, 0.01, 0.0));
+  a.links.push_back(link(0.45, 0.5, 15.0, 2, 0.25, 0.004, 0.03));
+  a.tip_mass = 0.15;
+  a.tip_inertia = 0.002;
+  if (gravity) a.gravity = Vec2(-1.5, -9.0);
+  return a;
+}
+
+// The paper's arm (SPEC 6): very light links, badly conditioned mass matrix, g = 0.
+inline ArmParams paper_params() {
+  ArmParams a;
+  a.links.push_back(link(1.05, 4.05e-3, 2.0394, 1));
+  a.links.push_back(link(1.05, 4.05e-3, 2.0394, 1));
+  a.tip_mass = 0.1;
+  return a;
+}
+
+// Random state: angles in [-pi, pi], deflections ~ defl_scale, rates ~ rate_scale.
+inline Vec random_z(const ArmModel& m, std::mt19937& rng, double defl_scale) {
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  Vec z(m.n_coordinates());
+  for (int i = 0; i < m.n_links(); ++i) z[i] = kPi * u(rng);
+  for (int j = m.n_links(); j < m.n_coordinates(); ++j) z[j] = defl_scale * u(rng);
+  return z;
+}
+
+inline Vec random_vec(int n, std::mt19937& rng, double scale) {
+  std::uniform_real_distribution<double> u(-1.0, 1.0);
+  Vec v(n);
+  for (int i = 0; i < n; ++i) v[i] = scale * u(rng);
+  return v;
+}
+
+inline Vec random_state(const ArmModel& m, std::mt19937& rng, double defl_scale, double rate_scale) {
+  Vec X(m.n_state());
+  X.head(m.n_coordinates()) = random_z(m, rng, defl_scale);
+  X.tail(m.n_coordinates()) = random_vec(m.n_coordinates(), rng, rate_scale);
+  for (int j = m.n_links(); j < m.n_coordinates(); ++j) X[m.n_coordinates() + j] *= defl_scale * 10;
+  return X;
+}
+
+// Fourth-order central difference of a vector function along direction dir: d/de f(x + e dir).
+inline Vec fd_dir(const std::function<Vec(const Vec&)>& f, const Vec& x, const Vec& dir, double h) {
+  Vec f1 = f(x + h * dir), f_1 = f(x - h * dir), f2 = f(x + 2 * h * dir), f_2 = f(x - 2 * h * dir);
+  return (8 * (f1 - f_1) - (f2 - f_2)) / (12 * h);
+}
+
+// Jacobian by fourth-order central differences, column j with step h[j].
+inline Mat fd_jacobian(const std::function<Vec(const Vec&)>& f, const Vec& x, const Vec& steps) {
+  Vec f0 = f(x);
+  Mat J(f0.size(), x.size());
+  for (int j = 0; j < x.size(); ++j) {
+    Vec e = Vec::Zero(x.size());
+    e[j] = 1;
+    J.col(j) = fd_dir(f, x, e, steps[j]);
+  }
+  return J;
+}
+
+// Column-wise comparison: |A_j - B_j|_inf <= rtol * max(|B_j|_inf, floor) for every column,
+// with floor = floor_frac * |B|_inf (so that a column that is ~0 is compared on the matrix's scale).
+inline ::testing::AssertionResult columns_close(const Mat& A, const Mat& B, double rtol,
+                                                double floor_frac = 1e-3) {
+  if (A.rows() != B.rows() || A.cols() != B.cols())
+    return ::testing::AssertionFailure() << "shape " << A.rows() << "x" << A.cols() << " vs "
+                                         << B.rows() << "x" << B.cols();
+  if (!A.allFinite() || !B.allFinite()) return ::testing::AssertionFailure() << "non-finite entries";
+  const double scale = B.lpNorm<Eigen::Infinity>();
+  for (int j = 0; j < A.cols(); ++j) {
+    const double ref = std::max(B.col(j).lpNorm<Eigen::Infinity>(), floor_frac * scale);
+    const double err = (A.col(j) - B.col(j)).lpNorm<Eigen::Infinity>();
+    if (!(err <= rtol * ref)) {
+      std::ostringstream s;
+      s << "column " << j << ": error " << err << " > " << rtol << " * " << ref << "\nA col:\n"
+        << A.col(j).transpose() << "\nB col:\n" << B.col(j).transpose();
+      return ::testing::AssertionFailure() << s.str();
+    }
+  }
+  return ::testing::AssertionSuccess();
+}
+
+// |a - b|_inf <= rtol * max(|b|_inf, abs_floor)
+inline ::testing::AssertionResult vec_close(const Vec& a, const Vec& b, double rtol, double abs_floor = 0) {
+  if (a.size() != b.size()) return ::testing::AssertionFailure() << "size " << a.size() << " vs " << b.size();
+  if (!a.allFinite() || !b.allFinite()) return ::testing::AssertionFailure() << "non-finite entries";
+  const double err = (a - b).lpNorm<Eigen::Infinity>();
+  const double ref = std::max(b.lpNorm<Eigen::Infinity>(), abs_floor);
+  if (err <= rtol * ref) return ::testing::AssertionSuccess();
+  return ::testing::AssertionFailure() << "error " << err << " > " << rtol << " * " << ref << "\n  a = "
+                                       << a.transpose() << "\n  b = " << b.transpose();
+}
+
+}  // namespace flexdlcc_test
