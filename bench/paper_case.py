@@ -19,13 +19,15 @@ from flexdlcc.ilp import rigid_counterpart
 
 def row(label, r, d_max):
     v = r.verification
-    fe = v.final_error if v else {}
-    return (f"| {label} | {'-' if d_max is None else d_max} | {r.payload_mass:.4g} | {r.status} | {r.iterations} | "
-            f"{r.solve_seconds:.1f} | {('yes' if v.verified else 'no') if v else '-'} | "
-            f"{fe.get('joint_position', float('nan')):.2g} / {fe.get('joint_velocity', float('nan')):.2g} / "
-            f"{fe.get('deflection', float('nan')):.2g} / {fe.get('deflection_rate', float('nan')):.2g} | "
-            f"{v.peak_tip_deflection:.3g} | {v.residual_vibration:.2g} | {v.worst_torque_violation:.3g} | "
-            f"{v.discretisation_gap:.2g} |")
+    head = (f"| {label} | {'-' if d_max is None else d_max} | {r.payload_mass:.4g} | {r.status} | {r.iterations} | "
+            f"{r.solve_seconds:.1f} | ")
+    if v is None:
+        return head + "not run | - | - | - | - | - |"
+    fe = v.final_error
+    return head + (f"{'yes' if v.verified else 'no'} | "
+                   f"{fe['joint_position']:.2g} / {fe['joint_velocity']:.2g} / {fe['deflection']:.2g} / "
+                   f"{fe['deflection_rate']:.2g} | {v.peak_tip_deflection:.3g} | {v.residual_vibration:.2g} | "
+                   f"{v.worst_torque_violation:.3g} | {v.discretisation_gap:.2g} |")
 
 
 def main() -> None:

@@ -15,6 +15,11 @@
 #   FLEXDLCC_SKIP_CPP=1     do not build/run the C++ tests
 #   FLEXDLCC_SKIP_PYTHON=1  do not run pytest
 #   JOBS=<n>                build/test parallelism (default: number of cores)
+#   FLEXDLCC_NO_BUILD_ISOLATION=1  build the extension against the venv's own build
+#                           requirements (pip --no-build-isolation): repeated runs then
+#                           rebuild incrementally instead of recompiling everything (pip's
+#                           isolated build environment lives at a new path each time).
+#                           The default (isolated, as a user's `pip install .`) is what CI runs.
 # Exit status: 0 only if every step passed.
 set -u -o pipefail
 
@@ -111,8 +116,28 @@ if ! command -v cmake >/dev/null 2>&1 || ! version_ge "$(cmake --version 2>/dev/
   EXTRA+=("cmake>=3.18")
 fi
 command -v ninja >/dev/null 2>&1 || EXTRA+=(ninja)
-say "pip install \".[test]\" ${EXTRA[*]}"
-"$VPY" -m pip install --progress-bar off ".[test]" "${EXTRA[@]}" </dev/null ||
+PIP_OPTS=(--progress-bar off)
+if [ "${FLEXDLCC_NO_BUILD_ISOLATION:-0}" = 1 ]; then
+  # The [build-system] requirements of pyproject.toml, installed into the venv.
+  mapfile -t BUILD_REQS < <("$VPY" - <<'PYEOF'
+import re
+text = open("pyproject.toml").read()
+try:
+    import tomllib
+    reqs = tomllib.loads(text)["build-system"]["requires"]
+except ImportError:  # Python < 3.11
+    m = re.search(r"\[build-system\][^\[]*?requires\s*=\s*\[(.*?)\]", text, re.S)
+    reqs = re.findall(r'"([^"]+)"', m.group(1))
+print("\n".join(reqs))
+PYEOF
+  )
+  say "pip install build requirements: ${BUILD_REQS[*]}"
+  "$VPY" -m pip install --progress-bar off "${BUILD_REQS[@]}" </dev/null ||
+    fail_setup "cannot install the build requirements"
+  PIP_OPTS+=(--no-build-isolation)
+fi
+say "pip install ${PIP_OPTS[*]} \".[test]\" ${EXTRA[*]}"
+"$VPY" -m pip install "${PIP_OPTS[@]}" ".[test]" "${EXTRA[@]}" </dev/null ||
   fail_setup "pip install \".[test]\" failed (see the output above)"
 RESULTS+=("install: ok ($(elapsed "$T"))")
 

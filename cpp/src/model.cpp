@@ -16,31 +16,31 @@ std::string fmt(double v) {
   return s.str();
 }
 
+// Legendre P_n(t) and P_n'(t) by the three-term recurrence.
+void legendre(int n, double t, double& p, double& dp) {
+  double p0 = 1, p1 = t;
+  for (int k = 2; k <= n; ++k) {
+    double p2 = ((2 * k - 1) * t * p1 - (k - 1) * p0) / k;
+    p0 = p1;
+    p1 = p2;
+  }
+  p = p1;
+  dp = n * (t * p1 - p0) / (t * t - 1);
+}
+
 // Gauss-Legendre nodes/weights on [-1, 1] by Newton on P_n.
 void gauss_legendre(int n, std::vector<double>& x, std::vector<double>& w) {
   x.resize(n);
   w.resize(n);
   for (int i = 0; i < n; ++i) {
-    double t = std::cos(M_PI * (i + 0.75) / (n + 0.5));
+    double t = std::cos(M_PI * (i + 0.75) / (n + 0.5)), p, dp;
     for (int it = 0; it < 100; ++it) {
-      double p0 = 1, p1 = t;
-      for (int k = 2; k <= n; ++k) {
-        double p2 = ((2 * k - 1) * t * p1 - (k - 1) * p0) / k;
-        p0 = p1;
-        p1 = p2;
-      }
-      double dp = n * (t * p1 - p0) / (t * t - 1);
-      double dt = p1 / dp;
+      legendre(n, t, p, dp);
+      double dt = p / dp;
       t -= dt;
       if (std::abs(dt) < 1e-16) break;
     }
-    double p0 = 1, p1 = t;
-    for (int k = 2; k <= n; ++k) {
-      double p2 = ((2 * k - 1) * t * p1 - (k - 1) * p0) / k;
-      p0 = p1;
-      p1 = p2;
-    }
-    double dp = n * (t * p1 - p0) / (t * t - 1);
+    legendre(n, t, p, dp);
     x[i] = t;
     w[i] = 2 / ((1 - t * t) * dp * dp);
   }

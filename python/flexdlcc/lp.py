@@ -52,8 +52,13 @@ class LpSolver:
         h.setOptionValue("threads", 1)          # bit-for-bit reproducible
         h.setOptionValue("random_seed", 0)
         h.setOptionValue("solver", method)
+        # Rows carry quantities down to 1e-5 m: the default 1e-7 feasibility tolerance would
+        # be noise at the scale of the merit function.
+        h.setOptionValue("primal_feasibility_tolerance", 1e-9)
+        h.setOptionValue("dual_feasibility_tolerance", 1e-9)
         if time_limit is not None:
             h.setOptionValue("time_limit", float(time_limit))
+        self._method = method
         self._basis = None
         self._shape: tuple[int, int] | None = None
 
@@ -97,9 +102,19 @@ class LpSolver:
         """Solve the assembled LP (dict from flexdlcc._core.assemble_lp)."""
         self._pass(lp)
         shape = (int(lp["n_col"]), int(lp["n_row"]))
-        if self._basis is not None and self._shape == shape:
+        warm = self._basis is not None and self._shape == shape
+        if warm:
             self._h.setBasis(self._basis)
         sol = self._run()
+        if sol.status not in ("optimal", "infeasible", "unbounded"):
+            # Simplex trouble (a warm start it could not use, or numerical difficulty on a badly
+            # scaled LP): solve again from scratch with the interior point method.
+            self._pass(lp)
+            self._h.setOptionValue("solver", "ipm")
+            try:
+                sol = self._run()
+            finally:
+                self._h.setOptionValue("solver", self._method)
         if sol.status == "optimal":
             self._basis = self._h.getBasis()
             self._shape = shape
