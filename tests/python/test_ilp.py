@@ -127,3 +127,64 @@ def test_tighter_d_max_never_raises_payload_and_is_respected():
             assert r.verification.peak_tip_deflection <= d_max * 1.02
     assert payloads[1] <= payloads[0] * (1 + 1e-6)
     assert payloads[2] <= payloads[1] * (1 + 1e-6)
+
+
+def quintic_tip_path(t):
+    s = np.clip(np.asarray(t) / T_F, 0, 1)
+    q = THETA_F * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
+    return np.column_stack([L * np.cos(q), L * np.sin(q)])
+
+
+def test_given_path_payload_is_below_optimal_and_tracks_the_path():
+    """(vi) on a rigid link: the optimal trajectory carries more than the prescribed (quintic)
+    path, and the given-path result follows the path within eps_path."""
+    free = flexdlcc.solve(hub_problem(0, 1.0))
+    arm = single_link(modes=0, hub_inertia=HUB)
+    # eps_path lets the node angles move by 2 eps / Omega^2 of acceleration, and a coarse grid
+    # of held torques cannot reproduce the node angles smoothly: fine grid, tight eps.
+    p = flexdlcc.Problem(arm, [flexdlcc.Motor(4.0, 1e12)], [0.0], [THETA_F], T_F, 200, path=quintic_tip_path,
+                         eps_path=1e-7)
+    r = flexdlcc.solve(p, max_iterations=100)
+    assert r.status == "converged", r.message
+    assert r.verified, r.verification.reasons
+    assert np.abs(r.states[:, 0] - p.q_path[:, 0]).max() <= p.eps_path + 1e-8  # + LP feasibility tolerance
+    # Along the quintic the torque peaks where the acceleration does (t = 0.21 s, where
+    # theta'' = 10 sqrt(3)/3 theta_f / t_f^2): m_p = K1 / (5.7735 L^2) - J_arm - J_hub ~ 0.26 kg
+    # up to the velocity-independent bound and the grid; the free optimum is bang-bang.
+    assert 0 < r.payload_mass < 0.6 * free.payload_mass
+    peak_acc = 10 * math.sqrt(3) / 3 * THETA_F / T_F ** 2
+    closed = 4.0 / peak_acc / L ** 2 - J_ARM - HUB
+    assert abs(r.payload_mass - closed) / closed < 0.01
+
+
+def test_result_round_trip(tmp_path):
+    r = flexdlcc.solve(rigid_problem(4.0, 3.0, 20))
+    for target in (str(tmp_path / "r.json"), str(tmp_path / "r.npz"), str(tmp_path / "dir")):
+        r.save(target)
+        back = flexdlcc.Result.load(target)
+        assert back.status == r.status
+        assert back.payload_mass == pytest.approx(r.payload_mass, rel=1e-15)
+        np.testing.assert_allclose(back.states, r.states, rtol=1e-15)
+        np.testing.assert_allclose(back.torques, r.torques, rtol=1e-15)
+        assert len(back.history) == len(r.history)
+        assert back.verification.verified == r.verification.verified
+    csv = np.loadtxt(tmp_path / "dir" / "trajectory.csv", delimiter=",", skiprows=1)
+    assert csv.shape == (21, 1 + 2 + 3 + 4)
+
+
+def test_infeasible_goal_is_reported_with_its_constraint_family():
+    """A goal that no torque within the bounds reaches in time: the final-state slacks keep
+    the LP feasible, so the ILP must end without claiming convergence at the goal."""
+    p = rigid_problem(0.05, 1e12, 20)  # 0.05 N m cannot swing the 1 kg link 1 rad in 1 s
+    r = flexdlcc.solve(p, max_iterations=60)
+    assert r.status != "converged"
+    assert r.verification is not None and not r.verification.verified
+    assert any("joint_position" in reason for reason in r.verification.reasons)
+
+
+def test_same_input_same_result_bit_for_bit():
+    a = flexdlcc.solve(hub_problem(1, 300.0), initial_torque="rigid", max_iterations=80)
+    b = flexdlcc.solve(hub_problem(1, 300.0), initial_torque="rigid", max_iterations=80)
+    assert a.payload_mass == b.payload_mass
+    assert np.array_equal(a.torques, b.torques)
+    assert np.array_equal(a.states, b.states)
