@@ -58,6 +58,14 @@ def main() -> None:
         r = flexdlcc.solve(flexdlcc.cases.paper_two_link_path(d_max=d), max_iterations=args.max_iterations)
         lines.append(row("flexible, given path (eq. 41)", r, d))
         print(lines[-1], flush=True)
+    for d in (None, 0.05, 0.02):
+        r = flexdlcc.solve(flexdlcc.cases.paper_two_link(d_max=d, hub_inertia=1e-2, n_sub=8),
+                           max_iterations=args.max_iterations)
+        lines.append(row("hubs 0.01 kg m^2, n_sub = 8, optimal", r, d))
+        print(lines[-1], flush=True)
+    r = flexdlcc.solve(flexdlcc.cases.paper_two_link_path(hub_inertia=1e-2, n_sub=8), max_iterations=args.max_iterations)
+    lines.append(row("hubs 0.01 kg m^2, n_sub = 8, given path", r, None))
+    print(lines[-1], flush=True)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         pe = flexdlcc.cases.paper_two_link(scheme="euler", n_sub=1)

@@ -36,6 +36,49 @@ Eigen::Map<const Vec> vector_view(const CArray& a, const char* name) {
   return Eigen::Map<const Vec>(a.data(), a.shape(0));
 }
 
+// Numeric input arrays: numpy's forcecast (and the Eigen caster) would silently convert
+// complex (dropping the imaginary part), bool, string and object arrays to double. Only real
+// dtypes (float, signed/unsigned integer) are accepted; anything else is a TypeError that
+// names the argument. Strided, transposed and Fortran-order arrays are copied to C order.
+py::array real_dtype(const py::handle& h, const char* name) {
+  static const py::object asarray = py::module_::import("numpy").attr("asarray");
+  py::array a = asarray(h);
+  const char k = a.dtype().kind();
+  if (k != 'f' && k != 'i' && k != 'u')
+    throw py::type_error(std::string(name) + " must be an array of real numbers (float or integer), got dtype " +
+                         py::str(a.dtype()).cast<std::string>());
+  return a;
+}
+
+CArray as_carray(const py::handle& h, const char* name) {
+  CArray a = CArray::ensure(real_dtype(h, name));
+  if (!a) throw py::type_error(std::string(name) + ": cannot convert to a float64 array");
+  return a;
+}
+
+Vec as_vec(const py::handle& h, const char* name) {
+  CArray a = as_carray(h, name);
+  if (a.ndim() != 1)
+    throw std::invalid_argument(std::string(name) + " must be a 1-D array, got ndim " + std::to_string(a.ndim()));
+  return Eigen::Map<const Vec>(a.data(), a.shape(0));
+}
+
+Mat as_mat(const py::handle& h, const char* name) {
+  CArray a = as_carray(h, name);
+  if (a.ndim() != 2)
+    throw std::invalid_argument(std::string(name) + " must be a 2-D array, got ndim " + std::to_string(a.ndim()));
+  Mat out(a.shape(0), a.shape(1));
+  auto r = a.unchecked<2>();
+  for (Eigen::Index i = 0; i < out.rows(); ++i)
+    for (Eigen::Index j = 0; j < out.cols(); ++j) out(i, j) = r(i, j);
+  return out;
+}
+
+void require_finite_output(const Eigen::Ref<const Mat>& r, const char* what) {
+  if (!r.allFinite())
+    throw std::invalid_argument(std::string(what) + ": non-finite result (inputs too large in magnitude)");
+}
+
 CArray new_series(Eigen::Index K, Eigen::Index width) { return CArray({K, width}); }
 
 MutMap series_out(CArray& a) { return MutMap(a.mutable_data(), a.shape(1), a.shape(0)); }
@@ -74,7 +117,10 @@ PYBIND11_MODULE(_core, mod) {
                        const std::vector<double>& EI, const std::vector<int>& modes,
                        const std::vector<double>& hub_mass, const std::vector<double>& hub_inertia,
                        const std::vector<double>& damping, double tip_mass, double tip_inertia,
-                       const Vec2& gravity) {
+                       const py::object& gravity_) {
+             const Vec g = as_vec(gravity_, "gravity");
+             if (g.size() != 2) throw std::invalid_argument("gravity must have 2 entries, got " + std::to_string(g.size()));
+             const Vec2 gravity = g;
              const std::size_t n = length.size();
              if (mu.size() != n || EI.size() != n || modes.size() != n || hub_mass.size() != n ||
                  hub_inertia.size() != n || damping.size() != n)
@@ -114,10 +160,12 @@ PYBIND11_MODULE(_core, mod) {
            },
            py::arg("i"), "Modal integrals of link i (SI units).")
       .def("mode_shape",
-           [](const ArmModel& a, int i, int k, const Vec& x) {
+           [](const ArmModel& a, int i, int k, const py::object& x_) {
+             const Vec x = as_vec(x_, "x");
              if (i < 0 || i >= a.n_links()) throw std::invalid_argument("link index out of range");
              const LinkModel& l = a.link(i);
              if (k < 0 || k >= l.p.modes) throw std::invalid_argument("mode index out of range");
+             if (!x.allFinite()) throw std::invalid_argument("x must be finite");
              Mat out(x.size(), 3);
              for (Eigen::Index q = 0; q < x.size(); ++q) {
                out(q, 0) = l.shapes[k].value(x[q]);
@@ -129,28 +177,32 @@ PYBIND11_MODULE(_core, mod) {
            py::arg("i"), py::arg("k"), py::arg("x"),
            "phi, phi', phi'' of mode k of link i at abscissae x (columns).")
       .def("mass_matrix",
-           [](const ArmModel& a, const Vec& z, double mp, double Ip) {
+           [](const ArmModel& a, const py::object& z_, double mp, double Ip) {
+             const Vec z = as_vec(z_, "z");
              Mat M(a.n_coordinates(), a.n_coordinates());
              mass_matrix(a, z, payload(mp, Ip), M);
              return M;
            },
            py::arg("z"), py::arg("payload_mass"), py::arg("payload_inertia"))
       .def("inverse_dynamics",
-           [](const ArmModel& a, const Vec& z, const Vec& zd, const Vec& zdd, double mp, double Ip) {
+           [](const ArmModel& a, const py::object& z_, const py::object& zd_, const py::object& zdd_, double mp, double Ip) {
+             const Vec z = as_vec(z_, "z"); const Vec zd = as_vec(zd_, "zd"); const Vec zdd = as_vec(zdd_, "zdd");
              Vec Q(a.n_coordinates());
              inverse_dynamics(a, z, zd, zdd, payload(mp, Ip), Q);
              return Q;
            },
            py::arg("z"), py::arg("zdot"), py::arg("zddot"), py::arg("payload_mass"), py::arg("payload_inertia"))
       .def("static_stiffness",
-           [](const ArmModel& a, const Vec& z, double mp, double Ip) {
+           [](const ArmModel& a, const py::object& z_, double mp, double Ip) {
+             const Vec z = as_vec(z_, "z");
              Mat K(a.n_coordinates(), a.n_coordinates());
              static_stiffness(a, z, payload(mp, Ip), K);
              return K;
            },
            py::arg("z"), py::arg("payload_mass"), py::arg("payload_inertia"))
       .def("state_derivative",
-           [](const ArmModel& a, const Vec& X, const Vec& tau, double mp, double Ip) {
+           [](const ArmModel& a, const py::object& X_, const py::object& tau_, double mp, double Ip) {
+             const Vec X = as_vec(X_, "X"); const Vec tau = as_vec(tau_, "tau");
              DynamicsData d(a);
              Vec Xd(a.n_state());
              state_derivative(a, d, X, tau, payload(mp, Ip), Xd);
@@ -158,7 +210,8 @@ PYBIND11_MODULE(_core, mod) {
            },
            py::arg("X"), py::arg("tau"), py::arg("payload_mass"), py::arg("payload_inertia"))
       .def("state_derivative_jacobians",
-           [](const ArmModel& a, const Vec& X, const Vec& tau, double mp, double Ip) {
+           [](const ArmModel& a, const py::object& X_, const py::object& tau_, double mp, double Ip) {
+             const Vec X = as_vec(X_, "X"); const Vec tau = as_vec(tau_, "tau");
              DynamicsData d(a);
              const int ns = a.n_state(), n = a.n_links();
              Vec Xd(ns), fm(ns), fI(ns);
@@ -168,7 +221,8 @@ PYBIND11_MODULE(_core, mod) {
            },
            py::arg("X"), py::arg("tau"), py::arg("payload_mass"), py::arg("payload_inertia"))
       .def("state_derivative_batch",
-           [](const ArmModel& a, const CArray& X, const CArray& tau, double mp, double Ip, bool jacobians) {
+           [](const ArmModel& a, const py::object& X_, const py::object& tau_, double mp, double Ip, bool jacobians) {
+             const CArray X = as_carray(X_, "X"); const CArray tau = as_carray(tau_, "tau");
              auto Xv = series_view(X, a.n_state(), "X");
              auto Tv = series_view(tau, a.n_links(), "tau");
              if (Xv.cols() != Tv.cols()) throw std::invalid_argument("X and tau must have the same number of rows");
@@ -196,25 +250,32 @@ PYBIND11_MODULE(_core, mod) {
            "f at K states (rows of X, tau); with jacobians=True also evaluates (and discards) "
            "the exact Jacobians, for timing.")
       .def("kinetic_energy",
-           [](const ArmModel& a, const Vec& X, double mp, double Ip) { return kinetic_energy(a, X, payload(mp, Ip)); },
+           [](const ArmModel& a, const py::object& X_, double mp, double Ip) {
+             const Vec X = as_vec(X_, "X"); return kinetic_energy(a, X, payload(mp, Ip)); },
            py::arg("X"), py::arg("payload_mass"), py::arg("payload_inertia"))
       .def("potential_energy",
-           [](const ArmModel& a, const Vec& z, double mp, double Ip) { return potential_energy(a, z, payload(mp, Ip)); },
+           [](const ArmModel& a, const py::object& z_, double mp, double Ip) {
+             const Vec z = as_vec(z_, "z"); return potential_energy(a, z, payload(mp, Ip)); },
            py::arg("z"), py::arg("payload_mass"), py::arg("payload_inertia"))
       .def("joint_positions",
-           [](const ArmModel& a, const Vec& z) { return Mat(joint_positions(a, z).transpose()); },
+           [](const ArmModel& a, const py::object& z_) {
+             const Vec z = as_vec(z_, "z"); return Mat(joint_positions(a, z).transpose()); },
            py::arg("z"))
-      .def("tip_jacobian", [](const ArmModel& a, const Vec& z) { return tip_jacobian(a, z); }, py::arg("z"))
-      .def("tip_angle", [](const ArmModel& a, const Vec& z) { return tip_angle(a, z); }, py::arg("z"))
+      .def("tip_jacobian", [](const ArmModel& a, const py::object& z_) {
+             const Vec z = as_vec(z_, "z"); return tip_jacobian(a, z); }, py::arg("z"))
+      .def("tip_angle", [](const ArmModel& a, const py::object& z_) {
+             const Vec z = as_vec(z_, "z"); return tip_angle(a, z); }, py::arg("z"))
       .def("tip_deviation",
-           [](const ArmModel& a, const Vec& z) {
+           [](const ArmModel& a, const py::object& z_) {
+             const Vec z = as_vec(z_, "z");
              Eigen::Matrix<double, 2, Eigen::Dynamic> J(2, a.n_coordinates());
              Vec2 d = tip_deviation(a, z, J);
              return py::make_tuple(d, Mat(J));
            },
            py::arg("z"))
       .def("tip_paths",
-           [](const ArmModel& a, const CArray& X) {
+           [](const ArmModel& a, const py::object& X_) {
+             const CArray X = as_carray(X_, "X");
              auto Xv = series_view(X, a.n_state(), "X");
              const int n = a.n_links(), n1 = a.n_coordinates();
              CArray tip = new_series(Xv.cols(), 2), rigid = new_series(Xv.cols(), 2);
@@ -227,18 +288,23 @@ PYBIND11_MODULE(_core, mod) {
                R.col(k) = T.col(k) - d;
              }
              (void)n;
+             require_finite_output(T, "tip_paths");
+             require_finite_output(R, "tip_paths");
              return py::make_tuple(tip, rigid);
            },
            py::arg("X"), "Tip positions (K, 2) and rigid-pose tip positions (K, 2) along states X (K, 2 n1).")
       .def("link_shape",
-           [](const ArmModel& a, const Vec& z, int samples) { return Mat(link_shape(a, z, samples).transpose()); },
+           [](const ArmModel& a, const py::object& z_, int samples) {
+             const Vec z = as_vec(z_, "z"); return Mat(link_shape(a, z, samples).transpose()); },
            py::arg("z"), py::arg("samples_per_link"))
       .def("max_natural_frequency",
-           [](const ArmModel& a, const Vec& z, double mp, double Ip) { return max_natural_frequency(a, z, payload(mp, Ip)); },
+           [](const ArmModel& a, const py::object& z_, double mp, double Ip) {
+             const Vec z = as_vec(z_, "z"); return max_natural_frequency(a, z, payload(mp, Ip)); },
            py::arg("z"), py::arg("payload_mass"), py::arg("payload_inertia"))
       .def("interval_map",
-           [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const Vec& X,
-              const Vec& Ta, const Vec& Tb, double mp, double Ip, bool jacobians) -> py::object {
+           [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const py::object& X_,
+              const py::object& Ta_, const py::object& Tb_, double mp, double Ip, bool jacobians) -> py::object {
+             const Vec X = as_vec(X_, "X"); const Vec Ta = as_vec(Ta_, "Ta"); const Vec Tb = as_vec(Tb_, "Tb");
              DiscreteMap dm = make_map(scheme, n_sub, Omega);
              DynamicsData d(a);
              Vec next(a.n_state());
@@ -255,8 +321,9 @@ PYBIND11_MODULE(_core, mod) {
            "One interval of the discrete map; with jacobians, (X_next, Psi_x, Psi_p) where the "
            "columns of Psi_p are [T(j) (, T(j+1)), m_p, I_p].")
       .def("rollout",
-           [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const Vec& X1,
-              const CArray& T, double mp, double Ip) {
+           [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const py::object& X1_,
+              const py::object& T_, double mp, double Ip) {
+             const Vec X1 = as_vec(X1_, "X1"); const CArray T = as_carray(T_, "T");
              DiscreteMap dm = make_map(scheme, n_sub, Omega);
              auto Tv = series_view(T, a.n_links(), "T");
              const bool linear = torque_is_linear(dm.scheme);
@@ -273,8 +340,9 @@ PYBIND11_MODULE(_core, mod) {
            py::arg("payload_mass"), py::arg("payload_inertia"),
            "Nonlinear discrete rollout: T (m or m+1, n) -> states (m+1, 2 n1).")
       .def("linearise",
-           [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const CArray& Xs,
-              const CArray& T, double mp, double Ip, int threads) {
+           [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const py::object& Xs_,
+              const py::object& T_, double mp, double Ip, int threads) {
+             const CArray Xs = as_carray(Xs_, "Xs"); const CArray T = as_carray(T_, "T");
              DiscreteMap dm = make_map(scheme, n_sub, Omega);
              auto Xv = series_view(Xs, a.n_state(), "states");
              auto Tv = series_view(T, a.n_links(), "T");
@@ -284,8 +352,9 @@ PYBIND11_MODULE(_core, mod) {
            py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("states"), py::arg("T"),
            py::arg("payload_mass"), py::arg("payload_inertia"), py::arg("threads") = 0)
       .def("simulate",
-           [](const ArmModel& a, const Vec& X0, const Vec& t, const CArray& tau, bool linear,
+           [](const ArmModel& a, const py::object& X0_, const py::object& t_, const py::object& tau_, bool linear,
               double mp, double Ip, double rtol, double atol, int samples, int stages) {
+             const Vec X0 = as_vec(X0_, "X0"); const Vec t = as_vec(t_, "t"); const CArray tau = as_carray(tau_, "tau");
              auto Tv = series_view(tau, a.n_links(), "tau");
              SimulationOptions o;
              o.rtol = rtol;
@@ -362,27 +431,33 @@ PYBIND11_MODULE(_core, mod) {
       .def(py::init<>())
       .def_readwrite("form", &LpSettings::form)
       .def_readwrite("torque_limits", &LpSettings::torque_limits)
-      .def_readwrite("K1", &LpSettings::K1)
-      .def_readwrite("K2", &LpSettings::K2)
+      .def_property("K1", [](const LpSettings& s) { return s.K1; }, [](LpSettings& s, const py::object& v) { s.K1 = as_vec(v, "K1"); })
+      .def_property("K2", [](const LpSettings& s) { return s.K2; }, [](LpSettings& s, const py::object& v) { s.K2 = as_vec(v, "K2"); })
       .def_readwrite("torque_bound_both_ends", &LpSettings::torque_bound_both_ends)
-      .def_readwrite("q_lo", &LpSettings::q_lo)
-      .def_readwrite("q_hi", &LpSettings::q_hi)
-      .def_readwrite("qd_max", &LpSettings::qd_max)
-      .def_readwrite("delta_max", &LpSettings::delta_max)
+      .def_readwrite("torque_bound_substeps", &LpSettings::torque_bound_substeps)
+      .def_readwrite("tip_bound_substeps", &LpSettings::tip_bound_substeps)
+      .def_property("q_lo", [](const LpSettings& s) { return s.q_lo; }, [](LpSettings& s, const py::object& v) { s.q_lo = as_vec(v, "q_lo"); })
+      .def_property("q_hi", [](const LpSettings& s) { return s.q_hi; }, [](LpSettings& s, const py::object& v) { s.q_hi = as_vec(v, "q_hi"); })
+      .def_property("qd_max", [](const LpSettings& s) { return s.qd_max; }, [](LpSettings& s, const py::object& v) { s.qd_max = as_vec(v, "qd_max"); })
+      .def_property("delta_max", [](const LpSettings& s) { return s.delta_max; }, [](LpSettings& s, const py::object& v) { s.delta_max = as_vec(v, "delta_max"); })
       .def_readwrite("d_max", &LpSettings::d_max)
       .def_readwrite("polygon_sides", &LpSettings::polygon_sides)
-      .def_readwrite("X_final", &LpSettings::X_final)
-      .def_readwrite("final_tol", &LpSettings::final_tol)
-      .def_readwrite("slack_scale", &LpSettings::slack_scale)
+      .def_property("X_final", [](const LpSettings& s) { return s.X_final; }, [](LpSettings& s, const py::object& v) { s.X_final = as_vec(v, "X_final"); })
+      .def_property("final_tol", [](const LpSettings& s) { return s.final_tol; }, [](LpSettings& s, const py::object& v) { s.final_tol = as_vec(v, "final_tol"); })
+      .def_property("slack_scale", [](const LpSettings& s) { return Vec(s.slack_scale); }, [](LpSettings& s, const py::object& v) {
+        const Vec x = as_vec(v, "slack_scale");
+        if (x.size() != 4) throw std::invalid_argument("slack_scale must have 4 entries");
+        s.slack_scale = x;
+      })
       .def_readwrite("rho", &LpSettings::rho)
       .def_readwrite("optimise_inertia", &LpSettings::optimise_inertia)
       .def_readwrite("w_I", &LpSettings::w_I)
       .def_readwrite("payload_max", &LpSettings::payload_max)
-      .def_readwrite("Delta_T", &LpSettings::Delta_T)
-      .def_readwrite("Delta_jump", &LpSettings::Delta_jump)
+      .def_property("Delta_T", [](const LpSettings& s) { return s.Delta_T; }, [](LpSettings& s, const py::object& v) { s.Delta_T = as_vec(v, "Delta_T"); })
+      .def_property("Delta_jump", [](const LpSettings& s) { return s.Delta_jump; }, [](LpSettings& s, const py::object& v) { s.Delta_jump = as_vec(v, "Delta_jump"); })
       .def_readwrite("Delta_m", &LpSettings::Delta_m)
       .def_readwrite("Delta_I", &LpSettings::Delta_I)
-      .def_readwrite("q_path", &LpSettings::q_path)
+      .def_property("q_path", [](const LpSettings& s) { return s.q_path; }, [](LpSettings& s, const py::object& v) { s.q_path = as_mat(v, "q_path"); })
       .def_readwrite("eps_path", &LpSettings::eps_path);
 
   std::vector<std::string> groups;

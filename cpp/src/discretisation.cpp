@@ -99,6 +99,9 @@ void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& 
     Jp = Mat::Zero(ns, np);
     Sx.resize(ns, ns);
     Sp.resize(ns, np);
+    J->sub_x.resize(n1 + n, map.n_sub - 1);
+    J->sub_Jx.resize((n1 + n) * (map.n_sub - 1), ns);
+    J->sub_Jp.resize((n1 + n) * (map.n_sub - 1), np);
   }
   Eval e1(n1, n, np), e2(n1, n, np), e3(n1, n, np), e4(n1, n, np);
   const Mat I = Mat::Identity(ns, ns);
@@ -178,6 +181,12 @@ void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& 
     if (jac) {
       Jp = Sx * Jp + Sp;
       Jx = Sx * Jx;
+      if (sub + 1 < map.n_sub) {
+        const int w = n1 + n;
+        J->sub_x.col(sub) = Y.head(w);
+        J->sub_Jx.middleRows(w * sub, w) = Jx.topRows(w);
+        J->sub_Jp.middleRows(w * sub, w) = Jp.topRows(w);
+      }
     }
   }
   Xnext = Y;
@@ -235,6 +244,10 @@ Linearisation linearise(const ArmModel& model, const DiscreteMap& map,
   lin.Psi_x.resize(ns, ns * m);
   lin.Psi_p.resize(ns, np * m);
   lin.F.resize(ns, m);
+  const int ni = (n1 + n) * (map.n_sub - 1);
+  lin.sub_x.resize(ni, m);
+  lin.sub_Jx.resize(ni, ns * m);
+  lin.sub_Jp.resize(ni, np * m);
 
   if (threads <= 0) threads = std::max(1u, std::thread::hardware_concurrency());
   threads = std::min(threads, m);
@@ -251,6 +264,11 @@ Linearisation linearise(const ArmModel& model, const DiscreteMap& map,
         lin.F.col(j) = next;
         lin.Psi_x.block(0, ns * j, ns, ns) = J.Px;
         lin.Psi_p.block(0, np * j, ns, np) = J.Pp;
+        if (ni > 0) {
+          lin.sub_x.col(j) = Eigen::Map<const Vec>(J.sub_x.data(), ni);
+          lin.sub_Jx.block(0, ns * j, ni, ns) = J.sub_Jx;
+          lin.sub_Jp.block(0, np * j, ni, np) = J.sub_Jp;
+        }
       }
     } catch (...) {
       std::lock_guard<std::mutex> lock(error_mutex);

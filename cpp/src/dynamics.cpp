@@ -392,6 +392,7 @@ double potential_energy(const ArmModel& model, const CRefVec& z, const Payload& 
 
 Mat joint_positions(const ArmModel& model, const CRefVec& z) {
   require_size(z, model.n_coordinates(), "z");
+  require_finite(z, "z");
   return kinematics(model, z, NoVisit{}).positions;
 }
 
@@ -401,11 +402,13 @@ Vec2 tip_position(const ArmModel& model, const CRefVec& z) {
 
 Mat tip_jacobian(const ArmModel& model, const CRefVec& z) {
   require_size(z, model.n_coordinates(), "z");
+  require_finite(z, "z");
   return kinematics(model, z, NoVisit{}).Jtip;
 }
 
 double tip_angle(const ArmModel& model, const CRefVec& z) {
   require_size(z, model.n_coordinates(), "z");
+  require_finite(z, "z");
   return kinematics(model, z, NoVisit{}).Atip;
 }
 
@@ -413,6 +416,7 @@ Vec2 tip_deviation(const ArmModel& model, const CRefVec& z,
                    Eigen::Ref<Eigen::Matrix<double, 2, Eigen::Dynamic>> J) {
   const int n = model.n_links(), n1 = model.n_coordinates();
   require_size(z, n1, "z");
+  require_finite(z, "z");
   if (J.cols() != n1) throw std::invalid_argument("J must be 2 x n1");
   Vec zr = Vec::Zero(n1);
   zr.head(n) = z.head(n);
@@ -425,6 +429,7 @@ Vec2 tip_deviation(const ArmModel& model, const CRefVec& z,
 
 Mat link_shape(const ArmModel& model, const CRefVec& z, int samples_per_link) {
   require_size(z, model.n_coordinates(), "z");
+  require_finite(z, "z");
   if (samples_per_link < 2) throw std::invalid_argument("samples_per_link must be >= 2");
   const int n = model.n_links();
   Mat out(2, n * samples_per_link);

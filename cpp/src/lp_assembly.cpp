@@ -43,6 +43,18 @@ void LpSettings::validate(int n, int n1, int m) const {
   need(Delta_T, n, "Delta_T");
   if (Delta_jump.size() != 0) need(Delta_jump, n, "Delta_jump");
   if (!X_final.allFinite()) throw std::invalid_argument("X_final must be finite");
+  auto no_nan = [](const auto& v, const char* name) {
+    if (v.array().isNaN().any()) throw std::invalid_argument(std::string(name) + " must not hold NaN");
+  };
+  if (torque_limits && !((K1.array() >= 0).all() && K1.allFinite() && (K2.array() >= 0).all() && K2.allFinite()))
+    throw std::invalid_argument("K1 and K2 must be finite and >= 0");
+  no_nan(q_lo, "q_lo");
+  no_nan(q_hi, "q_hi");
+  if (!((qd_max.array() > 0).all())) throw std::invalid_argument("qd_max must be > 0 (+inf: none)");
+  if (!((delta_max.array() > 0).all())) throw std::invalid_argument("delta_max must be > 0 (+inf: none)");
+  if (!((Delta_jump.array() >= 0).all())) throw std::invalid_argument("Delta_jump must be >= 0 (+inf: off)");
+  if (!(w_I >= 0 && std::isfinite(w_I))) throw std::invalid_argument("w_I must be finite and >= 0");
+  if (!q_path.allFinite()) throw std::invalid_argument("q_path must be finite");
   if (!((final_tol.array() >= 0).all() && final_tol.allFinite()))
     throw std::invalid_argument("final_tol must be finite and >= 0");
   if (!((slack_scale.array() > 0).all() && slack_scale.allFinite()))
@@ -217,6 +229,65 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
                  base - s.Delta_jump[a], base + s.Delta_jump[a], RowGroup::MoveLimit);
       }
     }
+
+  // Motor bounds and the tip polygon at the interior sub-steps too, linearised:
+  // x_s = x_s^k + Jx_s (X(j) - X^k(j)) + Jp_s (p - p^k), x = [z, thetadot].
+  const int S = lin.interior_substeps();
+  const bool sub_torque = s.torque_limits && s.torque_bound_substeps && S > 0;
+  const bool sub_tip = std::isfinite(s.d_max) && n1 > n && s.tip_bound_substeps && S > 0;
+  if (sub_torque || sub_tip) {
+    const int nT = lin.map.torque_params(n), np = lin.np(), w = lin.sub_width();
+    const int P = s.polygon_sides;
+    const double apothem = s.d_max * std::cos(M_PI / P);
+    Eigen::Matrix<double, 2, Eigen::Dynamic> Jd(2, n1);
+    // Adds lo <= g . x_s + direct . T_applied <= hi for a row g over x_s (w values).
+    auto add_substep_row = [&](int j, int q, const Vec& pk, const Eigen::RowVectorXd& g,
+                               const Terms& applied, double lo, double hi) {
+      const auto Jx = lin.sub_Jx.block(w * q, ns * j, w, ns);
+      const auto Jp = lin.sub_Jp.block(w * q, np * j, w, np);
+      const Eigen::RowVectorXd gx = g * Jx, gp = g * Jp;
+      const double c0 = g.dot(lin.sub_x.col(j).segment(w * q, w)) - gx.dot(lin.Xs.col(j)) - gp.dot(pk);
+      Terms state, direct = applied;
+      for (int c = 0; c < ns; ++c)
+        if (gx[c] != 0) state.emplace_back(c, gx[c]);
+      for (int i = 0; i < nT; ++i)
+        if (gp[i] != 0) direct.emplace_back(lp.col_T + n * (j + i / n) + i % n, gp[i]);
+      if (gp[nT] != 0) direct.emplace_back(lp.col_mp, gp[nT]);
+      if (gp[nT + 1] != 0) direct.emplace_back(lp.col_Ip, gp[nT + 1]);
+      rows.add(j, state, direct, lo - c0, hi - c0, lo > -kInf ? RowGroup::TorqueSpeed : RowGroup::TipDeflection);
+    };
+    for (int j = 0; j < m; ++j) {
+      Vec pk(np);
+      pk.head(n) = lin.T.col(j);
+      if (nT == 2 * n) pk.segment(n, n) = lin.T.col(j + 1);
+      pk[nT] = lin.payload.mass;
+      pk[nT + 1] = lin.payload.inertia;
+      for (int q = 0; q < S; ++q) {
+        const double lam = double(q + 1) / lin.map.n_sub;  // where the sub-step sits in the interval
+        if (sub_torque)
+          for (int a = 0; a < n; ++a) {
+            Eigen::RowVectorXd g = Eigen::RowVectorXd::Zero(w);
+            g[n1 + a] = s.K2[a];
+            Terms applied{{lp.col_T + n * j + a, nT == 2 * n ? 1 - lam : 1.0}};
+            if (nT == 2 * n) applied.emplace_back(lp.col_T + n * (j + 1) + a, lam);
+            add_substep_row(j, q, pk, g, applied, -s.K1[a], s.K1[a]);
+          }
+        if (sub_tip) {
+          const Vec zk = lin.sub_x.col(j).segment(w * q, n1);
+          const Vec2 d = tip_deviation(model, zk, Jd);
+          for (int side = 0; side < P; ++side) {
+            const double ang = 2 * M_PI * side / P;
+            const Vec2 nrm(std::cos(ang), std::sin(ang));
+            Eigen::RowVectorXd g = Eigen::RowVectorXd::Zero(w);
+            g.head(n1) = nrm.transpose() * Jd;
+            // n . (d(z^k) + Jd (z - z^k)) <= apothem, with z = z_s
+            const double hi = apothem - nrm.dot(d) + g.head(n1).dot(zk);
+            add_substep_row(j, q, pk, g, {}, -kInf, hi);
+          }
+        }
+      }
+    }
+  }
 
   // State bounds along the motion, X(2..m+1).
   for (int j = 1; j <= m; ++j) {

@@ -142,7 +142,7 @@ SimulationResult simulate(const ArmModel& model, const CRefVec& X0, const CRefVe
   if (!(std::isfinite(pl.inertia) && pl.inertia >= 0))
     throw std::invalid_argument("payload_inertia must be finite and >= 0, got " + std::to_string(pl.inertia));
   if (!(opt.rtol > 0 && opt.rtol < 1)) throw std::invalid_argument("rtol must be in (0, 1)");
-  if (!(opt.atol > 0)) throw std::invalid_argument("atol must be > 0");
+  if (!(opt.atol > 0 && std::isfinite(opt.atol))) throw std::invalid_argument("atol must be finite and > 0");
   if (opt.extrapolation_stages < 2 || opt.extrapolation_stages > 12)
     throw std::invalid_argument("extrapolation_stages must be in [2, 12]");
   if (opt.samples_per_interval < 1) throw std::invalid_argument("samples_per_interval must be >= 1");

@@ -13,13 +13,14 @@ PAPER_STALL_TORQUE = 0.63
 PAPER_NO_LOAD_SPEED = 3.5
 
 
-def paper_two_link_arm(modes: int = 1) -> tuple[Arm, list[Motor]]:
+def paper_two_link_arm(modes: int = 1, hub_inertia: float = 0.0) -> tuple[Arm, list[Motor]]:
     """The two-link arm of the paper's Appendix I and its two motors.
 
-    One clamped-free mode per link by default, horizontal plane (no gravity), hubs massless,
-    end-effector mass 0.1 kg; motors: stall torque 0.63 N m, no-load speed 3.5 rad/s
+    One clamped-free mode per link by default, horizontal plane (no gravity), hubs massless
+    (hub_inertia [kg m^2] adds a rotor inertia at both joints, which the paper does not
+    have), end-effector mass 0.1 kg; motors: stall torque 0.63 N m, no-load speed 3.5 rad/s
     (K2 = 0.18 N m s/rad)."""
-    link = Link(PAPER_L, PAPER_MU, PAPER_E * PAPER_I, modes=modes)
+    link = Link(PAPER_L, PAPER_MU, PAPER_E * PAPER_I, modes=modes, hub_inertia=hub_inertia)
     arm = Arm([link, link], tip_mass=PAPER_TIP_MASS)
     motor = Motor(PAPER_STALL_TORQUE, PAPER_NO_LOAD_SPEED)
     return arm, [motor, motor]
@@ -37,23 +38,26 @@ def paper_tip_path(t, a: float = 1.0, b: float = 1.0, L: float = PAPER_L):
     return np.column_stack([L + a * (-t ** 2 / 2 + t ** 3 / 3), L + b * (-t ** 3 / 3 + t ** 4 / 4)])
 
 
-def paper_two_link(d_max: float | None = None, set_points: int = PAPER_SET_POINTS, **kwargs):
+def paper_two_link(d_max: float | None = None, set_points: int = PAPER_SET_POINTS, hub_inertia: float = 0.0,
+                   **kwargs):
     """SPEC 6, optimal trajectory: the paper's arm from joint angles (0, 90 deg) (tip at
     (L, L)) to the tip point (L - 1/6, L - 1/12) m in 1 s, m = 30 set points, with the
-    end-effector deflection bound d_max [m] (None: actuator constraints only). Further
+    end-effector deflection bound d_max [m] (None: actuator constraints only). hub_inertia
+    [kg m^2]: a variant with motor rotor inertia (the paper's hubs are massless). Further
     Problem fields may be given as keyword arguments."""
     import numpy as np
     from .kinematics import TipPoint
     from .problem import Problem
-    arm, motors = paper_two_link_arm()
+    arm, motors = paper_two_link_arm(hub_inertia=hub_inertia)
     end = paper_tip_path([PAPER_T_FINAL])[0]
     kwargs.setdefault("name", "paper-two-link")
     return Problem(arm, motors, start=np.array([0.0, np.pi / 2]), goal=TipPoint(end[0], end[1]),
                    t_final=PAPER_T_FINAL, set_points=set_points, d_max=d_max, **kwargs)
 
 
-def paper_two_link_path(d_max: float | None = None, set_points: int = PAPER_SET_POINTS, **kwargs):
+def paper_two_link_path(d_max: float | None = None, set_points: int = PAPER_SET_POINTS, hub_inertia: float = 0.0,
+                        **kwargs):
     """SPEC 6, given path: the same task with the tip on the paper's path (eq. 41); the
     payload is the DLCC along that path (paper: 1.2 kg)."""
     kwargs.setdefault("name", "paper-two-link-path")
-    return paper_two_link(d_max, set_points, path=paper_tip_path, **kwargs)
+    return paper_two_link(d_max, set_points, hub_inertia, path=paper_tip_path, **kwargs)

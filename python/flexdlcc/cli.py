@@ -1,11 +1,20 @@
-"""Command line: `flexdlcc case NAME` runs a built-in reference case.
+"""Command line.
 
-Exit codes: 0 converged and verified, 1 the solver stopped without a verified optimum,
-2 bad input."""
+    flexdlcc case NAME            a built-in reference case
+    flexdlcc solve PROBLEM.toml   a problem file (see flexdlcc.problem_file)
+    flexdlcc simulate PROBLEM.toml --torques FILE
+                                  re-simulate given torques with the continuous model
+    flexdlcc plot RESULT_DIR      figures of a saved result
+
+Exit codes: 0 converged and verified (simulate: the re-simulation meets every tolerance;
+plot: figures written), 1 the solver stopped without a verified optimum (simulate: a tolerance
+is broken), 2 bad input (nothing is written then)."""
 from __future__ import annotations
 
 import argparse
 import json
+import math
+import os
 import sys
 import warnings
 
@@ -15,28 +24,124 @@ from .ilp import SolverOptions, solve
 CASES = {"paper-two-link": (cases.paper_two_link, cases.paper_two_link_path)}
 
 
+class _BadInput(Exception):
+    """Bad input: exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # argparse's own exit code is 2 already; keep the text short
+        self.print_usage(sys.stderr)
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _add_output(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout (nothing else on stdout)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--quiet", action="store_true", help="no progress lines, no summary table, no warnings")
+    g.add_argument("--verbose", action="store_true", help="progress lines even when not on a terminal")
+
+
+def _add_grid(p: argparse.ArgumentParser, default_note: str) -> None:
+    p.add_argument("--set-points", type=int, default=None, help=f"number of intervals m (default: {default_note})")
+    p.add_argument("--scheme", choices=("euler", "trapezoid", "rk4"), default=None, help="discrete map (default rk4)")
+    p.add_argument("--n-sub", type=int, default=None, help="sub-steps per interval (default: from the highest frequency)")
+
+
 def _parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="flexdlcc", description="Dynamic load carrying capacity of flexible-link arms (ILP).")
-    sub = ap.add_subparsers(dest="command", required=True)
+    ap = _Parser(prog="flexdlcc", description="Dynamic load carrying capacity of flexible-link arms (ILP).")
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
     c = sub.add_parser("case", help="run a built-in reference case")
     c.add_argument("name", choices=sorted(CASES), help="reference case")
     c.add_argument("--d-max", type=float, default=None, help="end-effector deflection bound [m] (default: off)")
     c.add_argument("--path", action="store_true", help="DLCC along the case's prescribed path instead of the optimal trajectory")
-    c.add_argument("--set-points", type=int, default=None, help="number of intervals m (default: the case's)")
-    c.add_argument("--scheme", choices=("euler", "trapezoid", "rk4"), default=None, help="discrete map (default rk4)")
-    c.add_argument("--n-sub", type=int, default=None, help="sub-steps per interval (default: from the highest frequency)")
+    _add_grid(c, "the case's")
     c.add_argument("--form", choices=("sparse", "condensed"), default="sparse", help="LP form")
     c.add_argument("--max-iterations", type=int, default=100)
     c.add_argument("--out", default=None, help="folder for result.json, trajectory.npz and trajectory.csv")
-    c.add_argument("--json", action="store_true", help="print the result summary as JSON on stdout")
-    g = c.add_mutually_exclusive_group()
-    g.add_argument("--quiet", action="store_true", help="no progress lines")
-    g.add_argument("--verbose", action="store_true", help="progress lines even when not on a terminal")
+    c.add_argument("--plots", action="store_true", help="also write the figures into --out (needs matplotlib)")
+    _add_output(c)
+
+    s = sub.add_parser("solve", help="solve a problem file (TOML)")
+    s.add_argument("problem", help="problem file (TOML)")
+    _add_grid(s, "the file's")
+    s.add_argument("--form", choices=("sparse", "condensed"), default=None, help="LP form (default: the file's, else sparse)")
+    s.add_argument("--max-iterations", type=int, default=None, help="ILP iteration limit (default: the file's, else 100)")
+    s.add_argument("--initial-torque", choices=("auto", "zero", "smooth", "rigid", "best"), default=None,
+                   help="initial guess (default: the file's, else auto)")
+    s.add_argument("--out", default=None, help="folder for result.json, trajectory.npz/.csv and the figures")
+    s.add_argument("--no-plots", action="store_true", help="do not write the figures into --out")
+    s.add_argument("--format", default="png,pdf", help="figure formats, comma separated (default png,pdf)")
+    _add_output(s)
+
+    m = sub.add_parser("simulate", help="re-simulate torques with the continuous model and check the tolerances")
+    m.add_argument("problem", help="problem file (TOML)")
+    m.add_argument("--torques", required=True, help="trajectory.npz or trajectory.csv (or a result folder) with the torques")
+    m.add_argument("--payload-mass", type=float, default=None,
+                   help="payload [kg] (default: from result.json next to the torques, else 0)")
+    m.add_argument("--payload-inertia", type=float, default=None,
+                   help="payload inertia [kg m^2] (default: from result.json next to the torques, else the file's)")
+    _add_grid(m, "the file's")
+    m.add_argument("--rtol", type=float, default=1e-9, help="relative tolerance of the adaptive integrator")
+    m.add_argument("--out", default=None, help="folder for simulation.json and simulation.csv")
+    _add_output(m)
+
+    p = sub.add_parser("plot", help="figures of a saved result folder")
+    p.add_argument("result", help="result folder (result.json, trajectory.npz)")
+    p.add_argument("--out", default=None, help="folder for the figures (default: the result folder)")
+    p.add_argument("--format", default="png,pdf", help="figure formats, comma separated (default png,pdf)")
+    _add_output(p)
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
+    try:
+        return {"case": _case, "solve": _solve, "simulate": _simulate, "plot": _plot}[args.command](args)
+    except _BadInput as exc:
+        print(f"flexdlcc: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("flexdlcc: interrupted", file=sys.stderr)
+        return 130
+    except BrokenPipeError:  # stdout closed early (| head): not an error of the run
+        sys.stdout = open(os.devnull, "w")
+        return 0
+
+
+def _progress(args: argparse.Namespace):
+    return False if args.quiet else (True if args.verbose else None)
+
+
+def _formats(text: str) -> tuple:
+    fmts = tuple(f.strip().lower() for f in text.split(",") if f.strip())
+    bad = [f for f in fmts if f not in ("png", "pdf", "svg")]
+    if bad or not fmts:
+        raise _BadInput(f"--format {text!r}: allowed formats are png, pdf, svg (comma separated)")
+    return fmts
+
+
+def _check_out(path: str | None) -> None:
+    if path and os.path.exists(path) and not os.path.isdir(path):
+        raise _BadInput(f"--out {path}: exists and is not a folder")
+
+
+def _load(args: argparse.Namespace, solver_overrides: dict | None = None):
+    from .problem_file import ProblemFileError, load_problem_file
+    over = {"set_points": args.set_points, "scheme": args.scheme, "n_sub": args.n_sub}
+    over.update({f"solver.{k}": v for k, v in (solver_overrides or {}).items()})
+    try:
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            pf = load_problem_file(args.problem, over)
+    except ProblemFileError as exc:
+        raise _BadInput(str(exc)) from None
+    if pf.problem.step_warning and not args.quiet:
+        print(f"flexdlcc: warning: {pf.problem.step_warning}", file=sys.stderr)
+    return pf
+
+
+# ---- case -----------------------------------------------------------------------------------
+def _case(args: argparse.Namespace) -> int:
     free, path = CASES[args.name]
     kw = {}
     if args.set_points is not None:
@@ -45,33 +150,222 @@ def main(argv: list[str] | None = None) -> int:
         kw["scheme"] = args.scheme
     if args.n_sub is not None:
         kw["n_sub"] = args.n_sub
+    _check_out(args.out)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore" if args.quiet else "default")
             problem = (path if args.path else free)(d_max=args.d_max, **kw)
-        options = SolverOptions(form=args.form, max_iterations=args.max_iterations,
-                                progress=False if args.quiet else (True if args.verbose else None))
+        options = SolverOptions(form=args.form, max_iterations=args.max_iterations, progress=_progress(args))
     except ValueError as exc:
-        print(f"flexdlcc: error: {exc}", file=sys.stderr)
-        return 2
+        raise _BadInput(str(exc)) from None
+    if args.plots:
+        _need_matplotlib()
     result = solve(problem, options)
+    figures = []
     if args.out:
         result.save(args.out)
-    if args.json:
-        print(json.dumps(result.summary(), indent=2))
-    elif not args.quiet:
-        v = result.verification
-        print(f"case {args.name}{' (given path)' if args.path else ''}, d_max = {args.d_max} m, "
-              f"m = {problem.set_points}, scheme {problem.scheme_used} n_sub {problem.n_sub_used}")
-        print(f"status      {result.status}: {result.message}")
-        print(f"payload     {result.payload_mass:.6g} kg after {result.iterations} iterations, {result.solve_seconds:.2f} s")
-        if v is not None:
-            print(f"verified    {v.verified}" + ("" if v.verified else " (" + "; ".join(v.reasons) + ")"))
-            print(f"peak tip deflection {v.peak_tip_deflection:.4g} m, residual vibration {v.residual_vibration:.3g} m, "
-                  f"worst torque-bound violation {v.worst_torque_violation:.3g} N m")
-        if args.out:
-            print(f"saved       {args.out}")
+        if args.plots:
+            from .plotting import plot_result
+            figures = plot_result(args.out)
+    title = f"case {args.name}{' (given path)' if args.path else ''}, d_max = {args.d_max} m"
+    _report(args, result, problem, title, figures)
     return 0 if result.converged and result.verified else 1
+
+
+# ---- solve ----------------------------------------------------------------------------------
+def _solve(args: argparse.Namespace) -> int:
+    over = {"form": args.form, "max_iterations": args.max_iterations, "initial_torque": args.initial_torque}
+    for k in ("max_iterations",):
+        if over[k] is not None and over[k] < 1:
+            raise _BadInput(f"--max-iterations must be >= 1, got {over[k]}")
+    _check_out(args.out)
+    plots = bool(args.out) and not args.no_plots
+    fmts = _formats(args.format)
+    if plots:
+        _need_matplotlib()
+    pf = _load(args, over)
+    try:
+        options = SolverOptions(**pf.solver, progress=_progress(args))
+    except ValueError as exc:
+        raise _BadInput(f"{pf.path}: solver: {exc}") from None
+    result = solve(pf.problem, options)
+    figures = []
+    if args.out:
+        result.save(args.out)
+        if plots:
+            from .plotting import plot_result
+            figures = plot_result(args.out, formats=fmts)
+    _report(args, result, pf.problem, f"problem {pf.path} ({pf.problem.name})", figures)
+    return 0 if result.converged and result.verified else 1
+
+
+def _report(args, result, problem, title: str, figures: list) -> None:
+    if args.json:
+        d = result.summary()
+        if args.out:
+            d["saved"] = args.out
+            d["figures"] = figures
+        print(json.dumps(d, indent=2))
+        return
+    if args.quiet:
+        return
+    v = result.verification
+    rows = [("problem", title),
+            ("grid", f"m = {problem.set_points}, scheme {problem.scheme_used}, n_sub {problem.n_sub_used}, "
+                     f"w_max {problem.w_max:.4g} rad/s"),
+            ("status", f"{result.status}: {result.message}"),
+            ("payload", f"{result.payload_mass:.6g} kg" + (f", I_p {result.payload_inertia:.4g} kg m^2"
+                                                          if problem.inertia_weight is not None else "")),
+            ("iterations", f"{result.iterations} in {result.solve_seconds:.2f} s")]
+    if math.isfinite(problem.slcc):
+        rows.append(("SLCC bound", f"{problem.slcc:.6g} kg (static capacity at the end points)"))
+    if v is not None:
+        rows.append(("verified", f"{v.verified}" + ("" if v.verified else " (" + "; ".join(v.reasons) + ")")))
+        rows += _verification_rows(v)
+    if args.out:
+        rows.append(("saved", args.out + (f" ({len(figures)} figures)" if figures else "")))
+    _table(rows)
+
+
+def _verification_rows(v) -> list:
+    rows = []
+    for g, e in v.final_error.items():
+        tol = v.final_tolerance.get(g)
+        rows.append((f"final {g}", f"{e:.3g} (tolerance {tol:.3g})"))
+    rows.append(("peak tip deflection", f"{v.peak_tip_deflection:.4g} m" + ("" if v.d_max is None else f" (d_max {v.d_max:.4g} m)")))
+    rows.append(("residual vibration", f"{v.residual_vibration:.3g} m"))
+    rows.append(("torque-bound violation", f"{v.worst_torque_violation:.3g} N m (allowed {v.torque_violation_allowed:.3g})"))
+    rows.append(("discretisation gap", f"{v.discretisation_gap:.3g}"))
+    return rows
+
+
+def _table(rows: list) -> None:
+    w = max(len(k) for k, _ in rows)
+    for k, val in rows:
+        print(f"{k:<{w}}  {val}")
+
+
+# ---- simulate -------------------------------------------------------------------------------
+def _read_torques(path: str):
+    """(torques array or None for the CSV rows, payload dict) from a trajectory file."""
+    import numpy as np
+    folder = path if os.path.isdir(path) else os.path.dirname(path)
+    if os.path.isdir(path):
+        path = os.path.join(path, "trajectory.npz")
+    if not os.path.isfile(path):
+        raise _BadInput(f"--torques {path}: no such file")
+    meta = {}
+    rj = os.path.join(folder or ".", "result.json")
+    if os.path.isfile(rj):
+        try:
+            with open(rj) as f:
+                d = json.load(f)
+            meta = {"payload_mass": d.get("payload_mass"), "payload_inertia": d.get("payload_inertia")}
+        except (OSError, ValueError):
+            meta = {}
+    try:
+        if path.endswith(".npz"):
+            with np.load(path) as z:
+                if "torques" not in z.files:
+                    raise _BadInput(f"--torques {path}: no 'torques' array (found {', '.join(z.files)})")
+                return np.asarray(z["torques"], dtype=float), False, meta
+        if path.endswith(".csv"):
+            with open(path) as f:
+                header = f.readline().strip().split(",")
+            cols = [i for i, h in enumerate(header) if h.startswith("torque") and h.endswith("_Nm")
+                    and "_lower" not in h and "_upper" not in h]
+            if not cols:
+                raise _BadInput(f"--torques {path}: no torque<i>_Nm columns in the header")
+            data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+            return data[:, cols], True, meta
+    except _BadInput:
+        raise
+    except (OSError, ValueError) as exc:
+        raise _BadInput(f"--torques {path}: cannot read: {exc}") from None
+    raise _BadInput(f"--torques {path}: expected a .npz or .csv trajectory file (or a result folder)")
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    import numpy as np
+    from .result import _plain
+    from .verify import verify
+    _check_out(args.out)
+    if not 1e-14 <= args.rtol < 1:
+        raise _BadInput(f"--rtol must be in [1e-14, 1), got {args.rtol}")
+    pf = _load(args)
+    problem = pf.problem
+    T, from_csv, meta = _read_torques(args.torques)
+    K, n = problem.torque_nodes, problem.arm.n_links
+    if from_csv and not problem.linear_torque and T.shape[0] == K + 1:
+        T = T[:K]  # the CSV repeats the last held torque on the final grid row
+    if T.ndim != 2 or T.shape != (K, n) or not np.all(np.isfinite(T)):
+        raise _BadInput(f"--torques {args.torques}: torques of shape {T.shape} do not fit the problem: expected "
+                        f"({K}, {n}) finite values ({'m + 1 node' if problem.linear_torque else 'm held'} torques "
+                        f"for m = {problem.set_points}, {n} joints)")
+    mp = args.payload_mass if args.payload_mass is not None else (meta.get("payload_mass") or 0.0)
+    Ip = args.payload_inertia if args.payload_inertia is not None else (meta.get("payload_inertia") or problem.payload_inertia)
+    for name, val in (("--payload-mass", mp), ("--payload-inertia", Ip)):
+        if not (math.isfinite(val) and val >= 0):
+            raise _BadInput(f"{name} must be a finite number >= 0, got {val}")
+    arm = problem.arm
+    X = arm.rollout(problem.X_initial, T, scheme=problem.scheme_used, n_sub=problem.n_sub_used,
+                    interval=problem.interval, payload_mass=mp, payload_inertia=Ip)
+    v = verify(problem, T, mp, Ip, X, rtol=args.rtol)
+    summary = _plain({"problem_file": pf.path, "name": problem.name, "torques": args.torques,
+                      "payload_mass": mp, "payload_inertia": Ip, "set_points": problem.set_points,
+                      "scheme": problem.scheme_used, "n_sub": problem.n_sub_used,
+                      "verified": v.verified, "verification": v.__dict__})
+    if args.out:
+        os.makedirs(args.out, exist_ok=True)
+        with open(os.path.join(args.out, "simulation.json"), "w") as f:
+            json.dump(summary, f, indent=2)
+        sim = arm.simulate(problem.X_initial, problem.t, T, mp, Ip,
+                           torque="linear" if problem.linear_torque else "hold", rtol=args.rtol, samples_per_interval=8)
+        n1 = arm.n_coordinates
+        hdr = ["t_s"] + [f"z{i}" for i in range(n1)] + [f"zdot{i}" for i in range(n1)] + \
+              ["tip_x_m", "tip_y_m", "rigid_tip_x_m", "rigid_tip_y_m", "tip_deflection_m"]
+        table = np.column_stack([sim.t, sim.states, sim.tip_path, sim.rigid_tip_path, sim.tip_deflection])
+        np.savetxt(os.path.join(args.out, "simulation.csv"), table, delimiter=",", header=",".join(hdr), comments="")
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    elif not args.quiet:
+        rows = [("problem", f"{pf.path} ({problem.name})"), ("torques", args.torques),
+                ("payload", f"{mp:.6g} kg, I_p {Ip:.4g} kg m^2"),
+                ("verified", f"{v.verified}" + ("" if v.verified else " (" + "; ".join(v.reasons) + ")"))]
+        rows += _verification_rows(v)
+        if args.out:
+            rows.append(("saved", args.out))
+        _table(rows)
+    return 0 if v.verified else 1
+
+
+# ---- plot -----------------------------------------------------------------------------------
+def _need_matplotlib() -> None:
+    from .plotting import PlottingUnavailable, require_matplotlib
+    try:
+        require_matplotlib()
+    except PlottingUnavailable as exc:
+        raise _BadInput(str(exc)) from None
+
+
+def _plot(args: argparse.Namespace) -> int:
+    fmts = _formats(args.format)
+    if not os.path.isdir(args.result) or not os.path.isfile(os.path.join(args.result, "result.json")):
+        raise _BadInput(f"{args.result}: not a result folder (expected result.json and trajectory.npz from "
+                        f"`flexdlcc solve --out` or Result.save)")
+    _check_out(args.out)
+    _need_matplotlib()
+    from .plotting import plot_result
+    try:
+        files = plot_result(args.result, args.out, formats=fmts)
+    except (OSError, ValueError, KeyError) as exc:
+        raise _BadInput(f"{args.result}: cannot read the result: {exc}") from None
+    if args.json:
+        print(json.dumps({"result": args.result, "figures": files}, indent=2))
+    elif not args.quiet:
+        for f in files:
+            print(f)
+    return 0
 
 
 if __name__ == "__main__":

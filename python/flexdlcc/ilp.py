@@ -18,7 +18,7 @@ import numpy as np
 from . import _core
 from . import _validate as V
 from .lp import LpSolver
-from .problem import Problem
+from .problem import FinalTolerance, Problem
 from .result import IterationRecord, Result
 from .verify import verify
 
@@ -56,6 +56,9 @@ class SolverOptions:
     mesh: grid sizes to solve on first, coarse to fine (the problem's own set_points last).
     path_continuation: given-path mode: path tolerances [rad] solved for first, loosest first
       (those above the problem's eps_path), each from the previous solution.
+    tolerance_continuation: flexible arms: factors on the final-state tolerances solved for
+      first, loosest first (each stage runs up to max_iterations).
+    expand_ratio: step ratio above which a step at the move limit doubles them.
     verify: re-simulate the result with the continuous model (rtol verify_rtol).
     lp_method: HiGHS solver ('simplex', 'ipm', 'choose'); threads: C++ linearisation threads
       (0: all cores). callback(record) after each iteration; progress: print one line per
@@ -77,7 +80,9 @@ class SolverOptions:
     step_smoothing: float | None = None
     second_order_correction: bool = True
     probe_iterations: int = 20
+    expand_ratio: float = 0.75
     path_continuation: Sequence[float] = (1e-1, 1e-2, 1e-3)
+    tolerance_continuation: Sequence[float] = (100.0, 10.0)
     lp_tolerance_fraction: float = 0.5
     mesh: Sequence[int] | None = None
     verify: bool = True
@@ -263,89 +268,103 @@ class _Progress:
 def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any) -> Result:
     """Maximum payload of `problem` by Iterative Linear Programming.
 
-    options: SolverOptions (or its fields as keyword arguments). With options.mesh the
-    problem is solved on each coarser grid first and the torques interpolated to the next.
-    Returns a Result (payload [kg], trajectory, history, verification)."""
+    options: SolverOptions (or its fields as keyword arguments). The solve runs in stages,
+    each from the previous one's torques and payload, each for up to max_iterations:
+    on a flexible arm, first with the final-state tolerances multiplied by each factor of
+    options.tolerance_continuation (loose first); in given-path mode, with the path
+    tolerances of options.path_continuation; then on each grid of options.mesh; last, the
+    problem itself. Returns a Result (payload [kg], trajectory, history, verification)."""
     if options is None:
         options = SolverOptions(**kwargs)
     elif kwargs:
         raise ValueError("pass either options or keyword arguments, not both")
     if not isinstance(problem, Problem):
         raise ValueError(f"problem must be a flexdlcc.Problem, got {type(problem).__name__}")
-    grids = [int(m) for m in (options.mesh or [])] + [problem.set_points]
-    for m in grids:
-        V.integer(m, "mesh entry", 2)
-    # Given path: tighten the path tolerance step by step on the first grid (a ringing
-    # initial rollout is far from any trajectory within 1e-4 rad of the path).
-    stages = [(grids[0], eps) for eps in options.path_continuation
-              if problem.q_path is not None and eps > problem.eps_path]
-    stages += [(m, problem.eps_path) for m in grids]
+    grids = [V.integer(int(m), "mesh entry", 2) for m in (options.mesh or [])] + [problem.set_points]
+    flexible = problem.arm.n_coordinates > problem.arm.n_links
+    base_tol = np.array(problem.final_tolerance.as_tuple())
+    stages: list[dict] = []
+    # Loose final-state tolerances first: the nonlinearity of the final vibration state
+    # limits the ILP's steps, and a loose end condition lets it find the payload first.
+    for f in (options.tolerance_continuation if flexible else ()):
+        if f > 1:
+            stages.append({"set_points": grids[0], "final_tolerance": FinalTolerance(*(f * base_tol))})
+    # Given path: tighten the path tolerance step by step (a ringing initial rollout is far
+    # from any trajectory within 1e-4 rad of the path).
+    for eps in (options.path_continuation if problem.q_path is not None else ()):
+        if eps > problem.eps_path:
+            stages.append({"set_points": grids[0], "eps_path": eps})
+    stages += [{"set_points": m} for m in grids]
     t0 = time.perf_counter()
     result = None
     history: list[IterationRecord] = []
-    for level, (m, eps) in enumerate(stages):
-        prob = problem if (m == problem.set_points and eps == problem.eps_path) else problem.with_set_points(m, eps_path=eps)
+    for level, changes in enumerate(stages):
+        last = level == len(stages) - 1
+        prob = problem if last else problem.replace(**changes)
         if result is None:
-            how = options.initial_torque
-            if isinstance(how, str) and how == "auto":
-                flexible = prob.arm.n_coordinates > prob.arm.n_links
-                how = "path" if prob.q_path is not None else ("best" if flexible else "zero")
-            mp0, dT, dm = options.initial_payload, options.torque_move_limit, options.payload_move_limit
-            if isinstance(how, str) and how in ("rigid", "best"):
-                candidates = [(initial_torques(prob, "zero"), options.initial_payload),
-                              (initial_torques(prob, "smooth", options.initial_payload), options.initial_payload)]
-                if prob.torque_limits:
-                    T_r, mp_r, rigid = _rigid_start(prob, options)
-                    history.extend(rigid.history)
-                    if how == "rigid":
-                        candidates = []
-                    candidates.append((T_r, mp_r))
-                # 'best': a short probe ILP from each guess; go on from the best merit reached
-                # (the merit of the guesses themselves says little: a guess that stops short
-                # of the goal looks better than one that arrives ringing).
-                ev = _Evaluator(prob, options)
-                core = prob.arm.core
-                from dataclasses import replace
-                probe_opt = replace(options, max_iterations=options.probe_iterations, verify=False)
-                best = None
-                for T_c, mp_c in candidates:
-                    if len(candidates) == 1:
-                        best = (None, T_c, mp_c)
-                        break
-                    try:
-                        r = _solve_grid(prob, probe_opt, T_c, mp_c, dT, dm, 0, False)
-                    except RolloutError:
-                        continue
-                    for h in r.history:
-                        h.phase = "probe"
-                    history.extend(r.history)
-                    X = core.rollout(prob.scheme_used, prob.n_sub_used, prob.interval, prob.X_initial, r.torques,
-                                     r.payload_mass, r.payload_inertia)
-                    score = ev.merit(X, r.torques, r.payload_mass, r.payload_inertia)[0]
-                    if best is None or score > best[0]:
-                        best = (score, r.torques, r.payload_mass)
-                if best is None:
-                    raise RolloutError("the nonlinear rollout of every initial guess failed (zero, smooth, rigid): "
-                                       "the discrete map is unstable for this arm"
-                                       + (f"; {prob.step_warning}" if prob.step_warning else ""))
-                T0, mp0 = best[1], best[2]
-            else:
-                T0 = initial_torques(prob, how, options.initial_payload)
+            T0, mp0 = _initial_guess(prob, options, history)
+            dT, dm = options.torque_move_limit, options.payload_move_limit
         else:
             T0 = _interpolate_torques(result, prob)
             mp0 = result.payload_mass
             dT = 0.25 * float(prob.K1.max()) if options.torque_move_limit is None else options.torque_move_limit
             dm = max(0.05 * mp0, 1e-3) if options.payload_move_limit is None else options.payload_move_limit
-        result = _solve_grid(prob, options, T0, mp0, dT, dm, len(history), level == len(stages) - 1)
+        result = _solve_grid(prob, options, T0, mp0, dT, dm, len(history), last)
+        for h in result.history:
+            h.phase = "main" if last else f"stage {level + 1}/{len(stages)}"
         history.extend(result.history)
-        if result.status not in ("converged", "not_verified", "max_iterations", "trust_region_collapsed") \
-                and level < len(stages) - 1:
+        if result.status not in ("converged", "not_verified", "max_iterations", "trust_region_collapsed") and not last:
             break
     result.history = history
     result.iterations = len(history)
     result.solve_seconds = time.perf_counter() - t0
     result.settings = options.describe()
     return result
+
+
+def _initial_guess(prob: Problem, options: SolverOptions, history: list) -> tuple[np.ndarray, float]:
+    """Torques (K, n) and payload to start the ILP from (SolverOptions.initial_torque)."""
+    how = options.initial_torque
+    if isinstance(how, str) and how == "auto":
+        flexible = prob.arm.n_coordinates > prob.arm.n_links
+        how = "path" if prob.q_path is not None else ("best" if flexible else "zero")
+    if not (isinstance(how, str) and how in ("rigid", "best")):
+        return initial_torques(prob, how, options.initial_payload), options.initial_payload
+    dT, dm = options.torque_move_limit, options.payload_move_limit
+    candidates = [(initial_torques(prob, "zero"), options.initial_payload),
+                  (initial_torques(prob, "smooth", options.initial_payload), options.initial_payload)]
+    if prob.torque_limits:
+        T_r, mp_r, rigid = _rigid_start(prob, options)
+        history.extend(rigid.history)
+        if how == "rigid":
+            return T_r, mp_r
+        candidates.append((T_r, mp_r))
+    # 'best': a short probe ILP from each guess; go on from the best merit reached (the merit
+    # of the guesses themselves says little: a guess that stops short of the goal looks
+    # better than one that arrives ringing).
+    ev = _Evaluator(prob, options)
+    core = prob.arm.core
+    from dataclasses import replace
+    probe_opt = replace(options, max_iterations=options.probe_iterations, verify=False)
+    best = None
+    for T_c, mp_c in candidates:
+        try:
+            r = _solve_grid(prob, probe_opt, T_c, mp_c, dT, dm, 0, False)
+        except RolloutError:
+            continue
+        for h in r.history:
+            h.phase = "probe"
+        history.extend(r.history)
+        X = core.rollout(prob.scheme_used, prob.n_sub_used, prob.interval, prob.X_initial, r.torques,
+                         r.payload_mass, r.payload_inertia)
+        score = ev.merit(X, r.torques, r.payload_mass, r.payload_inertia)[0]
+        if best is None or score > best[0]:
+            best = (score, r.torques, r.payload_mass)
+    if best is None:
+        raise RolloutError("the nonlinear rollout of every initial guess failed (zero, smooth, rigid): "
+                           "the discrete map is unstable for this arm"
+                           + (f"; {prob.step_warning}" if prob.step_warning else ""))
+    return best[1], best[2]
 
 
 def rigid_counterpart(problem: Problem) -> Problem:
@@ -525,7 +544,7 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
                 dT_vec *= f
                 dm *= f
                 dI *= f
-            elif ratio > 0.75 and max(step_T, step_m) > 0.9:
+            elif ratio > opt.expand_ratio and max(step_T, step_m) > 0.9:
                 dT_vec = np.minimum(dT_vec * 2, 4 * dT0)
                 dm = min(dm * 2, 1e3 * dm0)
                 dI *= 2

@@ -19,7 +19,7 @@ SCHEMES = ("euler", "trapezoid", "rk4")
 ACCURATE_H_OMEGA = 0.5
 RK4_STABLE_H_OMEGA = 2.8
 #: Accumulated phase error [rad] of the fastest mode allowed by the default n_sub.
-PHASE_TOL = 0.01
+PHASE_TOL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -44,7 +44,18 @@ def _per_joint(value: Any, n: int, name: str, allow_inf: bool = True) -> np.ndar
     """A scalar or n values -> (n,) float array (None -> +inf)."""
     if value is None:
         return np.full(n, np.inf)
-    a = np.asarray(value, dtype=float)
+    try:
+        raw = np.asarray(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a scalar or {n} real numbers: {exc}") from None
+    bad = V._first_non_real(raw.ravel().tolist())[1] if raw.dtype.kind == "O" else None
+    if raw.dtype.kind not in "iufO" or bad is not None:
+        what = f"{type(bad).__name__} {bad!r}" if bad is not None else f"an array of dtype {raw.dtype}"
+        raise ValueError(f"{name} must hold real numbers, got {what}")
+    try:
+        a = raw.astype(float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must hold real numbers: {exc}") from None
     if a.ndim == 0:
         a = np.full(n, float(a))
     if a.shape != (n,):
@@ -295,8 +306,12 @@ class Problem:
     def with_set_points(self, m: int, **changes: Any) -> "Problem":
         """The same problem on a grid of m intervals (mesh refinement), with other fields
         changed as given."""
+        return self.replace(set_points=m, **changes)
+
+    def replace(self, **changes: Any) -> "Problem":
+        """The same problem with some fields changed (start and goal kept as joint angles)."""
         kw = {f: getattr(self, f) for f in self.__dataclass_fields__}
-        kw.update(set_points=m, start=self.q_start, goal=self.q_goal, **changes)
+        kw.update(start=self.q_start, goal=self.q_goal, **changes)
         return Problem(**kw)
 
     def tolerance_vector(self) -> np.ndarray:

@@ -11,6 +11,7 @@ from .result import Verification
 __all__ = ["verify", "residual_vibration"]
 
 GROUPS = ("joint_position", "joint_velocity", "deflection", "deflection_rate")
+D_MAX_ALLOWANCE = 1e-3
 
 
 def group_errors(problem: Problem, X_end: np.ndarray) -> dict:
@@ -48,9 +49,9 @@ def residual_vibration(problem: Problem, X_end: np.ndarray, payload_mass: float,
 def verify(problem: Problem, torques: np.ndarray, payload_mass: float, payload_inertia: float,
            discrete_states: np.ndarray, rtol: float = 1e-9, samples_per_interval: int = 8,
            torque_violation_allowed: float | None = None) -> Verification:
-    """Re-simulate with the continuous model and check final-state tolerances, d_max and the
-    motor bounds. torque_violation_allowed [N m] defaults to 1e-3 of the smallest stall torque
-    (the bound is imposed at the grid points only)."""
+    """Re-simulate with the continuous model and check final-state tolerances, d_max (0.1%
+    allowed) and the motor bounds. torque_violation_allowed [N m] defaults to 1e-3 of the
+    smallest stall torque (the LP imposes the bounds at the grid and sub-step points)."""
     arm = problem.arm
     n, n1 = arm.n_links, arm.n_coordinates
     sim = arm.simulate(problem.X_initial, problem.t, torques, payload_mass, payload_inertia,
@@ -62,8 +63,10 @@ def verify(problem: Problem, torques: np.ndarray, payload_mass: float, payload_i
     reasons = [f"final {g} error {errors[g]:.3g} > tolerance {tol[g]:.3g}" for g in GROUPS if errors[g] > tol[g]]
 
     peak = float(sim.tip_deflection.max())
-    if problem.d_max is not None and peak > problem.d_max:
-        reasons.append(f"peak tip deflection {peak:.4g} m > d_max {problem.d_max:.4g} m")
+    # The LP bounds the deflection at the grid and sub-step points; between them the continuous
+    # model may pass d_max by the discretisation error: 0.1% is allowed, like 1e-3 of K1.
+    if problem.d_max is not None and peak > problem.d_max * (1 + D_MAX_ALLOWANCE):
+        reasons.append(f"peak tip deflection {peak:.5g} m > d_max {problem.d_max:.5g} m (+{D_MAX_ALLOWANCE:.1%})")
 
     # Torque at every output sample (held or linear within each interval).
     m = problem.set_points

@@ -31,6 +31,10 @@ struct DiscreteMap {
 struct IntervalJacobian {
   Mat Px;
   Mat Pp;
+  // Coordinates and joint speeds [z, thetadot] (w = n1 + n values) at the interior sub-step
+  // points s = 1..n_sub-1 (w x (n_sub-1)) and their Jacobians, stacked sub-step by sub-step
+  // (w (n_sub-1) rows): motor bounds and tip deflection matter all along an interval.
+  Mat sub_x, sub_Jx, sub_Jp;
 };
 
 // One interval: Ta = T(j), Tb = T(j+1) (ignored unless the torque is linear).
@@ -51,6 +55,10 @@ struct Linearisation {
   DiscreteMap map;
   Mat Psi_x;   // 2n1 x (2n1 m), block j in columns [2n1 j, 2n1 (j+1))
   Mat Psi_p;   // 2n1 x (np m), block j in columns [np j, np (j+1)), np = torque_params + 2
+  // Interior sub-step [z, thetadot] (w (n_sub-1) x m, w = n1 + n) and their Jacobians, block j
+  // in columns [2n1 j, ...) and [np j, ...) of sub_Jx (w (n_sub-1) x 2n1 m) and sub_Jp.
+  Mat sub_x, sub_Jx, sub_Jp;
+  int sub_width() const { return n1 + n; }
   Mat F;       // 2n1 x m, nonlinear map of each interval at the iterate
   Mat Xs;      // 2n1 x (m+1), the iterate
   Mat T;       // n x (m or m+1), the iterate's torques
@@ -58,6 +66,7 @@ struct Linearisation {
   int np() const { return map.torque_params(n) + 2; }
   Eigen::Block<const Mat> psi_x(int j) const { return Psi_x.block(0, 2 * n1 * j, 2 * n1, 2 * n1); }
   Eigen::Block<const Mat> psi_p(int j) const { return Psi_p.block(0, np() * j, 2 * n1, np()); }
+  int interior_substeps() const { return map.n_sub - 1; }
 };
 
 // threads: worker threads for the independent intervals (0 = hardware concurrency).

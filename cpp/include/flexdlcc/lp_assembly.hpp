@@ -42,8 +42,11 @@ struct LpSettings {
   // Actuators (paper eq. 40): -K1 - K2 qdot <= T <= K1 - K2 qdot, per joint.
   bool torque_limits = true;
   Vec K1, K2;
-  // Held torque T(j) acts on [t_j, t_j+1]: bound it with the joint speed at both ends.
+  // Held torque T(j) acts on [t_j, t_j+1]: bound it with the joint speed at both ends, and
+  // (torque_bound_substeps) at the interior sub-step points of the discrete map too.
   bool torque_bound_both_ends = true;
+  bool torque_bound_substeps = true;
+  bool tip_bound_substeps = true;  // the tip polygon at the interior sub-steps as well
   // Optional state bounds (+-inf: none).
   Vec q_lo, q_hi;    // n [rad]
   Vec qd_max;        // n [rad/s]
