@@ -8,8 +8,11 @@
 # -DFLEXDLCC_BUILD_PYTHON=OFF at -O1 -g1 (sanitizer builds at -O3 take several times longer to
 # compile and find nothing more), builds only the test executable and runs CTest with
 #   ASAN_OPTIONS=detect_leaks=1:abort_on_error=1   UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1
-# (the build also uses -fno-sanitize-recover=all). Every sanitizer report is also written to
-# build/sanitize/reports/; the script fails if a test fails *or* any report file exists.
+# (the build also uses -fno-sanitize-recover=all, so any report aborts its test and fails it).
+# The CTest log (with the output of failing tests) is kept in build/sanitize/ctest-full.log; the
+# script fails if a test fails *or* that log holds a sanitizer report ("runtime error:",
+# "ERROR: AddressSanitizer/LeakSanitizer"), and then prints the reports.
+# Checked by mutation: a test with a signed overflow makes the script fail and print the report.
 #
 # Eigen: the cmeel-eigen wheel of a virtual environment, as tests/run_tests.sh does. The venv is
 # $FLEXDLCC_VENV (default <repo>/.venv); an existing one is reused (cmeel-eigen is pip-installed
@@ -26,7 +29,7 @@ PYTHON="${PYTHON:-python3}"
 VENV="${FLEXDLCC_VENV:-$ROOT/.venv}"
 VPY="$VENV/bin/python"
 BUILD="$ROOT/build/sanitize"
-REPORTS="$BUILD/reports"
+FULL_LOG="$BUILD/ctest-full.log"
 JOBS="${JOBS:-$(nproc 2>/dev/null || echo 2)}"
 OPT="${FLEXDLCC_SANITIZE_OPT:--O1 -g1}"
 export PIP_DISABLE_PIP_VERSION_CHECK=1
@@ -71,9 +74,8 @@ cmake -S "$ROOT" -B "$BUILD" "${gen[@]}" -DCMAKE_BUILD_TYPE=Sanitize \
   -DFLEXDLCC_SANITIZE=ON -DFLEXDLCC_BUILD_TESTS=ON -DFLEXDLCC_BUILD_PYTHON=OFF \
   -DCMAKE_PREFIX_PATH="$EIGEN_PREFIX" >/dev/null || die "cmake configure failed"
 
-export ASAN_OPTIONS="detect_leaks=1:abort_on_error=1:log_path=$REPORTS/asan"
-export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1:log_path=$REPORTS/ubsan"
-rm -rf "$REPORTS" && mkdir -p "$REPORTS"
+export ASAN_OPTIONS="detect_leaks=1:abort_on_error=1"
+export UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1"
 
 T=$SECONDS
 say "building flexdlcc_tests (-j $JOBS)"
@@ -84,15 +86,16 @@ echo "build: $((SECONDS - T)) s"
 # --- run ---------------------------------------------------------------------------------------
 T=$SECONDS
 say "running the C++ tests (ctest) with ASAN_OPTIONS=$ASAN_OPTIONS UBSAN_OPTIONS=$UBSAN_OPTIONS"
-(cd "$BUILD" && ctest --output-on-failure --timeout 900 -j "$JOBS" "$@")
+rm -f "$FULL_LOG"
+(cd "$BUILD" && ctest --output-on-failure --output-log "$FULL_LOG" --timeout 900 -j "$JOBS" "$@")
 rc=$?
-echo "ctest: exit $rc, $((SECONDS - T)) s"
-
-reports=("$REPORTS"/*)
-if [ -e "${reports[0]}" ]; then
+echo "ctest: exit $rc, $((SECONDS - T)) s (full output: $FULL_LOG)"
+[ -s "$FULL_LOG" ] || die "ctest wrote no log $FULL_LOG"
+PATTERN='runtime error:|ERROR: AddressSanitizer|ERROR: LeakSanitizer|SUMMARY: (Address|Undefined|Leak)[A-Za-z]*Sanitizer'
+if grep -Eq "$PATTERN" "$FULL_LOG"; then
   say "sanitizer reports:"
-  for f in "${reports[@]}"; do echo "--- $f"; cat "$f"; done
-  die "sanitizer reported errors (${#reports[@]} report file(s) in $REPORTS)"
+  grep -En -A12 "$PATTERN" "$FULL_LOG" | head -n 200
+  die "sanitizer reported errors ($(grep -Ec "$PATTERN" "$FULL_LOG") report line(s) in $FULL_LOG)"
 fi
 [ "$rc" = 0 ] || die "ctest failed (exit $rc)"
 echo "run_sanitizers.sh: all C++ tests passed under ASan + UBSan, no reports ($((SECONDS - T_START)) s)"

@@ -436,6 +436,7 @@ PYBIND11_MODULE(_core, mod) {
       .def_readwrite("torque_bound_both_ends", &LpSettings::torque_bound_both_ends)
       .def_readwrite("torque_bound_substeps", &LpSettings::torque_bound_substeps)
       .def_readwrite("tip_bound_substeps", &LpSettings::tip_bound_substeps)
+      .def_readwrite("substep_points", &LpSettings::substep_points)
       .def_property("q_lo", [](const LpSettings& s) { return s.q_lo; }, [](LpSettings& s, const py::object& v) { s.q_lo = as_vec(v, "q_lo"); })
       .def_property("q_hi", [](const LpSettings& s) { return s.q_hi; }, [](LpSettings& s, const py::object& v) { s.q_hi = as_vec(v, "q_hi"); })
       .def_property("qd_max", [](const LpSettings& s) { return s.qd_max; }, [](LpSettings& s, const py::object& v) { s.qd_max = as_vec(v, "qd_max"); })

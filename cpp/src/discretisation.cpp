@@ -295,8 +295,9 @@ double max_natural_frequency(const ArmModel& model, const CRefVec& z, const Payl
   Mat Ks = 0.5 * (K + K.transpose());
   Eigen::GeneralizedSelfAdjointEigenSolver<Mat> es(Ks, M, Eigen::EigenvaluesOnly);
   if (es.info() != Eigen::Success) throw std::runtime_error("eigen solver failed");
-  double lmax = es.eigenvalues().maxCoeff();
-  return std::sqrt(std::max(0.0, lmax));
+  // Largest |lambda|: an unstable equilibrium (an arm falling under gravity) has negative
+  // eigenvalues whose sqrt(|lambda|) is the growth rate the step must resolve as well.
+  return std::sqrt(es.eigenvalues().cwiseAbs().maxCoeff());
 }
 
 }  // namespace flexdlcc

@@ -1,5 +1,6 @@
 #include "flexdlcc/lp_assembly.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
@@ -262,7 +263,9 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
       if (nT == 2 * n) pk.segment(n, n) = lin.T.col(j + 1);
       pk[nT] = lin.payload.mass;
       pk[nT + 1] = lin.payload.inertia;
-      for (int q = 0; q < S; ++q) {
+      // At most s.substep_points interior points per interval, evenly spread.
+      const int stride = std::max(1, (S + s.substep_points - 1) / std::max(1, s.substep_points));
+      for (int q = stride - 1; q < S; q += stride) {
         const double lam = double(q + 1) / lin.map.n_sub;  // where the sub-step sits in the interval
         if (sub_torque)
           for (int a = 0; a < n; ++a) {

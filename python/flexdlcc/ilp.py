@@ -453,7 +453,8 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
     dT0 = dT_vec.copy()
     dm = _payload_scale(problem) if dm is None else dm
     dm0 = dm
-    dI = max(Ip, 1e-3)
+    # inertia move limit: the payload one times the squared reach (same effect on the arm)
+    dI = dm * float(sum(l.length for l in arm.links)) ** 2
     evaluator = _Evaluator(problem, opt)
     settings = _lp_settings(problem, opt)
     lp_solver = LpSolver(opt.lp_method)
@@ -481,7 +482,11 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
             settings.Delta_m = dm
             settings.Delta_I = dI
             lp = _core.assemble_lp(core, lin, settings, tr)
-            sol = lp_solver.solve(lp)
+            try:
+                sol = lp_solver.solve(lp)
+            except RuntimeError as exc:  # HiGHS refused the LP (e.g. coefficients of 1e75)
+                status, message = "lp_failed", f"iteration {k}: {exc}; the linearised dynamics are out of range"
+                break
             if sol.status != "optimal":
                 if sol.status == "infeasible":
                     groups = lp_solver.diagnose_infeasible(lp)
@@ -529,7 +534,7 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
             state_change = float(np.abs(X_new - X).max()) if X_new is not None else math.inf
             payload_change = abs(mp_new - mp)
             step_T = float((np.abs(T_new - T) / dT_vec).max())
-            step_m = payload_change / dm
+            step_m = max(payload_change / dm, abs(Ip_new - Ip) / dI)
             rec = IterationRecord(it0 + k, mp_new, Ip_new, float(zeta.max()), merit, merit_new, predicted,
                                   float(ratio), bool(accepted), float(dT_vec.max()), float(dm), sol.seconds,
                                   sol.simplex_iterations, state_change, payload_change,

@@ -12,7 +12,7 @@ from . import _validate as V
 from .kinematics import TipPoint, inverse_kinematics, joint_path
 from .model import Arm, Motor
 
-__all__ = ["Problem", "FinalTolerance", "static_load_capacity", "choose_sub_steps"]
+__all__ = ["Problem", "FinalTolerance", "static_load_capacity", "holding_torque", "choose_sub_steps"]
 
 SCHEMES = ("euler", "trapezoid", "rk4")
 #: h * w_max bounds of SPEC 2: accurate (rk4, trapezoid) and stable (rk4) step sizes.
@@ -65,37 +65,41 @@ def _per_joint(value: Any, n: int, name: str, allow_inf: bool = True) -> np.ndar
     return a
 
 
+def holding_torque(arm: Arm, q: np.ndarray, payload_mass: float = 0.0) -> np.ndarray:
+    """Joint torques [N m] that hold the arm at rest at joint angles q [rad] under gravity,
+    in the flexible static equilibrium (modal coordinates solved by Newton)."""
+    n, n1 = arm.n_links, arm.n_coordinates
+    z = np.zeros(n1)
+    z[:n] = q
+    zero = np.zeros(n1)
+    for _ in range(50):  # Newton on the modal equilibrium K delta + dV_g/d delta = 0
+        Q = arm.inverse_dynamics(z, zero, zero, payload_mass)
+        if n1 == n or np.abs(Q[n:]).max() < 1e-13 * max(1.0, np.abs(Q).max()):
+            break
+        Ks = arm.static_stiffness(z, payload_mass)[n:, n:]
+        z[n:] -= np.linalg.solve(Ks, Q[n:])
+    return arm.inverse_dynamics(z, zero, zero, payload_mass)[:n]
+
+
 def static_load_capacity(arm: Arm, motors: Sequence[Motor], q: np.ndarray, upper: float = 1e6) -> float:
     """Static load carrying capacity [kg] at joint angles q [rad] (paper eq. 20): the largest
     payload whose static gravity torques, in the flexible static equilibrium, stay within
-    every motor's stall torque. +inf when gravity is off."""
+    every motor's stall torque. +inf when gravity is off; 0 when the motors cannot even hold
+    the unloaded arm there."""
     if not np.any(arm.gravity):
         return math.inf
-    n, n1 = arm.n_links, arm.n_coordinates
     K1 = np.array([mt.K1 for mt in motors])
-
-    def holding_torque(mp: float) -> np.ndarray:
-        z = np.zeros(n1)
-        z[:n] = q
-        zero = np.zeros(n1)
-        for _ in range(50):  # Newton on the modal equilibrium K delta + dV_g/d delta = 0
-            Q = arm.inverse_dynamics(z, zero, zero, mp)
-            if n1 == n or np.abs(Q[n:]).max() < 1e-13 * max(1.0, np.abs(Q).max()):
-                break
-            Ks = arm.static_stiffness(z, mp)[n:, n:]
-            z[n:] -= np.linalg.solve(Ks, Q[n:])
-        return arm.inverse_dynamics(z, zero, zero, mp)[:n]
-
-    if np.any(np.abs(holding_torque(0.0)) > K1):
+    holds = lambda mp: bool(np.all(np.abs(holding_torque(arm, q, mp)) <= K1))
+    if not holds(0.0):
         return 0.0
     lo, hi = 0.0, 1.0
-    while np.all(np.abs(holding_torque(hi)) <= K1):
+    while holds(hi):
         lo, hi = hi, 2 * hi
         if hi > upper:
             return math.inf
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        if np.all(np.abs(holding_torque(mid)) <= K1):
+        if holds(mid):
             lo = mid
         else:
             hi = mid
@@ -254,6 +258,11 @@ class Problem:
             if np.abs(self.q_path[-1] - self.q_goal).max() > max(self.eps_path, self.final_tolerance.joint_position):
                 raise ValueError(f"path ends at joint angles {self.q_path[-1].tolist()}, not at goal {self.q_goal.tolist()}")
 
+        if np.any(self.arm.gravity):
+            tau = holding_torque(self.arm, self.q_goal)
+            if np.any(np.abs(tau) > self.K1):
+                raise ValueError(f"goal: the motors cannot hold the unloaded arm at rest there under gravity "
+                                 f"(holding torques {np.round(tau, 6).tolist()} N m, stall torques {self.K1.tolist()} N m)")
         slcc = min(static_load_capacity(self.arm, self.motors, self.q_start),
                    static_load_capacity(self.arm, self.motors, self.q_goal))
         self.slcc = slcc

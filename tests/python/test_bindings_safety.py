@@ -16,8 +16,6 @@ import sys
 import numpy as np
 import pytest
 
-HERE = os.path.dirname(os.path.abspath(__file__))
-PYTHON_DIR = os.path.join(os.path.dirname(os.path.dirname(HERE)), "python")
 
 # ------------------------------------------------------------------------------------------
 # The case table (used by the child process; the parent only needs the names).
@@ -279,8 +277,10 @@ def _run_case(fn, ref_fn, expect):
     'either' (raise, or work and equal ref). Returns None if fine, else a message."""
     import warnings
     try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("error")  # e.g. numpy's ComplexWarning: a silent conversion
+        # Warnings are recorded, not raised: raised, numpy's ComplexWarning would abort the
+        # conversion inside pybind11 and look like a clean TypeError.
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
             r = fn()
     except (ValueError, TypeError, RuntimeError) as exc:
         if expect == "either" and ref_fn is not None:
@@ -303,7 +303,10 @@ def _run_case(fn, ref_fn, expect):
     except Exception as exc:  # noqa: BLE001
         return f"raised {type(exc).__name__} (not ValueError/TypeError): {exc}"
     if expect == "raise":
-        return f"did not raise; returned {type(r).__name__}"
+        return f"did not raise; returned {type(r).__name__}" + (
+            f" (warning: {caught[0].message})" if caught else "")
+    if caught:
+        return f"returned with a warning (a lossy conversion?): {caught[0].category.__name__}: {caught[0].message}"
     return _check_result(r, ref_fn() if ref_fn is not None else None)
 
 
@@ -381,15 +384,17 @@ def _child_main(out_path):
 
 def _case_names():
     """Names of the case table, computed in the parent too (cheap: no solves)."""
-    sys.path.insert(0, PYTHON_DIR)
     return list(_all_cases(_setup()))
 
 
 @pytest.fixture(scope="module")
 def child_results(tmp_path_factory):
     out = tmp_path_factory.mktemp("bindings") / "cases.jsonl"
+    import flexdlcc
+    # The child imports the very flexdlcc this interpreter tests (source tree or installed).
+    pkg_parent = os.path.dirname(os.path.dirname(os.path.abspath(flexdlcc.__file__)))
     env = dict(os.environ)
-    env["PYTHONPATH"] = PYTHON_DIR + os.pathsep + env.get("PYTHONPATH", "")
+    env["PYTHONPATH"] = pkg_parent + os.pathsep + env.get("PYTHONPATH", "")
     proc = subprocess.run([sys.executable, "-X", "faulthandler", os.path.abspath(__file__), str(out)],
                           env=env, capture_output=True, text=True, timeout=300)
     results, running = {}, None
@@ -404,7 +409,7 @@ def child_results(tmp_path_factory):
     return dict(results=results, running=running, returncode=proc.returncode, stderr=proc.stderr[-3000:])
 
 
-CASES = _case_names()
+CASES = _case_names() if __name__ != "__main__" else []
 
 
 def test_child_process_did_not_crash(child_results):
@@ -432,4 +437,6 @@ def test_case_table_is_broad():
 
 
 if __name__ == "__main__":
+    import flexdlcc as _f
+    print("flexdlcc from", _f.__file__, file=sys.stderr)
     _child_main(sys.argv[1])

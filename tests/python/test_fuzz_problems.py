@@ -15,8 +15,7 @@ import warnings
 import numpy as np
 import pytest
 
-hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, assume, event, given, settings  # noqa: E402
+from hypothesis import HealthCheck, assume, event, given, settings  # noqa: E402  (a [test] dependency)
 from hypothesis import strategies as st  # noqa: E402
 
 import flexdlcc  # noqa: E402
@@ -99,7 +98,7 @@ def _finite(x):
     return np.all(np.isfinite(np.asarray(x, dtype=float)))
 
 
-@settings(max_examples=40, deadline=20000, **COMMON)
+@settings(max_examples=50, deadline=20000, **COMMON)
 @given(problem=problems(), init=st.sampled_from(["zero", "smooth", "auto"]),
        form=st.sampled_from(["sparse", "condensed"]))
 def test_random_solves_end_cleanly(problem, init, form):

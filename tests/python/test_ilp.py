@@ -188,3 +188,19 @@ def test_same_input_same_result_bit_for_bit():
     assert a.payload_mass == b.payload_mass
     assert np.array_equal(a.torques, b.torques)
     assert np.array_equal(a.states, b.states)
+
+
+@pytest.mark.parametrize("w_I, expect_inertia", [(2.0, True), (0.5, False)])
+def test_payload_inertia_objective_on_a_rigid_link(w_I, expect_inertia):
+    """Paper eq. 19 on one rigid link: payload mass costs L^2 = 1 of inertia per kg, payload
+    inertia costs 1 per kg m^2, so with w_I > L^2 the whole budget K1 t_f^2/(4 theta_f) - J_arm
+    goes into I_p, with w_I < L^2 into m_p."""
+    budget = 4.0 * T_F ** 2 / (4 * THETA_F) - J_ARM
+    r = flexdlcc.solve(rigid_problem(4.0, 1e12, 100, inertia_weight=w_I), max_iterations=200)
+    assert r.status == "converged", r.message
+    objective = r.payload_mass + w_I * r.payload_inertia
+    assert abs(objective - max(w_I, 1.0) * budget) / budget < 1e-2
+    if expect_inertia:
+        assert r.payload_inertia > 0.98 * budget and r.payload_mass < 0.02 * budget
+    else:
+        assert r.payload_mass > 0.98 * budget and r.payload_inertia < 0.02 * budget

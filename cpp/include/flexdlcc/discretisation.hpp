@@ -73,7 +73,8 @@ struct Linearisation {
 Linearisation linearise(const ArmModel& model, const DiscreteMap& map, const Eigen::Ref<const Mat>& Xs,
                         const Eigen::Ref<const Mat>& T, const Payload& pl, int threads = 0);
 
-// Highest natural frequency of the linearised model (free joints) at z [rad/s].
+// Highest natural frequency, or growth rate sqrt(|lambda|) of an unstable mode, of the
+// linearised model (free joints) at z [rad/s].
 double max_natural_frequency(const ArmModel& model, const CRefVec& z, const Payload& pl);
 
 }  // namespace flexdlcc

@@ -47,6 +47,7 @@ struct LpSettings {
   bool torque_bound_both_ends = true;
   bool torque_bound_substeps = true;
   bool tip_bound_substeps = true;  // the tip polygon at the interior sub-steps as well
+  int substep_points = 4;          // at most this many interior points per interval
   // Optional state bounds (+-inf: none).
   Vec q_lo, q_hi;    // n [rad]
   Vec qd_max;        // n [rad/s]
