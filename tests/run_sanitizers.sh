@@ -25,6 +25,8 @@ set -u -o pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT" || exit 1
+# shellcheck source=tests/build_common.sh
+. "$ROOT/tests/build_common.sh"
 PYTHON="${PYTHON:-python3}"
 VENV="${FLEXDLCC_VENV:-$ROOT/.venv}"
 VPY="$VENV/bin/python"
@@ -58,18 +60,10 @@ fi
 [ -d "$EIGEN_PREFIX" ] || die "Eigen prefix $EIGEN_PREFIX does not exist"
 
 # --- configure and build ---------------------------------------------------------------------
-if command -v ninja >/dev/null 2>&1; then gen=(-G Ninja); want_gen=Ninja; else gen=(-G "Unix Makefiles"); want_gen="Unix Makefiles"; fi
-if [ -f "$BUILD/CMakeCache.txt" ]; then
-  cached_home="$(sed -n 's/^CMAKE_HOME_DIRECTORY:INTERNAL=//p' "$BUILD/CMakeCache.txt")"
-  cached_gen="$(sed -n 's/^CMAKE_GENERATOR:INTERNAL=//p' "$BUILD/CMakeCache.txt")"
-  if [ "$cached_home" != "$ROOT" ] || [ "$cached_gen" != "$want_gen" ]; then
-    say "discarding $BUILD (configured for $cached_home with $cached_gen)"
-    rm -rf "$BUILD"
-  fi
-fi
+prepare_build_dir "$BUILD"
 say "configuring $BUILD (ASan + UBSan, $OPT)"
 # Build type "Sanitize": no -DNDEBUG (Eigen's assertions stay on) and only $OPT as flags.
-cmake -S "$ROOT" -B "$BUILD" "${gen[@]}" -DCMAKE_BUILD_TYPE=Sanitize \
+cmake -S "$ROOT" -B "$BUILD" "${GEN[@]}" -DCMAKE_BUILD_TYPE=Sanitize \
   -DCMAKE_CXX_FLAGS_SANITIZE="$OPT" \
   -DFLEXDLCC_SANITIZE=ON -DFLEXDLCC_BUILD_TESTS=ON -DFLEXDLCC_BUILD_PYTHON=OFF \
   -DCMAKE_PREFIX_PATH="$EIGEN_PREFIX" >/dev/null || die "cmake configure failed"

@@ -25,6 +25,8 @@ set -u -o pipefail
 
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT" || exit 1
+# shellcheck source=tests/build_common.sh
+. "$ROOT/tests/build_common.sh"
 
 PYTHON="${PYTHON:-python3}"
 VENV="${FLEXDLCC_VENV:-$ROOT/.venv}"
@@ -166,21 +168,12 @@ run_cpp_tests() {
       return 1
     fi
   fi
-  local eigen_prefix gen want_gen cached_home cached_gen
+  local eigen_prefix
   eigen_prefix="$("$VPY" -c 'import os, sysconfig; print(os.path.join(sysconfig.get_paths()["purelib"], "cmeel.prefix"))')"
   [ -d "$eigen_prefix" ] || { warn "cmeel-eigen is not installed in $VENV ($eigen_prefix missing)"; return 1; }
-  if command -v ninja >/dev/null 2>&1; then gen=(-G Ninja); want_gen=Ninja; else gen=(-G "Unix Makefiles"); want_gen="Unix Makefiles"; fi
-  # A cache from another checkout or generator cannot be reused.
-  if [ -f "$BUILD/CMakeCache.txt" ]; then
-    cached_home="$(sed -n 's/^CMAKE_HOME_DIRECTORY:INTERNAL=//p' "$BUILD/CMakeCache.txt")"
-    cached_gen="$(sed -n 's/^CMAKE_GENERATOR:INTERNAL=//p' "$BUILD/CMakeCache.txt")"
-    if [ "$cached_home" != "$ROOT" ] || [ "$cached_gen" != "$want_gen" ]; then
-      say "discarding $BUILD (configured for $cached_home with $cached_gen)"
-      rm -rf "$BUILD"
-    fi
-  fi
+  prepare_build_dir "$BUILD"
   say "configuring the C++ tests in $BUILD ($(cmake --version | head -n1))"
-  cmake -S "$ROOT" -B "$BUILD" "${gen[@]}" -DCMAKE_BUILD_TYPE=Release \
+  cmake -S "$ROOT" -B "$BUILD" "${GEN[@]}" -DCMAKE_BUILD_TYPE=Release \
     -DFLEXDLCC_BUILD_TESTS=ON -DFLEXDLCC_BUILD_PYTHON=OFF \
     -DCMAKE_PREFIX_PATH="$eigen_prefix" -DPython_EXECUTABLE="$VPY" || return 1
   say "building the C++ tests"

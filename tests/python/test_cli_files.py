@@ -66,8 +66,10 @@ initial_torque = "zero"
 
 
 def run(*args, cwd=None):
+    # the child imports the same flexdlcc as this process (the installed one in CI)
+    import flexdlcc
     env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT / "python") + os.pathsep + env.get("PYTHONPATH", "")
+    env["PYTHONPATH"] = os.path.dirname(os.path.dirname(flexdlcc.__file__)) + os.pathsep + env.get("PYTHONPATH", "")
     return subprocess.run([sys.executable, "-m", "flexdlcc", *map(str, args)], capture_output=True, text=True,
                           timeout=600, env=env, cwd=cwd)
 
@@ -156,7 +158,6 @@ def test_example_loads_and_runs(example, tmp_path):
 
 
 def test_examples_describe_what_they_say():
-    sys.path.insert(0, str(ROOT / "python"))
     from flexdlcc.problem_file import load_problem_file
     paper = load_problem_file(ROOT / "examples" / "paper_two_link.toml").problem
     assert paper.arm.n_links == 2 and paper.d_max == 0.01 and paper.set_points == 30
@@ -224,7 +225,6 @@ def test_plot_bad_folder_exit_2(tmp_path):
 
 
 def test_missing_matplotlib_is_a_clear_error(rigid_result, monkeypatch, capsys):
-    sys.path.insert(0, str(ROOT / "python"))
     from flexdlcc import cli, plotting
     _, out, _ = rigid_result
     monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib -> ImportError
