@@ -301,15 +301,16 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
     for level, changes in enumerate(stages):
         last = level == len(stages) - 1
         prob = problem if last else problem.replace(**changes)
+        Ip0 = None
         if result is None:
             T0, mp0 = _initial_guess(prob, options, history)
             dT, dm = options.torque_move_limit, options.payload_move_limit
         else:
             T0 = _interpolate_torques(result, prob)
-            mp0 = result.payload_mass
+            mp0, Ip0 = result.payload_mass, result.payload_inertia
             dT = 0.25 * float(prob.K1.max()) if options.torque_move_limit is None else options.torque_move_limit
             dm = max(0.05 * mp0, 1e-3) if options.payload_move_limit is None else options.payload_move_limit
-        result = _solve_grid(prob, options, T0, mp0, dT, dm, len(history), last)
+        result = _solve_grid(prob, options, T0, mp0, dT, dm, len(history), last, Ip0)
         for h in result.history:
             h.phase = "main" if last else f"stage {level + 1}/{len(stages)}"
         history.extend(result.history)
@@ -443,11 +444,12 @@ def _second_order_correction(problem, core, lin, tr, settings, lp, x, X_new, lp_
 
 
 def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, dT: float | None,
-                dm: float | None, it0: int, final_level: bool) -> Result:
+                dm: float | None, it0: int, final_level: bool, Ip: float | None = None) -> Result:
     arm, core = problem.arm, problem.arm.core
     n = arm.n_links
     scheme, n_sub, Omega = problem.scheme_used, problem.n_sub_used, problem.interval
-    Ip = problem.payload_inertia
+    if Ip is None or problem.inertia_weight is None:  # I_p is a variable only with an inertia weight
+        Ip = problem.payload_inertia
     K1 = problem.K1
     dT_vec = (K1.copy() if dT is None else np.full(n, dT)).astype(float)
     dT0 = dT_vec.copy()
