@@ -11,8 +11,6 @@ import os
 import time
 import warnings
 
-import numpy as np
-
 import flexdlcc
 from flexdlcc.ilp import rigid_counterpart
 

@@ -130,8 +130,8 @@ def _load(args: argparse.Namespace, solver_overrides: dict | None = None):
     over = {"set_points": args.set_points, "scheme": args.scheme, "n_sub": args.n_sub}
     over.update({f"solver.{k}": v for k, v in (solver_overrides or {}).items()})
     try:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
+        with warnings.catch_warnings():  # the step-size warning is printed below, once
+            warnings.simplefilter("ignore")
             pf = load_problem_file(args.problem, over)
     except ProblemFileError as exc:
         raise _BadInput(str(exc)) from None

@@ -76,7 +76,6 @@ def plot_result(folder: str, out: str | None = None, formats: Sequence[str] = ("
     for i in range(n):
         a1.plot(t, X[:, i], marker=".", label=f"$\\theta_{i + 1}$")
         a2.plot(t, X[:, n1 + i], marker=".", label=f"$\\dot\\theta_{i + 1}$")
-    q_lo, q_hi = prob.get("joint_lower"), prob.get("joint_upper")
     a1.set_ylabel("joint angle [rad]")
     a2.set_ylabel("joint velocity [rad/s]")
     a2.set_xlabel("time [s]")

@@ -19,7 +19,7 @@ SCHEMES = ("euler", "trapezoid", "rk4")
 ACCURATE_H_OMEGA = 0.5
 RK4_STABLE_H_OMEGA = 2.8
 #: Accumulated phase error [rad] of the fastest mode allowed by the default n_sub.
-PHASE_TOL = 1e-3
+PHASE_TOL = 1e-4
 
 
 @dataclass(frozen=True)

@@ -106,7 +106,7 @@ def check_state_jacobians(arm, X, tau, mp, Ip):
     errs = {"X": rel_col_err(J.fX, fX), "T": rel_col_err(J.fT, fT), "m": rel_col_err(J.fm[:, None], fm),
             "I": rel_col_err(J.fI[:, None], fI)}
     # (ii) in inverse-dynamics space
-    z, zd, zdd = X[:n1], X[n1:], J.f[n1:]
+    z, zdd = X[:n1], J.f[n1:]
     M = arm.mass_matrix(z, mp, Ip)
     ID = lambda x, m=mp, i=Ip: arm.inverse_dynamics(x[:n1], x[n1:], zdd, m, i)
     dID = fd(ID, X, hX)
