@@ -104,6 +104,14 @@ DiscreteMap make_map(const std::string& scheme, int n_sub, double Omega) {
   return dm;
 }
 
+// A vector setting, converted and checked by as_vec on assignment.
+template <class C>
+void vec_field(py::class_<C>& cls, const char* name, Vec C::*member) {
+  cls.def_property(
+      name, [member](const C& s) { return s.*member; },
+      [member, name](C& s, const py::object& v) { s.*member = as_vec(v, name); });
+}
+
 }  // namespace
 
 PYBIND11_MODULE(_core, mod) {
@@ -427,24 +435,17 @@ PYBIND11_MODULE(_core, mod) {
 
   py::enum_<LpForm>(mod, "LpForm").value("condensed", LpForm::Condensed).value("sparse", LpForm::Sparse);
 
-  py::class_<LpSettings>(mod, "LpSettings")
+  py::class_<LpSettings> settings(mod, "LpSettings");
+  settings
       .def(py::init<>())
       .def_readwrite("form", &LpSettings::form)
       .def_readwrite("torque_limits", &LpSettings::torque_limits)
-      .def_property("K1", [](const LpSettings& s) { return s.K1; }, [](LpSettings& s, const py::object& v) { s.K1 = as_vec(v, "K1"); })
-      .def_property("K2", [](const LpSettings& s) { return s.K2; }, [](LpSettings& s, const py::object& v) { s.K2 = as_vec(v, "K2"); })
       .def_readwrite("torque_bound_both_ends", &LpSettings::torque_bound_both_ends)
       .def_readwrite("torque_bound_substeps", &LpSettings::torque_bound_substeps)
       .def_readwrite("tip_bound_substeps", &LpSettings::tip_bound_substeps)
       .def_readwrite("substep_points", &LpSettings::substep_points)
-      .def_property("q_lo", [](const LpSettings& s) { return s.q_lo; }, [](LpSettings& s, const py::object& v) { s.q_lo = as_vec(v, "q_lo"); })
-      .def_property("q_hi", [](const LpSettings& s) { return s.q_hi; }, [](LpSettings& s, const py::object& v) { s.q_hi = as_vec(v, "q_hi"); })
-      .def_property("qd_max", [](const LpSettings& s) { return s.qd_max; }, [](LpSettings& s, const py::object& v) { s.qd_max = as_vec(v, "qd_max"); })
-      .def_property("delta_max", [](const LpSettings& s) { return s.delta_max; }, [](LpSettings& s, const py::object& v) { s.delta_max = as_vec(v, "delta_max"); })
       .def_readwrite("d_max", &LpSettings::d_max)
       .def_readwrite("polygon_sides", &LpSettings::polygon_sides)
-      .def_property("X_final", [](const LpSettings& s) { return s.X_final; }, [](LpSettings& s, const py::object& v) { s.X_final = as_vec(v, "X_final"); })
-      .def_property("final_tol", [](const LpSettings& s) { return s.final_tol; }, [](LpSettings& s, const py::object& v) { s.final_tol = as_vec(v, "final_tol"); })
       .def_property("slack_scale", [](const LpSettings& s) { return Vec(s.slack_scale); }, [](LpSettings& s, const py::object& v) {
         const Vec x = as_vec(v, "slack_scale");
         if (x.size() != 4) throw std::invalid_argument("slack_scale must have 4 entries");
@@ -454,12 +455,20 @@ PYBIND11_MODULE(_core, mod) {
       .def_readwrite("optimise_inertia", &LpSettings::optimise_inertia)
       .def_readwrite("w_I", &LpSettings::w_I)
       .def_readwrite("payload_max", &LpSettings::payload_max)
-      .def_property("Delta_T", [](const LpSettings& s) { return s.Delta_T; }, [](LpSettings& s, const py::object& v) { s.Delta_T = as_vec(v, "Delta_T"); })
-      .def_property("Delta_jump", [](const LpSettings& s) { return s.Delta_jump; }, [](LpSettings& s, const py::object& v) { s.Delta_jump = as_vec(v, "Delta_jump"); })
       .def_readwrite("Delta_m", &LpSettings::Delta_m)
       .def_readwrite("Delta_I", &LpSettings::Delta_I)
       .def_property("q_path", [](const LpSettings& s) { return s.q_path; }, [](LpSettings& s, const py::object& v) { s.q_path = as_mat(v, "q_path"); })
       .def_readwrite("eps_path", &LpSettings::eps_path);
+  vec_field(settings, "K1", &LpSettings::K1);
+  vec_field(settings, "K2", &LpSettings::K2);
+  vec_field(settings, "q_lo", &LpSettings::q_lo);
+  vec_field(settings, "q_hi", &LpSettings::q_hi);
+  vec_field(settings, "qd_max", &LpSettings::qd_max);
+  vec_field(settings, "delta_max", &LpSettings::delta_max);
+  vec_field(settings, "X_final", &LpSettings::X_final);
+  vec_field(settings, "final_tol", &LpSettings::final_tol);
+  vec_field(settings, "Delta_T", &LpSettings::Delta_T);
+  vec_field(settings, "Delta_jump", &LpSettings::Delta_jump);
 
   std::vector<std::string> groups;
   for (int g = 0; g < static_cast<int>(RowGroup::Count); ++g) groups.push_back(row_group_name(static_cast<RowGroup>(g)));
