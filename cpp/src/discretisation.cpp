@@ -72,6 +72,15 @@ void check_finite_state(const Vec& X, const char* where) {
                              ": the discrete map diverged (step too large for this arm?)");
 }
 
+// Torques of m intervals: n x m (held) or n x (m+1) (linear between nodes).
+void check_torques(int n, const DiscreteMap& map, const Eigen::Ref<const Mat>& T, int m) {
+  const int K = torque_is_linear(map.scheme) ? m + 1 : m;
+  if (T.rows() != n || T.cols() != K)
+    throw std::invalid_argument("torques must be n x " + std::to_string(K) + " for scheme " +
+                                scheme_name(map.scheme) + ", got " + std::to_string(T.rows()) + " x " +
+                                std::to_string(T.cols()));
+}
+
 }  // namespace
 
 void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& map,
@@ -201,10 +210,7 @@ Mat rollout(const ArmModel& model, const DiscreteMap& map, const CRefVec& X1,
   const int n = model.n_links(), ns = model.n_state();
   const bool linear = torque_is_linear(map.scheme);
   if (m < 1) throw std::invalid_argument("number of intervals m must be >= 1");
-  if (T.rows() != n || T.cols() != (linear ? m + 1 : m))
-    throw std::invalid_argument("torques must be n x " + std::to_string(linear ? m + 1 : m) +
-                                " for scheme " + scheme_name(map.scheme) + ", got " +
-                                std::to_string(T.rows()) + " x " + std::to_string(T.cols()));
+  check_torques(n, map, T, m);
   require_size(X1, ns, "X1");
   require_finite(X1, "X1");
   DynamicsData data(model);
@@ -228,8 +234,7 @@ Linearisation linearise(const ArmModel& model, const DiscreteMap& map,
   const int m = static_cast<int>(Xs.cols()) - 1;
   if (Xs.rows() != ns || m < 1)
     throw std::invalid_argument("states must be 2n1 x (m+1) with m >= 1");
-  if (T.rows() != n || T.cols() != (linear ? m + 1 : m))
-    throw std::invalid_argument("torques must be n x " + std::to_string(linear ? m + 1 : m));
+  check_torques(n, map, T, m);
   if (!Xs.allFinite()) throw std::invalid_argument("states must be finite");
   if (!T.allFinite()) throw std::invalid_argument("torques must be finite");
   Linearisation lin;

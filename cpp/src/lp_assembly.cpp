@@ -126,6 +126,26 @@ class RowBuilder {
   int ns_;
 };
 
+// The end-effector polygon linearised at z^k: n_s . (d(z^k) + Jd (z - z^k)) <= apothem for the P
+// outward normals n_s of a regular polygon inscribed in the circle of radius d_max, written as
+// G z <= hi (G: P x n1).
+struct TipPolygon {
+  Eigen::Matrix<double, 2, Eigen::Dynamic> normals;
+  double apothem;
+  Eigen::Matrix<double, 2, Eigen::Dynamic> Jd;
+  TipPolygon(double d_max, int P, int n1) : normals(2, P), apothem(d_max * std::cos(M_PI / P)), Jd(2, n1) {
+    for (int side = 0; side < P; ++side) {
+      const double ang = 2 * M_PI * side / P;
+      normals.col(side) << std::cos(ang), std::sin(ang);
+    }
+  }
+  void linearise(const ArmModel& model, const Vec& zk, Mat& G, Vec& hi) {
+    const Vec2 d = tip_deviation(model, zk, Jd);
+    G = normals.transpose() * Jd;
+    hi = (G * zk).array() + apothem - (normals.transpose() * d).array();
+  }
+};
+
 }  // namespace
 
 LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSettings& s,
@@ -238,9 +258,9 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
   const bool sub_tip = std::isfinite(s.d_max) && n1 > n && s.tip_bound_substeps && S > 0;
   if (sub_torque || sub_tip) {
     const int nT = lin.map.torque_params(n), np = lin.np(), w = lin.sub_width();
-    const int P = s.polygon_sides;
-    const double apothem = s.d_max * std::cos(M_PI / P);
-    Eigen::Matrix<double, 2, Eigen::Dynamic> Jd(2, n1);
+    TipPolygon polygon(std::isfinite(s.d_max) ? s.d_max : 1.0, s.polygon_sides, n1);
+    Mat G;
+    Vec hi;
     // Adds lo <= g . x_s + direct . T_applied <= hi for a row g over x_s (w values).
     auto add_substep_row = [&](int j, int q, const Vec& pk, const Eigen::RowVectorXd& g,
                                const Terms& applied, double lo, double hi) {
@@ -276,16 +296,11 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
             add_substep_row(j, q, pk, g, applied, -s.K1[a], s.K1[a]);
           }
         if (sub_tip) {
-          const Vec zk = lin.sub_x.col(j).segment(w * q, n1);
-          const Vec2 d = tip_deviation(model, zk, Jd);
-          for (int side = 0; side < P; ++side) {
-            const double ang = 2 * M_PI * side / P;
-            const Vec2 nrm(std::cos(ang), std::sin(ang));
+          polygon.linearise(model, lin.sub_x.col(j).segment(w * q, n1), G, hi);
+          for (Eigen::Index side = 0; side < G.rows(); ++side) {
             Eigen::RowVectorXd g = Eigen::RowVectorXd::Zero(w);
-            g.head(n1) = nrm.transpose() * Jd;
-            // n . (d(z^k) + Jd (z - z^k)) <= apothem, with z = z_s
-            const double hi = apothem - nrm.dot(d) + g.head(n1).dot(zk);
-            add_substep_row(j, q, pk, g, {}, -kInf, hi);
+            g.head(n1) = G.row(side);  // with z = z_s
+            add_substep_row(j, q, pk, g, {}, -kInf, hi[side]);
           }
         }
       }
@@ -311,20 +326,16 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
   // End-effector deflection polygon, linearised at the iterate:
   // n_s . (d(z^k) + Jd (z - z^k)) <= d_max cos(pi / P).
   if (std::isfinite(s.d_max) && n1 > n) {
-    const int P = s.polygon_sides;
-    const double apothem = s.d_max * std::cos(M_PI / P);
-    Eigen::Matrix<double, 2, Eigen::Dynamic> Jd(2, n1);
+    TipPolygon polygon(s.d_max, s.polygon_sides, n1);
+    Mat G;
+    Vec hi;
     for (int j = 1; j <= m; ++j) {
-      const Vec zk = lin.Xs.col(j).head(n1);
-      const Vec2 d = tip_deviation(model, zk, Jd);
-      for (int side = 0; side < P; ++side) {
-        const double ang = 2 * M_PI * side / P;
-        const Vec2 nrm(std::cos(ang), std::sin(ang));
-        const Eigen::RowVectorXd c = nrm.transpose() * Jd;
+      polygon.linearise(model, lin.Xs.col(j).head(n1), G, hi);
+      for (Eigen::Index side = 0; side < G.rows(); ++side) {
         Terms state;
         for (int q = 0; q < n1; ++q)
-          if (c[q] != 0) state.emplace_back(q, c[q]);
-        rows.add(j, state, {}, -kInf, apothem - nrm.dot(d) + c.dot(zk), RowGroup::TipDeflection);
+          if (G(side, q) != 0) state.emplace_back(q, G(side, q));
+        rows.add(j, state, {}, -kInf, hi[side], RowGroup::TipDeflection);
       }
     }
   }
