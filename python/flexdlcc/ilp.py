@@ -476,7 +476,9 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
     widen = 0  # trust-region widenings forced by infeasible LPs since the last accepted step
     try:
         for k in range(1, opt.max_iterations + 1):
+            t_it = time.perf_counter()
             lin = core.linearise(scheme, n_sub, Omega, X, T, mp, Ip, opt.threads)
+            t_lin = time.perf_counter()
             tr = lin.transition() if opt.form == "condensed" else None
             settings.Delta_T = dT_vec
             if opt.step_smoothing is not None:
@@ -484,6 +486,7 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
             settings.Delta_m = dm
             settings.Delta_I = dI
             lp = _core.assemble_lp(core, lin, settings, tr)
+            t_asm = time.perf_counter()
             try:
                 sol = lp_solver.solve(lp)
             except RuntimeError as exc:  # HiGHS refused the LP (e.g. coefficients of 1e75)
@@ -513,6 +516,7 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
             Ip_new = max(0.0, float(x[lp["col_Ip"]]))
             zeta = x[lp["col_zeta"]:lp["col_zeta"] + 4]
             predicted = -sol.objective
+            t_roll = time.perf_counter()
             try:
                 X_new = core.rollout(scheme, n_sub, Omega, problem.X_initial, T_new, mp_new, Ip_new)
                 merit_new, slack_new = evaluator.merit(X_new, T_new, mp_new, Ip_new)
@@ -523,6 +527,7 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
             tiny = 1e-12 * max(1.0, abs(merit))
             ratio = gain / gain_pred if gain_pred > tiny else (1.0 if gain >= -tiny else -1.0)
             accepted = X_new is not None and (ratio > 0.1 or (gain_pred <= tiny and gain >= -tiny))
+            t_soc = time.perf_counter()
             if X_new is not None and ratio < 0.25 and opt.second_order_correction:
                 # Second-order correction: aim the same linear model at X_f minus the final-state
                 # defect of the rejected step, so that the nonlinear rollout lands nearer X_f.
@@ -540,7 +545,9 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
             rec = IterationRecord(it0 + k, mp_new, Ip_new, float(zeta.max()), merit, merit_new, predicted,
                                   float(ratio), bool(accepted), float(dT_vec.max()), float(dm), sol.seconds,
                                   sol.simplex_iterations, state_change, payload_change,
-                                  time.perf_counter() - t_start)
+                                  time.perf_counter() - t_start, linearise_seconds=t_lin - t_it,
+                                  assemble_seconds=t_asm - t_lin, rollout_seconds=t_soc - t_roll,
+                                  correction_seconds=time.perf_counter() - t_soc)
             history.append(rec)
             progress(rec)
             if opt.callback is not None:

@@ -36,7 +36,9 @@ class IterationRecord:
     """One ILP iteration: LP payload [kg] and inertia [kg m^2], max final-state slack (scaled),
     merit before/after and as predicted by the LP, the step ratio, accepted or not, move limits
     (torque [N m, max over joints], payload [kg]) used, LP wall time [s] and simplex iterations,
-    and the change of the trajectory max |X^{k+1} - X^k| and of the payload; phase: 'rigid'
+    and the change of the trajectory max |X^{k+1} - X^k| and of the payload; wall time [s] of
+    the iteration's linearisation, LP assembly (with the condensed recursion), nonlinear
+    rollout(s) and second-order correction; phase: 'rigid'
     for iterations on the rigid counterpart that made an initial guess, 'probe' for the short
     runs that chose between initial guesses, else 'main'."""
 
@@ -57,6 +59,10 @@ class IterationRecord:
     payload_change: float
     seconds: float
     phase: str = "main"
+    linearise_seconds: float = 0.0
+    assemble_seconds: float = 0.0
+    rollout_seconds: float = 0.0
+    correction_seconds: float = 0.0
 
 
 @dataclass
