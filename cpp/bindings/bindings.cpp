@@ -369,10 +369,17 @@ PYBIND11_MODULE(_core, mod) {
              o.atol = atol;
              o.samples_per_interval = samples;
              o.extrapolation_stages = stages;
+             // Ctrl-C: Python's handlers run under the GIL; a pending KeyboardInterrupt stops the run.
+             o.interrupted = [] {
+               py::gil_scoped_acquire gil;
+               return PyErr_CheckSignals() != 0;
+             };
              SimulationResult r;
-             {
+             try {
                py::gil_scoped_release release;
                r = simulate(a, X0, t, Tv, linear, payload(mp, Ip), o);
+             } catch (const SimulationInterrupted&) {
+               throw py::error_already_set();  // the exception PyErr_CheckSignals raised
              }
              CArray X = new_series(r.X.cols(), a.n_state());
              series_out(X) = r.X;

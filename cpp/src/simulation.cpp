@@ -43,6 +43,8 @@ class Extrapolator {
     while (t < t1) {
       if (steps + rejected > opt_.max_steps)
         throw std::runtime_error("simulate: more than max_steps steps; the motion is too stiff for rtol");
+      if (opt_.interrupted && (steps + rejected) % SimulationOptions::kPollSteps == 0 && opt_.interrupted())
+        throw SimulationInterrupted();
       double h = std::min(H, t1 - t);
       bool last = (t + h >= t1 - 1e-14 * std::max(1.0, std::abs(t1)));
       if (last) h = t1 - t;

@@ -12,6 +12,8 @@ from .kinematics import TipPoint, inverse_kinematics
 from .problem import FinalTolerance, Problem, static_load_capacity
 from .ilp import SolverOptions, solve
 from .result import IterationRecord, Result, Verification
+from .minimum_time import MinimumTime, minimum_t_final
 
 __all__ += ["TipPoint", "inverse_kinematics", "FinalTolerance", "Problem", "static_load_capacity",
-            "SolverOptions", "solve", "IterationRecord", "Result", "Verification"]
+            "SolverOptions", "solve", "IterationRecord", "Result", "Verification", "MinimumTime",
+            "minimum_t_final"]

@@ -8,7 +8,8 @@
 
 Exit codes: 0 converged and verified (simulate: the re-simulation meets every tolerance;
 plot: figures written), 1 the solver stopped without a verified optimum (simulate: a tolerance
-is broken), 2 bad input (nothing is written then)."""
+is broken), 2 bad input (nothing is written then), 130 interrupted by Ctrl-C (case/solve: after
+the current LP; the best iterate so far is saved to --out, status 'interrupted')."""
 from __future__ import annotations
 
 import argparse
@@ -68,6 +69,9 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--max-iterations", type=int, default=None, help="ILP iteration limit (default: the file's, else 100)")
     s.add_argument("--initial-torque", choices=("auto", "zero", "smooth", "rigid", "best"), default=None,
                    help="initial guess (default: the file's, else auto)")
+    s.add_argument("--min-t-final", action="store_true",
+                   help="if the goal is not reached, find the shortest t_final that reaches it without payload "
+                        "(bisection, one ILP per trial) and report it")
     s.add_argument("--out", default=None, help="folder for result.json, trajectory.npz/.csv and the figures")
     s.add_argument("--no-plots", action="store_true", help="do not write the figures into --out")
     s.add_argument("--format", default="png,pdf", help="figure formats, comma separated (default png,pdf)")
@@ -169,7 +173,7 @@ def _case(args: argparse.Namespace) -> int:
             figures = plot_result(args.out)
     title = f"case {args.name}{' (given path)' if args.path else ''}, d_max = {args.d_max} m"
     _report(args, result, problem, title, figures)
-    return 0 if result.converged and result.verified else 1
+    return _exit_code(result)
 
 
 # ---- solve ----------------------------------------------------------------------------------
@@ -189,6 +193,13 @@ def _solve(args: argparse.Namespace) -> int:
     except ValueError as exc:
         raise _BadInput(f"{pf.path}: solver: {exc}") from None
     result = solve(pf.problem, options)
+    if args.min_t_final and result.status != "interrupted" and _goal_missed(result, options):
+        from .minimum_time import minimum_t_final
+        if not args.quiet:
+            print("flexdlcc: the goal is not reached; bisecting on t_final (payload 0) ...", file=sys.stderr)
+        mt = minimum_t_final(pf.problem, 0.0, options=SolverOptions(**pf.solver))
+        result.minimum_t_final = mt.t_final
+        result.message += "; " + mt.describe()
     figures = []
     if args.out:
         result.save(args.out)
@@ -196,6 +207,20 @@ def _solve(args: argparse.Namespace) -> int:
             from .plotting import plot_result
             figures = plot_result(args.out, formats=fmts)
     _report(args, result, pf.problem, f"problem {pf.path} ({pf.problem.name})", figures)
+    return _exit_code(result)
+
+
+def _goal_missed(result, options: SolverOptions) -> bool:
+    """The last iterate ends outside the final-state tolerances (LP slack left), or the LP
+    itself was infeasible."""
+    if result.status == "lp_infeasible":
+        return True
+    return bool(result.history) and result.history[-1].max_slack > options.slack_tol and not result.converged
+
+
+def _exit_code(result) -> int:
+    if result.status == "interrupted":
+        return 130  # the shell's code for SIGINT; the best iterate so far is saved
     return 0 if result.converged and result.verified else 1
 
 

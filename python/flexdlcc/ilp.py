@@ -219,6 +219,30 @@ class _Evaluator:
         return mp + self.w_I * Ip - self.opt.rho * viol, float(slack.max())
 
 
+#: Re-simulations spent looking for a verified earlier iterate when the last one fails.
+MAX_FALLBACK_VERIFICATIONS = 4
+
+
+class _Iterates:
+    """What a stop may return: the last accepted iterate of every ILP run (rigid start,
+    probes, stages) for an interrupted solve, and the accepted iterates of the final stage that
+    meet the discrete final-state tolerances, for the best verified iterate."""
+
+    def __init__(self) -> None:
+        self.runs: list[tuple] = []      # (problem, T, mp, Ip, iteration) per run
+        self.feasible: list[tuple] = []  # (mp, Ip, T, X, iteration) of the final stage
+
+    def start_run(self, problem: Problem, T: np.ndarray, mp: float, Ip: float, iteration: int) -> None:
+        self.runs.append((problem, T, mp, Ip, iteration))
+
+    def accept(self, problem: Problem, T: np.ndarray, mp: float, Ip: float, iteration: int) -> None:
+        self.runs[-1] = (problem, T, mp, Ip, iteration)
+
+
+class _Interrupted(Exception):
+    """Ctrl-C inside a run that cannot return a result of the user's problem itself."""
+
+
 def _lp_settings(problem: Problem, opt: SolverOptions) -> Any:
     s = _core.LpSettings()
     n = problem.arm.n_links
@@ -298,24 +322,30 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
     t0 = time.perf_counter()
     result = None
     history: list[IterationRecord] = []
-    for level, changes in enumerate(stages):
-        last = level == len(stages) - 1
-        prob = problem if last else problem.replace(**changes)
-        Ip0 = None
-        if result is None:
-            T0, mp0 = _initial_guess(prob, options, history)
-            dT, dm = options.torque_move_limit, options.payload_move_limit
-        else:
-            T0 = _interpolate_torques(result, prob)
-            mp0, Ip0 = result.payload_mass, result.payload_inertia
-            dT = 0.25 * float(prob.K1.max()) if options.torque_move_limit is None else options.torque_move_limit
-            dm = max(0.05 * mp0, 1e-3) if options.payload_move_limit is None else options.payload_move_limit
-        result = _solve_grid(prob, options, T0, mp0, dT, dm, len(history), last, Ip0)
-        for h in result.history:
-            h.phase = "main" if last else f"stage {level + 1}/{len(stages)}"
-        history.extend(result.history)
-        if result.status not in ("converged", "not_verified", "max_iterations", "trust_region_collapsed") and not last:
-            break
+    iterates = _Iterates()
+    try:
+        for level, changes in enumerate(stages):
+            last = level == len(stages) - 1
+            prob = problem if last else problem.replace(**changes)
+            Ip0 = None
+            if result is None:
+                T0, mp0 = _initial_guess(prob, options, history, iterates)
+                dT, dm = options.torque_move_limit, options.payload_move_limit
+            else:
+                T0 = _interpolate_torques(result, prob)
+                mp0, Ip0 = result.payload_mass, result.payload_inertia
+                dT = 0.25 * float(prob.K1.max()) if options.torque_move_limit is None else options.torque_move_limit
+                dm = max(0.05 * mp0, 1e-3) if options.payload_move_limit is None else options.payload_move_limit
+            result = _solve_grid(prob, options, T0, mp0, dT, dm, len(history), last, Ip0, iterates)
+            for h in result.history:
+                h.phase = "main" if last else f"stage {level + 1}/{len(stages)}"
+            history.extend(result.history)
+            if result.status == "interrupted" and not last:
+                raise _Interrupted
+            if result.status not in ("converged", "not_verified", "max_iterations", "trust_region_collapsed") and not last:
+                break
+    except (KeyboardInterrupt, _Interrupted):
+        result = _interrupted_result(problem, options, iterates, history)
     result.history = history
     result.iterations = len(history)
     result.solve_seconds = time.perf_counter() - t0
@@ -323,7 +353,8 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
     return result
 
 
-def _initial_guess(prob: Problem, options: SolverOptions, history: list) -> tuple[np.ndarray, float]:
+def _initial_guess(prob: Problem, options: SolverOptions, history: list,
+                   iterates: _Iterates | None = None) -> tuple[np.ndarray, float]:
     """Torques (K, n) and payload to start the ILP from (SolverOptions.initial_torque)."""
     how = options.initial_torque
     if isinstance(how, str) and how == "auto":
@@ -335,8 +366,10 @@ def _initial_guess(prob: Problem, options: SolverOptions, history: list) -> tupl
     candidates = [(initial_torques(prob, "zero"), options.initial_payload),
                   (initial_torques(prob, "smooth", options.initial_payload), options.initial_payload)]
     if prob.torque_limits:
-        T_r, mp_r, rigid = _rigid_start(prob, options)
+        T_r, mp_r, rigid = _rigid_start(prob, options, iterates)
         history.extend(rigid.history)
+        if rigid.status == "interrupted":
+            raise _Interrupted
         if how == "rigid":
             return T_r, mp_r
         candidates.append((T_r, mp_r))
@@ -350,12 +383,14 @@ def _initial_guess(prob: Problem, options: SolverOptions, history: list) -> tupl
     best = None
     for T_c, mp_c in candidates:
         try:
-            r = _solve_grid(prob, probe_opt, T_c, mp_c, dT, dm, 0, False)
+            r = _solve_grid(prob, probe_opt, T_c, mp_c, dT, dm, 0, False, None, iterates)
         except RolloutError:
             continue
         for h in r.history:
             h.phase = "probe"
         history.extend(r.history)
+        if r.status == "interrupted":
+            raise _Interrupted
         X = core.rollout(prob.scheme_used, prob.n_sub_used, prob.interval, prob.X_initial, r.torques,
                          r.payload_mass, r.payload_inertia)
         score = ev.merit(X, r.torques, r.payload_mass, r.payload_inertia)[0]
@@ -382,14 +417,15 @@ def rigid_counterpart(problem: Problem) -> Problem:
     return Problem(**kw)
 
 
-def _rigid_start(problem: Problem, options: SolverOptions) -> tuple[np.ndarray, float, Result]:
+def _rigid_start(problem: Problem, options: SolverOptions,
+                 iterates: _Iterates | None = None) -> tuple[np.ndarray, float, Result]:
     """Initial guess from the rigid counterpart solved from zero torque: its torques, and
     95% of its payload (flexibility costs capacity; the margin keeps the first LP feasible)."""
     from dataclasses import replace
     rigid = rigid_counterpart(problem)
     opt = replace(options, initial_torque="zero", mesh=None, verify=False, callback=options.callback)
     r = _solve_grid(rigid, opt, np.zeros((rigid.torque_nodes, rigid.arm.n_links)), options.initial_payload,
-                    options.torque_move_limit, options.payload_move_limit, 0, False)
+                    options.torque_move_limit, options.payload_move_limit, 0, False, None, iterates)
     for h in r.history:
         h.phase = "rigid"
     if r.status != "converged":
@@ -444,7 +480,8 @@ def _second_order_correction(problem, core, lin, tr, settings, lp, x, X_new, lp_
 
 
 def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, dT: float | None,
-                dm: float | None, it0: int, final_level: bool, Ip: float | None = None) -> Result:
+                dm: float | None, it0: int, final_level: bool, Ip: float | None = None,
+                iterates: _Iterates | None = None) -> Result:
     arm, core = problem.arm, problem.arm.core
     n = arm.n_links
     scheme, n_sub, Omega = problem.scheme_used, problem.n_sub_used, problem.interval
@@ -469,6 +506,8 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
                            f"{scheme}, n_sub = {n_sub} at w_max = {problem.w_max:.4g} rad/s the discrete "
                            f"map is likely unstable" + (f": {problem.step_warning}" if problem.step_warning else "")) from None
     merit, max_slack = evaluator.merit(X, T, mp, Ip)
+    iterates = _Iterates() if iterates is None else iterates
+    iterates.start_run(problem, T, mp, Ip, it0)
     history: list[IterationRecord] = []
     status, message, groups = "max_iterations", f"stopped after {opt.max_iterations} iterations without meeting eqs. 35-37", []
     t_start = time.perf_counter()
@@ -524,7 +563,9 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
                 X_new, merit_new, slack_new = None, -math.inf, math.inf
             gain_pred = predicted - merit
             gain = merit_new - merit
-            tiny = 1e-12 * max(1.0, abs(merit))
+            # Merit changes below rho times 1e-8 are LP round-off: HiGHS meets rows to 1e-9, and
+            # a torque row met to 1e-9 N m already costs rho 1e-9 / K1 of merit.
+            tiny = max(1e-12 * max(1.0, abs(merit)), 1e-8 * opt.rho)
             ratio = gain / gain_pred if gain_pred > tiny else (1.0 if gain >= -tiny else -1.0)
             accepted = X_new is not None and (ratio > 0.1 or (gain_pred <= tiny and gain >= -tiny))
             t_soc = time.perf_counter()
@@ -570,6 +611,9 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
                              and payload_change <= opt.payload_tol and slack_new <= opt.slack_tol
                              and (max(step_T, step_m) < 0.99 or gain_pred <= opt.payload_tol * 1e-3))
                 X, T, mp, Ip, merit = X_new, T_new, mp_new, Ip_new, merit_new
+                iterates.accept(problem, T, mp, Ip, it0 + k)
+                if final_level and mp + evaluator.w_I * Ip - merit <= opt.rho * opt.slack_tol:
+                    iterates.feasible.append((mp, Ip, T, X, it0 + k))
                 if converged:
                     status, message = "converged", f"eqs. 35-37 met after {k} iterations"
                     break
@@ -581,13 +625,49 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
     except KeyboardInterrupt:
         status, message = "interrupted", f"interrupted by the user at iteration {k}; the last accepted iterate is returned"
 
+    if status == "interrupted":
+        final_level = False  # verified by solve() on the user's problem
+    return _finish(problem, opt, status, message, T, mp, Ip, X, history, groups, t_start,
+                   final_level, iterates.runs[-1][4], iterates.feasible if final_level else [])
+
+
+def _finish(problem: Problem, opt: SolverOptions, status: str, message: str, T: np.ndarray, mp: float,
+            Ip: float, X: np.ndarray, history: list, groups: list, t_start: float, final_level: bool,
+            returned: int | None, fallbacks: Sequence[tuple] = ()) -> Result:
+    """The Result of a run: verification by the continuous model on the final level and, when
+    the last iterate does not verify, the best verified of the earlier iterates that met the
+    discrete final-state tolerances (up to MAX_FALLBACK_VERIFICATIONS re-simulations)."""
+    arm, n = problem.arm, problem.arm.n_links
     verification = None
     if opt.verify and final_level:
         verification = verify(problem, T, mp, Ip, X, rtol=opt.verify_rtol)
         if status == "converged" and not verification.verified:
             status = "not_verified"
             message += "; but the continuous re-simulation breaks: " + "; ".join(verification.reasons)
-    K2 = problem.K2
+        if not verification.verified:
+            tried = 0
+            for mp_c, Ip_c, T_c, X_c, it_c in sorted(fallbacks, key=lambda c: -(c[0] + c[1])):
+                if tried == MAX_FALLBACK_VERIFICATIONS:
+                    break
+                if np.array_equal(T_c, T) and mp_c == mp:
+                    continue
+                tried += 1
+                v = verify(problem, T_c, mp_c, Ip_c, X_c, rtol=opt.verify_rtol)
+                if v.verified:
+                    message += (f"; the last iterate ({mp:.6g} kg) does not verify ("
+                                + "; ".join(verification.reasons)
+                                + f"), so iterate {it_c} ({mp_c:.6g} kg), the best that does, is returned")
+                    T, mp, Ip, X, verification, returned = T_c, mp_c, Ip_c, X_c, v, it_c
+                    break
+    if status not in ("converged", "not_verified", "lp_infeasible", "lp_failed"):
+        slack = _Evaluator(problem, opt).final_slacks(X)
+        if slack.max() > opt.slack_tol:
+            names = ("joint position", "joint velocity", "deflection", "deflection rate")
+            missed = ", ".join(f"{nm} {v:.3g}" for nm, v in zip(names, slack) if v > opt.slack_tol)
+            message += (f"; the goal is not reached (final-state slack, in units of slack_scale: {missed}): "
+                        "it may be unreachable in t_final; flexdlcc.minimum_t_final (CLI: --min-t-final) "
+                        "finds the shortest t_final that reaches it")
+    K1, K2 = problem.K1, problem.K2
     qd = X[:, arm.n_coordinates:arm.n_coordinates + n]
     qd_nodes = qd if problem.linear_torque else qd[:-1]
     bounds = (-K1 - K2 * qd_nodes, K1 - K2 * qd_nodes)
@@ -595,4 +675,39 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
     return Result(status=status, message=message, payload_mass=mp, payload_inertia=Ip, iterations=len(history),
                   history=history, t=problem.t.copy(), states=X, torques=T, torque_bounds=bounds, tip_path=tip,
                   rigid_tip_path=rigid, verification=verification, problem=problem.describe(),
-                  solve_seconds=time.perf_counter() - t_start, infeasible_groups=groups)
+                  solve_seconds=time.perf_counter() - t_start, infeasible_groups=groups,
+                  returned_iteration=returned)
+
+
+def _interrupted_result(problem: Problem, opt: SolverOptions, iterates: _Iterates, history: list) -> Result:
+    """Ctrl-C: the best iterate so far, judged by the merit on the user's own problem (the
+    last accepted iterate of each run, on the problem's grid), verified, flagged 'interrupted'."""
+    t_start = time.perf_counter()
+    core, ev = problem.arm.core, _Evaluator(problem, opt)
+    best = None
+    for prob, T, mp, Ip, it in iterates.runs:
+        if T.shape[0] != problem.torque_nodes:
+            tc = prob.t if T.shape[0] == prob.set_points + 1 else 0.5 * (prob.t[:-1] + prob.t[1:])
+            tf = problem.t if problem.linear_torque else 0.5 * (problem.t[:-1] + problem.t[1:])
+            T = np.column_stack([np.interp(tf, tc, T[:, a]) for a in range(T.shape[1])])
+        if problem.inertia_weight is None:
+            Ip = problem.payload_inertia
+        try:
+            X = core.rollout(problem.scheme_used, problem.n_sub_used, problem.interval, problem.X_initial,
+                             T, mp, Ip)
+        except (RuntimeError, ValueError):
+            continue
+        merit = ev.merit(X, T, mp, Ip)[0]
+        if best is None or merit > best[0]:
+            best = (merit, T, mp, Ip, X, it)
+    if best is None:  # interrupted before any run started: the zero-torque trajectory
+        T = np.zeros((problem.torque_nodes, problem.arm.n_links))
+        mp, Ip = 0.0, problem.payload_inertia
+        X = core.rollout(problem.scheme_used, problem.n_sub_used, problem.interval, problem.X_initial, T, mp, Ip)
+        best = (None, T, mp, Ip, X, None)
+    _, T, mp, Ip, X, it = best
+    where = f"iteration {history[-1].iteration}" if history else "the start"
+    chosen = "" if it is None else f"; returned: the best iterate so far (iteration {it}, {mp:.6g} kg)"
+    r = _finish(problem, opt, "interrupted", f"interrupted by the user after {where}{chosen}", T, mp, Ip, X,
+                history, [], t_start, opt.verify, it)
+    return r

@@ -110,6 +110,10 @@ class Simulation:
         return np.linalg.norm(self.tip_path - self.rigid_tip_path, axis=1)
 
 
+#: Largest simulation output [bytes] Arm.simulate accepts (times, states, tip paths).
+SIMULATION_OUTPUT_LIMIT = 4 * 2**30
+
+
 class Arm:
     """A planar arm of flexible links (immutable).
 
@@ -356,8 +360,15 @@ class Arm:
             raise ValueError(f"rtol must be in [1e-14, 1), got {rtol}")
         atol = V.positive(atol, "atol")
         mp, Ip = self._payload(payload_mass, payload_inertia)
-        ts, X, stats = self._core.simulate(X0, t, tau, torque == "linear", mp, Ip, rtol, atol,
-                                           V.integer(samples_per_interval, "samples_per_interval", 1))
+        S = V.integer(samples_per_interval, "samples_per_interval", 1)
+        # Output: times, states and two tip paths per sample, all float64.
+        per_sample = 8 * (1 + X0.size + 4)
+        if (K * S + 1) * per_sample > SIMULATION_OUTPUT_LIMIT:
+            raise ValueError(f"samples_per_interval = {S} gives {K * S + 1} output samples over {K} intervals "
+                             f"({(K * S + 1) * per_sample / 2**30:.3g} GiB of output); allowed: 1 to "
+                             f"{max(1, (SIMULATION_OUTPUT_LIMIT // per_sample - 1) // K)} for this t "
+                             f"(output up to {SIMULATION_OUTPUT_LIMIT / 2**30:g} GiB)")
+        ts, X, stats = self._core.simulate(X0, t, tau, torque == "linear", mp, Ip, rtol, atol, S)
         tip, rigid = self._core.tip_paths(X)
         return Simulation(ts, X, tip, rigid, stats)
 

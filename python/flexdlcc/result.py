@@ -98,7 +98,11 @@ class Result:
     discrete map; torques (K, n) [N m] (K = m held, m+1 linear); torque_bounds (lower,
     upper) each (K, n) [N m] at the nodes' joint speeds; tip_path and rigid_tip_path
     (m+1, 2) [m]; history: IterationRecord per iteration; verification; problem: the
-    problem's description; infeasible_groups: constraint families blamed for an infeasible LP."""
+    problem's description; infeasible_groups: constraint families blamed for an infeasible LP;
+    returned_iteration: the iteration whose iterate this is (an earlier one than the last when
+    the last does not verify and an earlier one does, or after an interruption);
+    minimum_t_final [s]: the shortest t_final that reaches the goal without payload, when it
+    was asked for (flexdlcc.minimum_t_final; CLI --min-t-final)."""
 
     status: str
     message: str
@@ -117,6 +121,8 @@ class Result:
     solve_seconds: float
     infeasible_groups: list = field(default_factory=list)
     settings: dict = field(default_factory=dict)
+    returned_iteration: int | None = None
+    minimum_t_final: float | None = None
 
     @property
     def converged(self) -> bool:
@@ -133,7 +139,8 @@ class Result:
             "payload_inertia": self.payload_inertia, "iterations": self.iterations,
             "solve_seconds": self.solve_seconds, "verified": self.verified,
             "verification": None if self.verification is None else asdict(self.verification),
-            "infeasible_groups": self.infeasible_groups,
+            "infeasible_groups": self.infeasible_groups, "returned_iteration": self.returned_iteration,
+            "minimum_t_final": self.minimum_t_final,
             "history": [asdict(h) for h in self.history], "problem": self.problem, "settings": self.settings,
         }
         return _plain(d)
@@ -215,4 +222,5 @@ class Result:
             rigid_tip_path=arr["rigid_tip_path"],
             verification=None if ver is None else Verification(**{k: ver[k] for k in (f.name for f in fields(Verification))}),
             problem=d["problem"], solve_seconds=d["solve_seconds"],
-            infeasible_groups=d.get("infeasible_groups", []), settings=d.get("settings", {}))
+            infeasible_groups=d.get("infeasible_groups", []), settings=d.get("settings", {}),
+            returned_iteration=d.get("returned_iteration"), minimum_t_final=d.get("minimum_t_final"))

@@ -485,3 +485,21 @@ TEST(Simulate, LinearTorqueMatchesClosedFormAndRejectsBadInputs) {
   bad.samples_per_interval = 0;
   EXPECT_THROW(simulate(model, X0, t, tau, true, Payload{}, bad), std::invalid_argument);
 }
+
+TEST(Simulate, InterruptedCallbackStopsTheRun) {
+  ArmModel model(two_link_params(/*gravity=*/false, /*damping=*/false));
+  const int n = model.n_links();
+  Vec X0 = Vec::Zero(model.n_state());
+  X0[n] = 0.01;
+  const Vec t = Vec::LinSpaced(2, 0.0, 1000.0);
+  SimulationOptions opt;
+  long polls = 0;
+  opt.interrupted = [&polls] { return ++polls == 3; };
+  EXPECT_THROW(simulate(model, X0, t, Mat::Zero(n, 1), false, Payload{}, opt), SimulationInterrupted);
+  EXPECT_EQ(polls, 3);  // polled every kPollSteps steps, stopped at the first true
+  // never interrupted: the run completes and polls in proportion to its steps
+  polls = 0;
+  opt.interrupted = [&polls] { ++polls; return false; };
+  const SimulationResult r = simulate(model, X0, Vec::LinSpaced(2, 0.0, 1.0), Mat::Zero(n, 1), false, Payload{}, opt);
+  EXPECT_EQ(polls, 1 + (r.steps + r.rejected - 1) / SimulationOptions::kPollSteps);
+}

@@ -27,3 +27,42 @@ def test_bad_input_exit_code_2():
     assert "d_max" in p.stderr
     p = run("case", "no-such-case")
     assert p.returncode == 2
+
+
+def test_ctrl_c_saves_best_iterate_flagged_interrupted(tmp_path):
+    """SIGINT during `flexdlcc solve`: stops after the current LP, saves the best iterate so
+    far to --out with status 'interrupted', verified by re-simulation, exit code 130."""
+    import os
+    import signal
+    import time
+    problem = os.path.join(os.path.dirname(__file__), "..", "..", "examples", "paper_two_link.toml")
+    out = tmp_path / "res"
+    proc = subprocess.Popen([sys.executable, "-m", "flexdlcc", "solve", problem, "--max-iterations", "1000",
+                             "--out", str(out), "--no-plots", "--verbose"],
+                            stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    lines = []
+    t0 = time.time()
+    try:
+        while time.time() - t0 < 300:  # wait for a few progress lines (iterations)
+            line = proc.stderr.readline()
+            if not line:
+                break
+            lines.append(line)
+            if sum(1 for l in lines if l.split() and l.split()[0].isdigit()) >= 30:
+                break
+        assert proc.poll() is None, "".join(lines)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=300)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, "".join(lines) + stderr
+    saved = json.loads((out / "result.json").read_text())
+    assert saved["status"] == "interrupted"
+    assert "interrupted by the user" in saved["message"]
+    assert saved["iterations"] >= 30
+    assert saved["verification"] is not None and "final_error" in saved["verification"]
+    assert saved["payload_mass"] >= 0
+    import numpy as np
+    tr = np.load(out / "trajectory.npz")
+    assert np.all(np.isfinite(tr["torques"])) and tr["torques"].shape == (30, 2)

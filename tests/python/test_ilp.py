@@ -204,3 +204,79 @@ def test_payload_inertia_objective_on_a_rigid_link(w_I, expect_inertia):
         assert r.payload_inertia > 0.98 * budget and r.payload_mass < 0.02 * budget
     else:
         assert r.payload_mass > 0.98 * budget and r.payload_inertia < 0.02 * budget
+
+
+@pytest.mark.parametrize("payload", [0.0, 1.0])
+def test_minimum_t_final_matches_bang_bang_time(payload):
+    """Rigid link, K2 = 0: the shortest rest-to-rest time over theta_f carrying m_p is
+    t = sqrt(4 theta_f (J_arm + m_p L^2) / K1); bisection to 1% brackets it."""
+    K1 = 4.0
+    exact = math.sqrt(4 * THETA_F * (J_ARM + payload * L ** 2) / K1)
+    p = rigid_problem(K1, 1e12, 20).replace(t_final=0.3)
+    r = flexdlcc.solve(p)
+    assert not r.converged and "goal is not reached" in r.message
+    mt = flexdlcc.minimum_t_final(p, payload)
+    assert mt.t_final is not None and mt.t_unreachable is not None
+    assert mt.t_unreachable < exact * (1 + 1e-3) and exact * (1 - 1e-3) < mt.t_final
+    assert mt.t_final - mt.t_unreachable <= 0.011 * mt.t_final
+    # reached at the time found: the same problem then converges with payload >= payload
+    r2 = flexdlcc.solve(p.replace(t_final=mt.t_final * 1.001))
+    assert r2.converged and r2.verified and r2.payload_mass >= payload - 1e-3
+
+
+def test_minimum_t_final_rejects_bad_input():
+    p = rigid_problem(4.0, 1e12, 20)
+    with pytest.raises(ValueError, match="payload_mass"):
+        flexdlcc.minimum_t_final(p, -1.0)
+    with pytest.raises(ValueError, match="rel_tol"):
+        flexdlcc.minimum_t_final(p, 0.0, rel_tol=2.0)
+
+
+def _interrupt_after(n):
+    calls = []
+
+    def cb(rec):
+        calls.append(rec)
+        if len(calls) == n:
+            raise KeyboardInterrupt
+    return cb, calls
+
+
+@pytest.mark.parametrize("after", [3, 30])
+def test_interrupt_returns_best_iterate_verified(after):
+    """Ctrl-C (KeyboardInterrupt in the loop) during the probes (3) or a later stage (30):
+    no further stage runs; the result is the best iterate so far on the user's problem,
+    flagged 'interrupted' and re-simulated."""
+    p = flexdlcc.cases.paper_two_link(set_points=10)
+    cb, calls = _interrupt_after(after)
+    r = flexdlcc.solve(p, callback=cb, max_iterations=40)
+    assert r.status == "interrupted" and "interrupted by the user" in r.message
+    assert len(calls) == after and r.iterations == after
+    assert r.verification is not None
+    assert r.torques.shape == (10, 2) and np.all(np.isfinite(r.states))
+    assert r.returned_iteration is None or r.returned_iteration <= after
+    assert r.problem["set_points"] == 10 and r.problem["final_tolerance"] == p.describe()["final_tolerance"]
+
+
+def test_unverified_last_iterate_falls_back_to_best_verified():
+    """When the last iterate fails the continuous re-simulation, the best earlier iterate
+    that met the discrete tolerances and verifies is returned, and the message says so."""
+    import time
+    from flexdlcc.ilp import _finish
+    p = rigid_problem(4.0, 3.0, 20)
+    good = flexdlcc.solve(p)
+    assert good.verified
+    bad_T = good.torques * 1.05  # breaks the torque bounds and misses the goal
+    bad_X = p.arm.core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, bad_T,
+                               good.payload_mass * 1.1, 0.0)
+    opt = SolverOptions()
+    r = _finish(p, opt, "max_iterations", "stopped", bad_T, good.payload_mass * 1.1, 0.0, bad_X, [], [],
+                time.perf_counter(), True, 12,
+                [(good.payload_mass, 0.0, good.torques, good.states, 7)])
+    assert r.verified and r.returned_iteration == 7
+    assert r.payload_mass == good.payload_mass and np.array_equal(r.torques, good.torques)
+    assert "iterate 7" in r.message and "does not verify" in r.message
+    # without a verified candidate, the last iterate stays, flagged unverified
+    r = _finish(p, opt, "max_iterations", "stopped", bad_T, good.payload_mass * 1.1, 0.0, bad_X, [], [],
+                time.perf_counter(), True, 12, [])
+    assert not r.verified and r.returned_iteration == 12

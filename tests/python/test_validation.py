@@ -9,6 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+import flexdlcc
 from flexdlcc import Arm, Link, Motor, _core
 
 NAN, INF = float("nan"), float("inf")
@@ -328,3 +329,36 @@ def test_bad_input_does_not_poison_later_calls(arm):
     with pytest.raises((ValueError, RuntimeError)):
         arm.state_derivative(np.full(arm.n_state, 1e200), [0.1, -0.1], 0.2)
     np.testing.assert_array_equal(arm.state_derivative(X, [0.1, -0.1], 0.2), before)
+
+
+@pytest.mark.parametrize("S", [10**9, 10**12, 2**70])
+def test_simulate_refuses_outputs_beyond_memory(S):
+    """A huge samples_per_interval is a clear ValueError naming the field and the allowed
+    range, not a MemoryError, an integer overflow in the binding or a killed process."""
+    arm, _ = flexdlcc.cases.paper_two_link_arm()
+    X0 = np.zeros(arm.n_state)
+    with pytest.raises(ValueError, match=r"samples_per_interval = \d+ .*allowed: 1 to \d+"):
+        arm.simulate(X0, [0.0, 1.0], np.zeros((1, 2)), samples_per_interval=S)
+
+
+def test_long_simulation_is_interruptible():
+    """Ctrl-C reaches a long continuous simulation (the C++ integrator polls Python's signal
+    handlers): KeyboardInterrupt within a fraction of a second, not after the whole span."""
+    import os
+    import signal
+    import threading
+    import time
+    arm, _ = flexdlcc.cases.paper_two_link_arm()
+    X0 = np.zeros(arm.n_state)
+    X0[1] = 1.57
+    timer = threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT))
+    t0 = time.perf_counter()
+    timer.start()
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            arm.simulate(X0, [0.0, 5000.0], np.full((1, 2), 0.01), rtol=1e-10)  # ~minutes uninterrupted
+    finally:
+        timer.cancel()
+    assert time.perf_counter() - t0 < 5.0
+    # the arm is still usable afterwards
+    assert arm.simulate(X0, [0.0, 0.1], np.zeros((1, 2))).states.shape == (2, arm.n_state)

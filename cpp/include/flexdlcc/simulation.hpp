@@ -3,6 +3,9 @@
 // every torque node so that torque corners never sit inside a step.
 #pragma once
 
+#include <functional>
+#include <stdexcept>
+
 #include "flexdlcc/dynamics.hpp"
 
 namespace flexdlcc {
@@ -13,6 +16,14 @@ struct SimulationOptions {
   int extrapolation_stages = 7;  // K: order 2K
   long max_steps = 10000000;
   int samples_per_interval = 1;  // output points per torque interval (>= 1)
+  // Polled every kPollSteps steps; returning true stops the run with SimulationInterrupted
+  // (the bindings poll Python's signal handlers here, so Ctrl-C reaches a long simulation).
+  std::function<bool()> interrupted;
+  static constexpr long kPollSteps = 256;
+};
+
+struct SimulationInterrupted : std::runtime_error {
+  SimulationInterrupted() : std::runtime_error("simulate: interrupted") {}
 };
 
 struct SimulationResult {
