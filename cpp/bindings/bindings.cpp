@@ -451,6 +451,7 @@ PYBIND11_MODULE(_core, mod) {
       .def_readwrite("torque_bound_substeps", &LpSettings::torque_bound_substeps)
       .def_readwrite("tip_bound_substeps", &LpSettings::tip_bound_substeps)
       .def_readwrite("substep_points", &LpSettings::substep_points)
+      .def_readwrite("elastic", &LpSettings::elastic)
       .def_readwrite("d_max", &LpSettings::d_max)
       .def_readwrite("polygon_sides", &LpSettings::polygon_sides)
       .def_property("slack_scale", [](const LpSettings& s) { return Vec(s.slack_scale); }, [](LpSettings& s, const py::object& v) {
@@ -511,6 +512,7 @@ PYBIND11_MODULE(_core, mod) {
             d["col_T"] = lp.col_T;
             d["col_zeta"] = lp.col_zeta;
             d["col_X"] = lp.col_X;
+            d["col_elastic"] = lp.col_elastic;
             d["torque_nodes"] = lp.torque_nodes;
             return d;
           },

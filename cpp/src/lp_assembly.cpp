@@ -83,10 +83,44 @@ class RowBuilder {
       : lin_(lin), lp_(lp), form_(form), tr_(tr), ns_(2 * lin.n1) {}
 
   // state: (index into X, coefficient) pairs at state column j (0 = the given X(1));
-  // direct: (column, coefficient) pairs.
+  // direct: (column, coefficient) pairs. In elastic mode a row of a path family becomes
+  // lo <= a x + scale e_g and a x - scale e_g <= hi (two rows when both sides are finite).
   void add(int j, const std::vector<std::pair<int, double>>& state,
            const std::vector<std::pair<int, double>>& direct, double lo, double hi, RowGroup g) {
+    const int gi = static_cast<int>(g);
+    if (lp_.col_elastic < 0 || gi > static_cast<int>(RowGroup::Path) ||
+        (gi >= static_cast<int>(RowGroup::FinalPosition) && g != RowGroup::Path)) {
+      add_row(j, state, direct, lo, hi, g, -1, 0);
+      return;
+    }
+    const double scale = elastic_scale(g, lo, hi);
+    const int col = lp_.col_elastic + (g == RowGroup::Path ? 5 : gi);
+    if (std::isfinite(lo)) add_row(j, state, direct, lo, kInf, g, col, scale);
+    if (std::isfinite(hi)) add_row(j, state, direct, -kInf, hi, g, col, -scale);
+  }
+
+  double d_max = 1.0;  // scale of the tip-polygon rows
+
+  std::vector<Triplet> trip;
+  std::vector<double> lower, upper;
+  std::vector<int> group;
+
+ private:
+  // Units of the ILP merit's violation measure per family.
+  double elastic_scale(RowGroup g, double lo, double hi) const {
+    switch (g) {
+      case RowGroup::TorqueSpeed: return 0.5 * (hi - lo);  // K1
+      case RowGroup::Deflection: return 1e-3;
+      case RowGroup::TipDeflection: return d_max;
+      default: return 1.0;  // rad, rad/s
+    }
+  }
+
+  void add_row(int j, const std::vector<std::pair<int, double>>& state,
+               const std::vector<std::pair<int, double>>& direct, double lo, double hi, RowGroup g,
+               int slack_col, double slack_coef) {
     const int r = static_cast<int>(lower.size());
+    if (slack_col >= 0) trip.emplace_back(r, slack_col, slack_coef);
     double shift = 0;  // constant part of the state term
     if (j == 0) {
       for (auto& [s, c] : state) shift += c * lin_.Xs(s, 0);
@@ -114,11 +148,6 @@ class RowBuilder {
     group.push_back(static_cast<int>(g));
   }
 
-  std::vector<Triplet> trip;
-  std::vector<double> lower, upper;
-  std::vector<int> group;
-
- private:
   const Linearisation& lin_;
   const LpData& lp_;
   LpForm form_;
@@ -170,6 +199,10 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
   lp.col_zeta = 2 + n * K;
   lp.col_X = s.form == LpForm::Sparse ? lp.col_zeta + 4 : -1;
   lp.n_col = lp.col_zeta + 4 + (s.form == LpForm::Sparse ? ns * m : 0);
+  if (s.elastic) {
+    lp.col_elastic = lp.n_col;
+    lp.n_col += static_cast<int>(RowGroup::TipDeflection) + 2;  // TorqueSpeed..TipDeflection, Path
+  }
 
   // Columns: bounds from the move limits, cost of "maximise m_p + w_I I_p - rho sum zeta".
   lp.cost = Vec::Zero(lp.n_col);
@@ -197,8 +230,13 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
     lp.cost[lp.col_zeta + g] = s.rho;
     lp.col_lower[lp.col_zeta + g] = 0.0;
   }
+  for (int c = lp.col_elastic; c >= 0 && c < lp.n_col; ++c) {
+    lp.cost[c] = s.rho;
+    lp.col_lower[c] = 0.0;
+  }
 
   RowBuilder rows(lin, lp, s.form, transition);
+  if (std::isfinite(s.d_max)) rows.d_max = s.d_max;
   using Terms = std::vector<std::pair<int, double>>;
 
   // Linearised dynamics (sparse form): X(j+1) - Psi_x X(j) - Psi_p p = Psi_j.

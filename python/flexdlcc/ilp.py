@@ -60,6 +60,12 @@ class SolverOptions:
       first, loosest first (each stage runs up to max_iterations).
     expand_ratio: step ratio above which a step at the move limit doubles them.
     verify: re-simulate the result with the continuous model (rtol verify_rtol).
+    elastic: after an LP that is infeasible beyond its move limits, go on in elastic mode (the
+      path constraints penalised at rho, like the merit) instead of stopping; the result is
+      'lp_infeasible' unless the ILP gets back to a feasible trajectory.
+    substep_points: interior sub-step points per interval (at most) where the LP also imposes
+      the motor bounds and the tip polygon (between the grid points the fast modes of a light
+      arm ring; 0: grid points only).
     lp_method: HiGHS solver ('simplex', 'ipm', 'choose'); threads: C++ linearisation threads
       (0: all cores). callback(record) after each iteration; progress: print one line per
       iteration to stderr (None: only on a terminal).
@@ -87,6 +93,8 @@ class SolverOptions:
     mesh: Sequence[int] | None = None
     verify: bool = True
     verify_rtol: float = 1e-9
+    substep_points: int = 4
+    elastic: bool = True
     lp_method: str = "simplex"
     threads: int = 0
     callback: Callable[[IterationRecord], None] | None = None
@@ -109,6 +117,7 @@ class SolverOptions:
         if self.payload_move_limit is not None:
             self.payload_move_limit = V.positive(self.payload_move_limit, "payload_move_limit")
         self.threads = V.integer(self.threads, "threads", 0, 256)
+        self.substep_points = V.integer(self.substep_points, "substep_points", 0, 1000)
 
     def describe(self) -> dict:
         d = asdict(self)
@@ -269,6 +278,8 @@ def _lp_settings(problem: Problem, opt: SolverOptions) -> Any:
         s.q_path = np.ascontiguousarray(problem.q_path.T)
         s.eps_path = problem.eps_path
     s.Delta_T = np.ones(n)
+    s.substep_points = opt.substep_points
+    s.torque_bound_substeps = s.tip_bound_substeps = opt.substep_points > 0
     return s
 
 
@@ -293,11 +304,11 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
     """Maximum payload of `problem` by Iterative Linear Programming.
 
     options: SolverOptions (or its fields as keyword arguments). The solve runs in stages,
-    each from the previous one's torques and payload, each for up to max_iterations:
-    on a flexible arm, first with the final-state tolerances multiplied by each factor of
-    options.tolerance_continuation (loose first); in given-path mode, with the path
-    tolerances of options.path_continuation; then on each grid of options.mesh; last, the
-    problem itself. Returns a Result (payload [kg], trajectory, history, verification)."""
+    each from the previous one's torques and payload, each for up to max_iterations: in
+    given-path mode, first with the path tolerances of options.path_continuation; on a
+    flexible arm, with the final-state tolerances multiplied by each factor of
+    options.tolerance_continuation (loose first); then on each grid of options.mesh; last,
+    the problem itself. Returns a Result (payload [kg], trajectory, history, verification)."""
     if options is None:
         options = SolverOptions(**kwargs)
     elif kwargs:
@@ -308,16 +319,16 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
     flexible = problem.arm.n_coordinates > problem.arm.n_links
     base_tol = np.array(problem.final_tolerance.as_tuple())
     stages: list[dict] = []
-    # Loose final-state tolerances first: the nonlinearity of the final vibration state
-    # limits the ILP's steps, and a loose end condition lets it find the payload first.
-    for f in (options.tolerance_continuation if flexible else ()):
-        if f > 1:
-            stages.append({"set_points": grids[0], "final_tolerance": FinalTolerance(*(f * base_tol))})
     # Given path: tighten the path tolerance step by step (a ringing initial rollout is far
     # from any trajectory within 1e-4 rad of the path).
     for eps in (options.path_continuation if problem.q_path is not None else ()):
         if eps > problem.eps_path:
             stages.append({"set_points": grids[0], "eps_path": eps})
+    # Loose final-state tolerances first: the nonlinearity of the final vibration state
+    # limits the ILP's steps, and a loose end condition lets it find the payload first.
+    for f in (options.tolerance_continuation if flexible else ()):
+        if f > 1:
+            stages.append({"set_points": grids[0], "final_tolerance": FinalTolerance(*(f * base_tol))})
     stages += [{"set_points": m} for m in grids]
     t0 = time.perf_counter()
     result = None
@@ -342,7 +353,10 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
             history.extend(result.history)
             if result.status == "interrupted" and not last:
                 raise _Interrupted
-            if result.status not in ("converged", "not_verified", "max_iterations", "trust_region_collapsed") and not last:
+            going_on = ("converged", "not_verified", "max_iterations", "trust_region_collapsed")
+            if options.elastic:  # the next stage goes on from the least-violating trajectory
+                going_on += ("lp_infeasible",)
+            if result.status not in going_on and not last:
                 break
     except (KeyboardInterrupt, _Interrupted):
         result = _interrupted_result(problem, options, iterates, history)
@@ -513,6 +527,7 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
     t_start = time.perf_counter()
     k = 0
     widen = 0  # trust-region widenings forced by infeasible LPs since the last accepted step
+    elastic_from = None  # (iteration, message, groups) of the infeasible LP that started elastic mode
     try:
         for k in range(1, opt.max_iterations + 1):
             t_it = time.perf_counter()
@@ -542,11 +557,25 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
                         dI *= 4.0
                         groups = []
                         continue
-                    status = "lp_infeasible"
                     blame = ", ".join(groups) if groups else "no single constraint family (a combination)"
                     message = f"the LP of iteration {k} is infeasible; relaxing {blame} alone would make it feasible"
+                    if opt.elastic and not settings.elastic:
+                        # Elastic mode (Sl1QP): the path constraints become penalised like the
+                        # merit, so the ILP goes on towards the least-violating trajectory.
+                        settings.elastic = True
+                        elastic_from = (k, message, list(groups))
+                        status, message = "max_iterations", f"stopped after {opt.max_iterations} iterations without meeting eqs. 35-37"
+                        continue
+                    status = "lp_infeasible"
                 else:
                     status, message = "lp_failed", f"HiGHS returned '{sol.status}' at iteration {k}"
+                    if opt.elastic and not settings.elastic:
+                        # HiGHS fails this way on nearly infeasible, badly scaled LPs
+                        # ("excessive dual values"); the elastic LP is always feasible.
+                        settings.elastic = True
+                        elastic_from = (k, message + " (a nearly infeasible LP)", [])
+                        status, message = "max_iterations", f"stopped after {opt.max_iterations} iterations without meeting eqs. 35-37"
+                        continue
                 break
             x = sol.x
             c_T = lp["col_T"]
@@ -554,6 +583,7 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
             mp_new = max(0.0, float(x[lp["col_mp"]]))
             Ip_new = max(0.0, float(x[lp["col_Ip"]]))
             zeta = x[lp["col_zeta"]:lp["col_zeta"] + 4]
+            elastic_max = float(x[lp["col_elastic"]:].max()) if lp["col_elastic"] >= 0 else 0.0
             predicted = -sol.objective
             t_roll = time.perf_counter()
             try:
@@ -614,8 +644,17 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
                 iterates.accept(problem, T, mp, Ip, it0 + k)
                 if final_level and mp + evaluator.w_I * Ip - merit <= opt.rho * opt.slack_tol:
                     iterates.feasible.append((mp, Ip, T, X, it0 + k))
+                if converged and elastic_max > opt.slack_tol:
+                    status = "lp_infeasible"
+                    message = (elastic_from[1] + f"; elastic mode from there on converged to a trajectory that "
+                               f"still breaks them (largest scaled violation {elastic_max:.3g}): no feasible "
+                               "trajectory near this one")
+                    groups = elastic_from[2]
+                    break
                 if converged:
                     status, message = "converged", f"eqs. 35-37 met after {k} iterations"
+                    if elastic_from is not None:
+                        message += f" (elastic mode after the infeasible LP of iteration {elastic_from[0]})"
                     break
             if dT_vec.max() < opt.min_move_limit * dT0.max() and dm < opt.min_move_limit * dm0:
                 status = "trust_region_collapsed"
@@ -625,6 +664,14 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
     except KeyboardInterrupt:
         status, message = "interrupted", f"interrupted by the user at iteration {k}; the last accepted iterate is returned"
 
+    if elastic_from is not None and status in ("max_iterations", "trust_region_collapsed"):
+        violation = evaluator.path_violation(X, T)
+        if violation > opt.slack_tol:
+            message = (elastic_from[1] + f"; elastic mode from there on ended ({status}: {message}) with the "
+                       f"constraints still broken (scaled violation {violation:.3g})")
+            status, groups = "lp_infeasible", elastic_from[2]
+        else:
+            message += f" (elastic mode after the infeasible LP of iteration {elastic_from[0]})"
     if status == "interrupted":
         final_level = False  # verified by solve() on the user's problem
     return _finish(problem, opt, status, message, T, mp, Ip, X, history, groups, t_start,

@@ -280,3 +280,51 @@ def test_unverified_last_iterate_falls_back_to_best_verified():
     r = _finish(p, opt, "max_iterations", "stopped", bad_T, good.payload_mass * 1.1, 0.0, bad_X, [], [],
                 time.perf_counter(), True, 12, [])
     assert not r.verified and r.returned_iteration == 12
+
+
+@pytest.mark.parametrize("form", ["sparse", "condensed"])
+def test_elastic_lp_is_exact_penalty_when_feasible(form):
+    """Elastic mode adds one penalised slack per path-constraint family; on a feasible LP with
+    rho above the multipliers the optimum is the plain LP's and every elastic slack is 0."""
+    arm, motors = flexdlcc.cases.paper_two_link_arm()
+    p = flexdlcc.Problem(arm, motors, [0.0, np.pi / 2], [0.1, 1.4], 1.0, 12, d_max=0.05,
+                         joint_upper=[2.0, 2.0], joint_speed_max=5.0, deflection_max=0.2)
+    T = 0.02 * np.random.default_rng(5).standard_normal((12, 2))
+    X = arm.core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.1, 0.0)
+    lin = arm.core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, 0.1, 0.0, 1)
+    out = {}
+    for elastic in (False, True):
+        s = _lp_settings(p, SolverOptions(form=form))
+        s.Delta_T, s.Delta_m, s.Delta_I = np.full(2, 0.05), 0.05, 1e-3
+        s.elastic = elastic
+        lp = _core.assemble_lp(arm.core, lin, s, lin.transition() if form == "condensed" else None)
+        sol = LpSolver().solve(lp)
+        assert sol.status == "optimal"
+        out[elastic] = (sol.objective, lp, sol.x)
+    (o_plain, lp_plain, _), (o_el, lp_el, x_el) = out[False], out[True]
+    assert lp_plain["col_elastic"] == -1 and lp_el["n_col"] == lp_plain["n_col"] + 6
+    assert lp_el["n_row"] > lp_plain["n_row"]  # two-sided rows split in two
+    assert abs(o_el - o_plain) <= 1e-8 * max(1.0, abs(o_plain))
+    assert np.abs(x_el[lp_el["col_elastic"]:]).max() <= 1e-9
+
+
+def test_infeasible_constraints_go_elastic_and_end_named():
+    """A given path that needs more torque than the motor has (a quintic 0 -> 1 rad swing of
+    the 1/3 kg m^2 link in 1 s needs 1.9 N m; K1 = 0.5 N m): the first LP is infeasible
+    (torque_speed or path blamed); the ILP goes on in elastic mode to the least-violating
+    trajectory and ends 'lp_infeasible' naming the families and the violation left, never
+    'converged'. With elastic=False it stops at the first LP."""
+    def path(t):
+        s = np.clip(np.asarray(t, float) / T_F, 0, 1)
+        q = THETA_F * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
+        return np.column_stack([L * np.cos(q), L * np.sin(q)])
+    p = rigid_problem(0.5, 1e12, 20, path=path)
+    r = flexdlcc.solve(p, max_iterations=40, path_continuation=())
+    assert r.status == "lp_infeasible", r.message
+    assert set(r.infeasible_groups) & {"torque_speed", "path"}, r.infeasible_groups
+    assert "still broken" in r.message and "elastic mode" in r.message
+    assert r.iterations > 1 and r.payload_mass >= 0
+    assert np.all(np.isfinite(r.states))
+    r0 = flexdlcc.solve(p, max_iterations=40, path_continuation=(), elastic=False)
+    assert r0.status == "lp_infeasible" and r0.iterations == 0
+    assert set(r0.infeasible_groups) & {"torque_speed", "path"}

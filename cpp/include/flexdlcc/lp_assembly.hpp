@@ -75,6 +75,11 @@ struct LpSettings {
   // Given path (empty = free path): joint angles n x (m+1), tolerance eps_path [rad].
   Mat q_path;
   double eps_path = 1e-4;
+  // Elastic mode (after an infeasible LP): every row of the families TorqueSpeed ..
+  // TipDeflection and Path may be broken by scale_r e_g, one slack e_g >= 0 per family g at
+  // cost rho, so the LP is always feasible and its objective is the ILP's l1 merit (row
+  // scales as in the merit: K1, rad, rad/s, 1e-3 m, d_max, rad).
+  bool elastic = false;
 
   void validate(int n, int n1, int m) const;
 };
@@ -86,6 +91,9 @@ struct LpData {
   std::vector<int> row_group;
   // Column layout: [m_p, I_p, T(1..K) (n each, node-major), zeta (4), X(2..m+1) (sparse form)].
   int col_mp = 0, col_Ip = 1, col_T = 2, col_zeta = 0, col_X = -1;
+  // Elastic slacks (elastic mode): one column per RowGroup from TorqueSpeed to Path, after
+  // every other column (-1: none).
+  int col_elastic = -1;
   int torque_nodes = 0;
 };
 
