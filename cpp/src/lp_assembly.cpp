@@ -299,14 +299,20 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
     TipPolygon polygon(std::isfinite(s.d_max) ? s.d_max : 1.0, s.polygon_sides, n1);
     Mat G;
     Vec hi;
-    // Adds lo <= g . x_s + direct . T_applied <= hi for a row g over x_s (w values).
-    auto add_substep_row = [&](int j, int q, const Vec& pk, const Eigen::RowVectorXd& g,
-                               const Terms& applied, double lo, double hi) {
+    // Buffers reused by every sub-step row (thousands per LP on a light arm).
+    Eigen::RowVectorXd g(w), gx(ns), gp(np);
+    Terms state, direct;
+    state.reserve(ns);
+    direct.reserve(np + 2);
+    // Adds lo <= g . x_s + direct . T_applied <= hi for the row g over x_s (w values).
+    auto add_substep_row = [&](int j, int q, const Vec& pk, const Terms& applied, double lo, double hi) {
       const auto Jx = lin.sub_Jx.block(w * q, ns * j, w, ns);
       const auto Jp = lin.sub_Jp.block(w * q, np * j, w, np);
-      const Eigen::RowVectorXd gx = g * Jx, gp = g * Jp;
+      gx.noalias() = g * Jx;
+      gp.noalias() = g * Jp;
       const double c0 = g.dot(lin.sub_x.col(j).segment(w * q, w)) - gx.dot(lin.Xs.col(j)) - gp.dot(pk);
-      Terms state, direct = applied;
+      state.clear();
+      direct.assign(applied.begin(), applied.end());
       for (int c = 0; c < ns; ++c)
         if (gx[c] != 0) state.emplace_back(c, gx[c]);
       for (int i = 0; i < nT; ++i)
@@ -315,6 +321,8 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
       if (gp[nT + 1] != 0) direct.emplace_back(lp.col_Ip, gp[nT + 1]);
       rows.add(j, state, direct, lo - c0, hi - c0, lo > -kInf ? RowGroup::TorqueSpeed : RowGroup::TipDeflection);
     };
+    Terms applied;
+    applied.reserve(2);
     for (int j = 0; j < m; ++j) {
       Vec pk(np);
       pk.head(n) = lin.T.col(j);
@@ -327,18 +335,19 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
         const double lam = double(q + 1) / lin.map.n_sub;  // where the sub-step sits in the interval
         if (sub_torque)
           for (int a = 0; a < n; ++a) {
-            Eigen::RowVectorXd g = Eigen::RowVectorXd::Zero(w);
+            g.setZero();
             g[n1 + a] = s.K2[a];
-            Terms applied{{lp.col_T + n * j + a, nT == 2 * n ? 1 - lam : 1.0}};
+            applied.assign(1, {lp.col_T + n * j + a, nT == 2 * n ? 1 - lam : 1.0});
             if (nT == 2 * n) applied.emplace_back(lp.col_T + n * (j + 1) + a, lam);
-            add_substep_row(j, q, pk, g, applied, -s.K1[a], s.K1[a]);
+            add_substep_row(j, q, pk, applied, -s.K1[a], s.K1[a]);
           }
         if (sub_tip) {
           polygon.linearise(model, lin.sub_x.col(j).segment(w * q, n1), G, hi);
+          applied.clear();
           for (Eigen::Index side = 0; side < G.rows(); ++side) {
-            Eigen::RowVectorXd g = Eigen::RowVectorXd::Zero(w);
+            g.setZero();
             g.head(n1) = G.row(side);  // with z = z_s
-            add_substep_row(j, q, pk, g, {}, -kInf, hi[side]);
+            add_substep_row(j, q, pk, applied, -kInf, hi[side]);
           }
         }
       }

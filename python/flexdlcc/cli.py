@@ -57,7 +57,7 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--path", action="store_true", help="DLCC along the case's prescribed path instead of the optimal trajectory")
     _add_grid(c, "the case's")
     c.add_argument("--form", choices=("sparse", "condensed"), default="sparse", help="LP form")
-    c.add_argument("--max-iterations", type=int, default=100)
+    c.add_argument("--max-iterations", type=int, default=None, help="ILP iterations per stage (default 400)")
     c.add_argument("--out", default=None, help="folder for result.json, trajectory.npz and trajectory.csv")
     c.add_argument("--plots", action="store_true", help="also write the figures into --out (needs matplotlib)")
     _add_output(c)
@@ -66,7 +66,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("problem", help="problem file (TOML)")
     _add_grid(s, "the file's")
     s.add_argument("--form", choices=("sparse", "condensed"), default=None, help="LP form (default: the file's, else sparse)")
-    s.add_argument("--max-iterations", type=int, default=None, help="ILP iteration limit (default: the file's, else 100)")
+    s.add_argument("--max-iterations", type=int, default=None, help="ILP iterations per stage (default: the file's, else 400)")
     s.add_argument("--initial-torque", choices=("auto", "zero", "smooth", "rigid", "best"), default=None,
                    help="initial guess (default: the file's, else auto)")
     s.add_argument("--min-t-final", action="store_true",
@@ -159,7 +159,8 @@ def _case(args: argparse.Namespace) -> int:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore" if args.quiet else "default")
             problem = (path if args.path else free)(d_max=args.d_max, **kw)
-        options = SolverOptions(form=args.form, max_iterations=args.max_iterations, progress=_progress(args))
+        kw = {} if args.max_iterations is None else {"max_iterations": args.max_iterations}
+        options = SolverOptions(form=args.form, progress=_progress(args), **kw)
     except ValueError as exc:
         raise _BadInput(str(exc)) from None
     if args.plots:

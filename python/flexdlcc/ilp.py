@@ -63,16 +63,19 @@ class SolverOptions:
     elastic: after an LP that is infeasible beyond its move limits, go on in elastic mode (the
       path constraints penalised at rho, like the merit) instead of stopping; the result is
       'lp_infeasible' unless the ILP gets back to a feasible trajectory.
-    substep_points: interior sub-step points per interval (at most) where the LP also imposes
-      the motor bounds and the tip polygon (between the grid points the fast modes of a light
-      arm ring; 0: grid points only).
-    lp_method: HiGHS solver ('simplex', 'ipm', 'choose'); threads: C++ linearisation threads
+    substep_points: interior sub-step points per interval (at most, evenly spread) where the
+      LP also imposes the motor bounds and the tip polygon (between the grid points the fast
+      modes of a light arm ring); None: every interior sub-step of the discrete map; 0: grid
+      points only.
+    lp_method: HiGHS solver: 'auto' (interior point with crossover for an LP without a basis
+      to start from, dual simplex from the previous basis otherwise: measured fastest, see
+      bench/RESULTS.md), 'simplex', 'ipm', 'choose', 'pdlp'; threads: C++ linearisation threads
       (0: all cores). callback(record) after each iteration; progress: print one line per
       iteration to stderr (None: only on a terminal).
     """
 
     form: str = "sparse"
-    max_iterations: int = 100
+    max_iterations: int = 400
     slack_tol: float = 1e-6
     state_tol: float = 1e-4
     payload_tol: float = 1e-4
@@ -93,9 +96,9 @@ class SolverOptions:
     mesh: Sequence[int] | None = None
     verify: bool = True
     verify_rtol: float = 1e-9
-    substep_points: int = 4
+    substep_points: int | None = None
     elastic: bool = True
-    lp_method: str = "simplex"
+    lp_method: str = "auto"
     threads: int = 0
     callback: Callable[[IterationRecord], None] | None = None
     progress: bool | None = None
@@ -117,7 +120,8 @@ class SolverOptions:
         if self.payload_move_limit is not None:
             self.payload_move_limit = V.positive(self.payload_move_limit, "payload_move_limit")
         self.threads = V.integer(self.threads, "threads", 0, 256)
-        self.substep_points = V.integer(self.substep_points, "substep_points", 0, 1000)
+        if self.substep_points is not None:
+            self.substep_points = V.integer(self.substep_points, "substep_points", 0, 10**6)
 
     def describe(self) -> dict:
         d = asdict(self)
@@ -278,8 +282,9 @@ def _lp_settings(problem: Problem, opt: SolverOptions) -> Any:
         s.q_path = np.ascontiguousarray(problem.q_path.T)
         s.eps_path = problem.eps_path
     s.Delta_T = np.ones(n)
-    s.substep_points = opt.substep_points
-    s.torque_bound_substeps = s.tip_bound_substeps = opt.substep_points > 0
+    every = problem.n_sub_used  # more than the interior sub-steps: all of them
+    s.substep_points = every if opt.substep_points is None else opt.substep_points
+    s.torque_bound_substeps = s.tip_bound_substeps = s.substep_points > 0
     return s
 
 
@@ -528,6 +533,7 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
     k = 0
     widen = 0  # trust-region widenings forced by infeasible LPs since the last accepted step
     elastic_from = None  # (iteration, message, groups) of the infeasible LP that started elastic mode
+    failed = 0  # HiGHS failures in a row in elastic mode
     try:
         for k in range(1, opt.max_iterations + 1):
             t_it = time.perf_counter()
@@ -576,7 +582,16 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
                         elastic_from = (k, message + " (a nearly infeasible LP)", [])
                         status, message = "max_iterations", f"stopped after {opt.max_iterations} iterations without meeting eqs. 35-37"
                         continue
+                    if settings.elastic and failed < 6:
+                        # Still failing: a smaller step is a better scaled LP.
+                        failed += 1
+                        dT_vec *= 0.25
+                        dm *= 0.25
+                        dI *= 0.25
+                        status, message = "max_iterations", f"stopped after {opt.max_iterations} iterations without meeting eqs. 35-37"
+                        continue
                 break
+            failed = 0
             x = sol.x
             c_T = lp["col_T"]
             T_new = x[c_T:c_T + n * problem.torque_nodes].reshape(problem.torque_nodes, n)

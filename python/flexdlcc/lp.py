@@ -41,17 +41,25 @@ def _quiet_highs() -> "highspy.Highs":
 
 class LpSolver:
     """One HiGHS instance reused across iterations (warm-started from the last basis when
-    the LP keeps its shape). method: 'simplex' (dual simplex), 'ipm' or 'choose'."""
+    the LP keeps its shape). method: 'simplex' (dual simplex), 'ipm', 'choose', 'pdlp', or
+    'auto': the interior point method (with crossover to a basis) when there is no basis to
+    start from, the dual simplex with Devex pricing from the last basis otherwise (cold LPs of
+    large grids solve several times faster by ipm, warm ones faster by simplex, and Devex
+    skips the initial steepest-edge weights that dominate a warm start on a large LP)."""
 
     def __init__(self, method: str = "simplex", time_limit: float | None = None) -> None:
-        if method not in ("simplex", "ipm", "choose", "pdlp"):
-            raise ValueError(f"lp_method must be 'simplex', 'ipm', 'choose' or 'pdlp', got {method!r}")
+        if method not in ("simplex", "ipm", "choose", "pdlp", "auto"):
+            raise ValueError(f"lp_method must be 'simplex', 'ipm', 'choose', 'pdlp' or 'auto', got {method!r}")
         self._h = _quiet_highs()
         h = self._h
         h.setOptionValue("output_flag", False)
         h.setOptionValue("threads", 1)          # bit-for-bit reproducible
         h.setOptionValue("random_seed", 0)
-        h.setOptionValue("solver", method)
+        h.setOptionValue("solver", "simplex" if method == "auto" else method)
+        if method == "auto":
+            # Devex pricing: from a given basis the default dual steepest edge first computes
+            # exact edge weights, one solve per row (2.9 s of a 3 s warm solve at m = 1000).
+            h.setOptionValue("simplex_dual_edge_weight_strategy", 1)
         # Rows carry quantities down to 1e-5 m: the default 1e-7 feasibility tolerance would
         # be noise at the scale of the merit function.
         h.setOptionValue("primal_feasibility_tolerance", 1e-9)
@@ -59,29 +67,35 @@ class LpSolver:
         if time_limit is not None:
             h.setOptionValue("time_limit", float(time_limit))
         self._method = method
+        self._solver = "simplex" if method == "auto" else method  # HiGHS 'solver' option set
         self._basis = None
         self._shape: tuple[int, int] | None = None
+        self._continuous = np.zeros(0, dtype=np.int32)  # integrality of every column: continuous
 
     def _pass(self, lp: dict, row_lower: np.ndarray | None = None, row_upper: np.ndarray | None = None,
               col_lower: np.ndarray | None = None, col_upper: np.ndarray | None = None) -> None:
-        m = highspy.HighsLp()
-        m.num_col_ = int(lp["n_col"])
-        m.num_row_ = int(lp["n_row"])
-        m.sense_ = highspy.ObjSense.kMinimize
-        m.col_cost_ = lp["cost"]
-        m.col_lower_ = lp["col_lower"] if col_lower is None else col_lower
-        m.col_upper_ = lp["col_upper"] if col_upper is None else col_upper
-        m.row_lower_ = lp["row_lower"] if row_lower is None else row_lower
-        m.row_upper_ = lp["row_upper"] if row_upper is None else row_upper
-        m.a_matrix_.format_ = highspy.MatrixFormat.kColwise
-        m.a_matrix_.num_col_ = m.num_col_
-        m.a_matrix_.num_row_ = m.num_row_
-        m.a_matrix_.start_ = lp["a_start"]
-        m.a_matrix_.index_ = lp["a_index"]
-        m.a_matrix_.value_ = lp["a_value"]
-        status = self._h.passModel(m)
+        # The pointer overload of passModel reads the numpy buffers directly; filling a HighsLp
+        # first converts every array into a std::vector attribute element by element (0.10 s
+        # against 0.015 s at m = 10000). All columns continuous: the same LP HiGHS gets.
+        n_col = int(lp["n_col"])
+        f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731 (no copy if already so)
+        i32 = lambda a: np.ascontiguousarray(a, dtype=np.int32)  # noqa: E731
+        value = f64(lp["a_value"])
+        integrality = self._continuous if self._continuous.shape[0] == n_col else np.zeros(n_col, dtype=np.int32)
+        self._continuous = integrality
+        status = self._h.passModel(
+            n_col, int(lp["n_row"]), int(value.shape[0]), int(highspy.MatrixFormat.kColwise),
+            int(highspy.ObjSense.kMinimize), 0.0, f64(lp["cost"]),
+            f64(lp["col_lower"] if col_lower is None else col_lower), f64(lp["col_upper"] if col_upper is None else col_upper),
+            f64(lp["row_lower"] if row_lower is None else row_lower), f64(lp["row_upper"] if row_upper is None else row_upper),
+            i32(lp["a_start"]), i32(lp["a_index"]), value, integrality)
         if status == highspy.HighsStatus.kError:
             raise RuntimeError("HiGHS rejected the assembled LP (passModel returned an error)")
+
+    def _set_solver(self, solver: str) -> None:
+        if solver != self._solver:
+            self._h.setOptionValue("solver", solver)
+            self._solver = solver
 
     def _run(self) -> LpSolution:
         h = self._h
@@ -105,16 +119,19 @@ class LpSolver:
         warm = self._basis is not None and self._shape == shape
         if warm:
             self._h.setBasis(self._basis)
+        if self._method == "auto":
+            self._set_solver("simplex" if warm else "ipm")
         sol = self._run()
         if sol.status not in ("optimal", "infeasible", "unbounded"):
             # Simplex trouble (a warm start it could not use, or numerical difficulty on a badly
             # scaled LP): solve again from scratch with the interior point method.
             self._pass(lp)
-            self._h.setOptionValue("solver", "ipm")
+            before = self._solver
+            self._set_solver("ipm")
             try:
                 sol = self._run()
             finally:
-                self._h.setOptionValue("solver", self._method)
+                self._set_solver(before)
         if sol.status == "optimal":
             self._basis = self._h.getBasis()
             self._shape = shape

@@ -81,7 +81,8 @@ OBJECTIVE_KEYS = ("inertia_weight", "payload_inertia", "payload_max")
 SOLVER_KEYS = ("form", "max_iterations", "slack_tol", "state_tol", "payload_tol", "rho", "slack_scale",
                "initial_torque", "initial_payload", "torque_move_limit", "payload_move_limit",
                "min_move_limit", "step_smoothing", "second_order_correction", "probe_iterations",
-               "lp_tolerance_fraction", "mesh", "verify", "verify_rtol", "lp_method", "threads")
+               "lp_tolerance_fraction", "mesh", "verify", "verify_rtol", "lp_method", "threads",
+               "substep_points", "elastic")
 INITIAL_TORQUES = ("auto", "zero", "smooth", "rigid", "best")
 MAX_MODES = 4
 
@@ -357,11 +358,13 @@ def _solver(c: _Checker, sd: Any) -> dict:
         if k == "form":
             out[k] = c.choice(v, key, ("sparse", "condensed"))
         elif k == "lp_method":
-            out[k] = c.choice(v, key, ("simplex", "ipm", "choose"))
+            out[k] = c.choice(v, key, ("auto", "simplex", "ipm", "choose", "pdlp"))
         elif k in ("max_iterations", "probe_iterations"):
             out[k] = c.integer(v, key, 1, 100000)
         elif k == "threads":
             out[k] = c.integer(v, key, 0, 256)
+        elif k == "substep_points":
+            out[k] = c.integer(v, key, 0, 10**6)
         elif k in ("slack_tol", "state_tol", "payload_tol", "rho", "min_move_limit", "verify_rtol",
                    "torque_move_limit", "payload_move_limit", "step_smoothing"):
             out[k] = c.real(v, key, 0.0, True)
@@ -371,7 +374,7 @@ def _solver(c: _Checker, sd: Any) -> dict:
             out[k] = c.real(v, key, 0.0, True, hi=1.0)
         elif k == "slack_scale":
             out[k] = tuple(c.reals(v, key, 4, 0.0, True))
-        elif k in ("verify", "second_order_correction"):
+        elif k in ("verify", "second_order_correction", "elastic"):
             out[k] = c.boolean(v, key)
         elif k == "initial_torque":
             out[k] = c.choice(v, key, INITIAL_TORQUES)
