@@ -451,6 +451,7 @@ PYBIND11_MODULE(_core, mod) {
       .def_readwrite("torque_bound_substeps", &LpSettings::torque_bound_substeps)
       .def_readwrite("tip_bound_substeps", &LpSettings::tip_bound_substeps)
       .def_readwrite("substep_points", &LpSettings::substep_points)
+      .def_readwrite("tip_substep_points", &LpSettings::tip_substep_points)
       .def_readwrite("elastic", &LpSettings::elastic)
       .def_readwrite("d_max", &LpSettings::d_max)
       .def_readwrite("polygon_sides", &LpSettings::polygon_sides)

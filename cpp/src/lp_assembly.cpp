@@ -330,10 +330,14 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
       pk[nT] = lin.payload.mass;
       pk[nT + 1] = lin.payload.inertia;
       // At most s.substep_points interior points per interval, evenly spread.
-      const int stride = std::max(1, (S + s.substep_points - 1) / std::max(1, s.substep_points));
-      for (int q = stride - 1; q < S; q += stride) {
+      auto stride_for = [S](int points) { return std::max(1, (S + points - 1) / std::max(1, points)); };
+      const int stride = stride_for(s.substep_points), tip_stride = stride_for(s.tip_substep_points);
+      for (int q = 0; q < S; ++q) {
+        const bool torque_here = sub_torque && (q + 1) % stride == 0;
+        const bool tip_here = sub_tip && (q + 1) % tip_stride == 0;
+        if (!torque_here && !tip_here) continue;
         const double lam = double(q + 1) / lin.map.n_sub;  // where the sub-step sits in the interval
-        if (sub_torque)
+        if (torque_here)
           for (int a = 0; a < n; ++a) {
             g.setZero();
             g[n1 + a] = s.K2[a];
@@ -341,7 +345,7 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
             if (nT == 2 * n) applied.emplace_back(lp.col_T + n * (j + 1) + a, lam);
             add_substep_row(j, q, pk, applied, -s.K1[a], s.K1[a]);
           }
-        if (sub_tip) {
+        if (tip_here) {
           polygon.linearise(model, lin.sub_x.col(j).segment(w * q, n1), G, hi);
           applied.clear();
           for (Eigen::Index side = 0; side < G.rows(); ++side) {

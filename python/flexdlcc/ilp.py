@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -39,8 +39,8 @@ class SolverOptions:
     rho: penalty per unit of scaled slack (and of scaled nonlinear violation in the merit).
     slack_scale: units of the four slacks (joint position [rad], joint velocity [rad/s],
       deflection [m], deflection rate [m/s]).
-    initial_torque: 'auto' (given path: 'path'; free path, flexible arm: 'best'; rigid arm:
-      'zero'), 'zero', 'smooth' (inverse dynamics of a quintic rest-to-rest joint motion),
+    initial_torque: 'auto' (given path: 'path'; free path, flexible arm with light hubs (see
+      penalty_continuation): 'smooth', other flexible arms: 'best'; rigid arm: 'zero'), 'zero', 'smooth' (inverse dynamics of a quintic rest-to-rest joint motion),
       'path' (inverse dynamics of the prescribed path), 'rigid' (solve the rigid counterpart of
       the arm, same task, from zero torque, and start from its torques and 95% of its payload),
       'best' (probe_iterations ILP iterations from each of zero, smooth and rigid, then on
@@ -58,6 +58,11 @@ class SolverOptions:
       (those above the problem's eps_path), each from the previous solution.
     tolerance_continuation: flexible arms: factors on the final-state tolerances solved for
       first, loosest first (each stage runs up to max_iterations).
+    penalty_continuation: smaller penalties rho solved for before everything else, smallest
+      first (each a stage of up to max_iterations); None: (0.1, 1.0) on a flexible arm with
+      light hubs (a hub inertia below LIGHT_HUB_FRACTION = 0.1 of its link's own inertia about
+      the joint, as the paper's massless hubs: fast link-pivoting modes make the end state
+      hypersensitive), else none.
     expand_ratio: step ratio above which a step at the move limit doubles them.
     verify: re-simulate the result with the continuous model (rtol verify_rtol).
     elastic: after an LP that is infeasible beyond its move limits, go on in elastic mode (the
@@ -66,7 +71,8 @@ class SolverOptions:
     substep_points: interior sub-step points per interval (at most, evenly spread) where the
       LP also imposes the motor bounds and the tip polygon (between the grid points the fast
       modes of a light arm ring); None: every interior sub-step of the discrete map; 0: grid
-      points only.
+      points only. tip_substep_points: the same for the tip polygon (default 4: the tip
+      deflection is carried by the slow modes; 8 rows a point make every sub-step costly).
     lp_method: HiGHS solver: 'auto' (interior point with crossover for an LP without a basis
       to start from, dual simplex from the previous basis otherwise: measured fastest, see
       bench/RESULTS.md), 'simplex', 'ipm', 'choose', 'pdlp'; threads: C++ linearisation threads
@@ -91,12 +97,14 @@ class SolverOptions:
     probe_iterations: int = 20
     expand_ratio: float = 0.75
     path_continuation: Sequence[float] = (1e-1, 1e-2, 1e-3)
+    penalty_continuation: Sequence[float] | None = None
     tolerance_continuation: Sequence[float] = (100.0, 10.0)
     lp_tolerance_fraction: float = 0.5
     mesh: Sequence[int] | None = None
     verify: bool = True
     verify_rtol: float = 1e-9
     substep_points: int | None = None
+    tip_substep_points: int = 4
     elastic: bool = True
     lp_method: str = "auto"
     threads: int = 0
@@ -120,8 +128,12 @@ class SolverOptions:
         if self.payload_move_limit is not None:
             self.payload_move_limit = V.positive(self.payload_move_limit, "payload_move_limit")
         self.threads = V.integer(self.threads, "threads", 0, 256)
+        if self.penalty_continuation is not None:
+            self.penalty_continuation = tuple(V.positive(r, "penalty_continuation entry")
+                                              for r in self.penalty_continuation)
         if self.substep_points is not None:
             self.substep_points = V.integer(self.substep_points, "substep_points", 0, 10**6)
+        self.tip_substep_points = V.integer(self.tip_substep_points, "tip_substep_points", 0, 10**6)
 
     def describe(self) -> dict:
         d = asdict(self)
@@ -236,6 +248,19 @@ class _Evaluator:
 MAX_FALLBACK_VERIFICATIONS = 4
 
 
+#: A hub is light below this fraction of its link's own inertia about the joint (mu L^3 / 3).
+#: Measured on the paper arm with added rotor inertia: at 0.2 the ILP alone converged to a
+#: verified 0.48 kg; at 0.06 and below it stalled at small payloads or lost the end state.
+LIGHT_HUB_FRACTION = 0.1
+
+
+def _light_hubs(problem: Problem) -> bool:
+    """Some flexible link's hub inertia is below LIGHT_HUB_FRACTION of the link's own inertia
+    about its joint: the arm has fast link-pivoting modes that every torque step rings."""
+    return any(l.modes > 0 and l.hub_inertia < LIGHT_HUB_FRACTION * l.mass_per_length * l.length ** 3 / 3
+               for l in problem.arm.links)
+
+
 class _Iterates:
     """What a stop may return: the last accepted iterate of every ILP run (rigid start,
     probes, stages) for an interrupted solve, and the accepted iterates of the final stage that
@@ -284,7 +309,9 @@ def _lp_settings(problem: Problem, opt: SolverOptions) -> Any:
     s.Delta_T = np.ones(n)
     every = problem.n_sub_used  # more than the interior sub-steps: all of them
     s.substep_points = every if opt.substep_points is None else opt.substep_points
-    s.torque_bound_substeps = s.tip_bound_substeps = s.substep_points > 0
+    s.tip_substep_points = opt.tip_substep_points
+    s.torque_bound_substeps = s.substep_points > 0
+    s.tip_bound_substeps = s.tip_substep_points > 0
     return s
 
 
@@ -334,6 +361,13 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
     for f in (options.tolerance_continuation if flexible else ()):
         if f > 1:
             stages.append({"set_points": grids[0], "final_tolerance": FinalTolerance(*(f * base_tol))})
+    # A small penalty first: the ILP may then trade final-state error for payload and climb to
+    # a heavier payload than it reaches while the end condition binds every step; the stages
+    # after it pull the end state back (a penalty continuation, like an infeasible-path method).
+    penalties = options.penalty_continuation
+    if penalties is None:
+        penalties = (0.1, 1.0) if flexible and _light_hubs(problem) else ()
+    stages[:0] = [{"set_points": grids[0], "_rho": r} for r in penalties if r < options.rho]
     stages += [{"set_points": m} for m in grids]
     t0 = time.perf_counter()
     result = None
@@ -342,6 +376,8 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
     try:
         for level, changes in enumerate(stages):
             last = level == len(stages) - 1
+            changes = dict(changes)
+            stage_opt = options if "_rho" not in changes else replace(options, rho=changes.pop("_rho"))
             prob = problem if last else problem.replace(**changes)
             Ip0 = None
             if result is None:
@@ -352,7 +388,7 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
                 mp0, Ip0 = result.payload_mass, result.payload_inertia
                 dT = 0.25 * float(prob.K1.max()) if options.torque_move_limit is None else options.torque_move_limit
                 dm = max(0.05 * mp0, 1e-3) if options.payload_move_limit is None else options.payload_move_limit
-            result = _solve_grid(prob, options, T0, mp0, dT, dm, len(history), last, Ip0, iterates)
+            result = _solve_grid(prob, stage_opt, T0, mp0, dT, dm, len(history), last, Ip0, iterates)
             for h in result.history:
                 h.phase = "main" if last else f"stage {level + 1}/{len(stages)}"
             history.extend(result.history)
@@ -378,7 +414,8 @@ def _initial_guess(prob: Problem, options: SolverOptions, history: list,
     how = options.initial_torque
     if isinstance(how, str) and how == "auto":
         flexible = prob.arm.n_coordinates > prob.arm.n_links
-        how = "path" if prob.q_path is not None else ("best" if flexible else "zero")
+        how = "path" if prob.q_path is not None else (
+            ("smooth" if _light_hubs(prob) else "best") if flexible else "zero")
     if not (isinstance(how, str) and how in ("rigid", "best")):
         return initial_torques(prob, how, options.initial_payload), options.initial_payload
     dT, dm = options.torque_move_limit, options.payload_move_limit
@@ -397,7 +434,6 @@ def _initial_guess(prob: Problem, options: SolverOptions, history: list,
     # better than one that arrives ringing).
     ev = _Evaluator(prob, options)
     core = prob.arm.core
-    from dataclasses import replace
     probe_opt = replace(options, max_iterations=options.probe_iterations, verify=False)
     best = None
     for T_c, mp_c in candidates:
@@ -440,7 +476,6 @@ def _rigid_start(problem: Problem, options: SolverOptions,
                  iterates: _Iterates | None = None) -> tuple[np.ndarray, float, Result]:
     """Initial guess from the rigid counterpart solved from zero torque: its torques, and
     95% of its payload (flexibility costs capacity; the margin keeps the first LP feasible)."""
-    from dataclasses import replace
     rigid = rigid_counterpart(problem)
     opt = replace(options, initial_torque="zero", mesh=None, verify=False, callback=options.callback)
     r = _solve_grid(rigid, opt, np.zeros((rigid.torque_nodes, rigid.arm.n_links)), options.initial_payload,

@@ -82,7 +82,7 @@ SOLVER_KEYS = ("form", "max_iterations", "slack_tol", "state_tol", "payload_tol"
                "initial_torque", "initial_payload", "torque_move_limit", "payload_move_limit",
                "min_move_limit", "step_smoothing", "second_order_correction", "probe_iterations",
                "lp_tolerance_fraction", "mesh", "verify", "verify_rtol", "lp_method", "threads",
-               "substep_points", "elastic")
+               "substep_points", "tip_substep_points", "elastic", "penalty_continuation")
 INITIAL_TORQUES = ("auto", "zero", "smooth", "rigid", "best")
 MAX_MODES = 4
 
@@ -363,7 +363,7 @@ def _solver(c: _Checker, sd: Any) -> dict:
             out[k] = c.integer(v, key, 1, 100000)
         elif k == "threads":
             out[k] = c.integer(v, key, 0, 256)
-        elif k == "substep_points":
+        elif k in ("substep_points", "tip_substep_points"):
             out[k] = c.integer(v, key, 0, 10**6)
         elif k in ("slack_tol", "state_tol", "payload_tol", "rho", "min_move_limit", "verify_rtol",
                    "torque_move_limit", "payload_move_limit", "step_smoothing"):
@@ -382,6 +382,10 @@ def _solver(c: _Checker, sd: Any) -> dict:
             if not isinstance(v, list):
                 c.fail(key, v, "expected an array of integers >= 2 (coarse to fine)")
             out[k] = [c.integer(x, f"{key}[{i}]", 2, 100000) for i, x in enumerate(v)]
+        elif k == "penalty_continuation":
+            if not isinstance(v, list):
+                c.fail(key, v, "expected an array of penalties > 0 (smallest first)")
+            out[k] = [c.real(x, f"{key}[{i}]", 0.0, True) for i, x in enumerate(v)]
     if out.get("verify_rtol") is not None and not 1e-14 <= out["verify_rtol"] < 1:
         c.fail("solver.verify_rtol", out["verify_rtol"], "must be in [1e-14, 1)")
     return out

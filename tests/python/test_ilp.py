@@ -254,7 +254,7 @@ def test_interrupt_returns_best_iterate_verified(after):
     assert len(calls) == after and r.iterations == after
     assert r.verification is not None
     assert r.torques.shape == (10, 2) and np.all(np.isfinite(r.states))
-    assert r.returned_iteration is None or r.returned_iteration <= after
+    assert r.returned_iteration is None or r.returned_iteration <= r.history[-1].iteration
     assert r.problem["set_points"] == 10 and r.problem["final_tolerance"] == p.describe()["final_tolerance"]
 
 

@@ -47,7 +47,8 @@ struct LpSettings {
   bool torque_bound_both_ends = true;
   bool torque_bound_substeps = true;
   bool tip_bound_substeps = true;  // the tip polygon at the interior sub-steps as well
-  int substep_points = 4;          // at most this many interior points per interval
+  int substep_points = 4;          // at most this many interior points per interval (motor bounds)
+  int tip_substep_points = 4;      // the same for the tip polygon (the tip deflection varies slowly)
   // Optional state bounds (+-inf: none).
   Vec q_lo, q_hi;    // n [rad]
   Vec qd_max;        // n [rad/s]
