@@ -40,7 +40,8 @@ class SolverOptions:
     slack_scale: units of the four slacks (joint position [rad], joint velocity [rad/s],
       deflection [m], deflection rate [m/s]).
     initial_torque: 'auto' (given path: 'path'; free path, flexible arm with light hubs (see
-      penalty_continuation): 'smooth', other flexible arms: 'best'; rigid arm: 'zero'), 'zero', 'smooth' (inverse dynamics of a quintic rest-to-rest joint motion),
+      penalty_continuation): 'smooth', other flexible arms: 'best'; rigid arm: 'zero'),
+      'zero', 'smooth' (inverse dynamics of a quintic rest-to-rest joint motion),
       'path' (inverse dynamics of the prescribed path), 'rigid' (solve the rigid counterpart of
       the arm, same task, from zero torque, and start from its torques and 95% of its payload),
       'best' (probe_iterations ILP iterations from each of zero, smooth and rigid, then on
