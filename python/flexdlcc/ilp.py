@@ -494,10 +494,14 @@ def _rigid_start(problem: Problem, options: SolverOptions,
 def _interpolate_torques(coarse: Result, fine: Problem) -> np.ndarray:
     """Coarse torques on a finer grid (mesh refinement): held values at interval midpoints,
     linear values at nodes, interpolated linearly in time."""
-    t = coarse.t
-    tc = t if coarse.torques.shape[0] == len(t) else 0.5 * (t[:-1] + t[1:])
+    return _torques_on_grid(coarse.t, coarse.torques, fine)
+
+
+def _torques_on_grid(t: np.ndarray, torques: np.ndarray, fine: Problem) -> np.ndarray:
+    """Torques (held on the intervals of grid t, or linear at its nodes) on fine's grid."""
+    tc = t if torques.shape[0] == len(t) else 0.5 * (t[:-1] + t[1:])
     tf = fine.t if fine.linear_torque else 0.5 * (fine.t[:-1] + fine.t[1:])
-    return np.column_stack([np.interp(tf, tc, coarse.torques[:, a]) for a in range(coarse.torques.shape[1])])
+    return np.column_stack([np.interp(tf, tc, torques[:, a]) for a in range(torques.shape[1])])
 
 
 def _lp_final_state(lp: dict, x: np.ndarray, tr: Any, n_state: int, m: int, n: int) -> np.ndarray:
@@ -785,9 +789,7 @@ def _interrupted_result(problem: Problem, opt: SolverOptions, iterates: _Iterate
     best = None
     for prob, T, mp, Ip, it in iterates.runs:
         if T.shape[0] != problem.torque_nodes:
-            tc = prob.t if T.shape[0] == prob.set_points + 1 else 0.5 * (prob.t[:-1] + prob.t[1:])
-            tf = problem.t if problem.linear_torque else 0.5 * (problem.t[:-1] + problem.t[1:])
-            T = np.column_stack([np.interp(tf, tc, T[:, a]) for a in range(T.shape[1])])
+            T = _torques_on_grid(prob.t, T, problem)
         if problem.inertia_weight is None:
             Ip = problem.payload_inertia
         try:
