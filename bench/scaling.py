@@ -204,7 +204,8 @@ def child_iterations(problem, form: str, iterations: int, budget: float, lp_time
     cb = _Budget(budget)
     t0 = time.perf_counter()
     r = flexdlcc.solve(problem, form=form, max_iterations=iterations, initial_torque="zero", verify=False,
-                       tolerance_continuation=(), progress=False, callback=cb, lp_method=lp_method)
+                       tolerance_continuation=(), penalty_continuation=(), mesh=[], progress=False, callback=cb,
+                       lp_method=lp_method)
     wall = time.perf_counter() - t0
     rec = _records(r.history, cb.clocks)
     out = {"n_sub": problem.n_sub_used, "w_max": problem.w_max, "n_state": problem.arm.n_state,
@@ -225,7 +226,9 @@ def child_full(m: int, mesh, budget: float, lp_time_limit: float | None = None) 
     r = flexdlcc.solve(p, mesh=mesh, progress=False, callback=cb)
     wall = time.perf_counter() - t0
     v = r.verification
-    return {"m": m, "mesh": mesh, "n_sub": p.n_sub_used, "status": r.status, "iterations": r.iterations,
+    from flexdlcc.ilp import auto_mesh
+    return {"m": m, "mesh": auto_mesh(p) if mesh is None else mesh, "mesh_auto": mesh is None, "n_sub": p.n_sub_used,
+            "fine_iterations": sum(h.phase == "main" for h in r.history), "status": r.status, "iterations": r.iterations,
             "payload": r.payload_mass, "wall": wall, "budget": budget, "budget_hit": cb.hit,
             "verified": None if v is None else bool(v.verified),
             "lp_seconds": sum(h.lp_seconds for h in r.history), "message": r.message,
@@ -453,9 +456,10 @@ def main() -> None:
     if want("full"):
         print("1c. complete solves (capped)", flush=True)
         # (m, mesh, cap on the solve [s], HiGHS time limit per LP [s])
-        full_cases = [(30, None, 100, None)]
+        # mesh None: the default (auto_mesh: 30 set points first, then x10 grids); []: no coarse grid.
+        full_cases = [(30, None, 400, None)]
         if not quick:
-            full_cases += [(300, None, 40, 60), (1000, None, 40, 60), (10000, None, 60, 60), (10000, [30, 300, 1000], 120, 60)]
+            full_cases += [(300, [], 150, 60), (300, None, 400, 60), (1000, None, 500, 60), (10000, None, 900, 120)]
         for m, mesh, budget, limit in full_cases:
             data["full"].append(run_child({"kind": "full", "m": m, "mesh": mesh, "budget": budget, "lp_time_limit": limit},
                                           timeout=budget + 2 * (limit or 60) + 120))
@@ -562,14 +566,14 @@ def report(data: dict) -> str:
     A("### 1b. ILP iterations: per-iteration time split (medians over the iterations run)")
     A("")
     A("`flexdlcc.solve(problem, form, max_iterations=k, initial_torque='zero', verify=False, "
-      "tolerance_continuation=())`: one stage, the first k iterations from zero torque (their LPs are the "
+      "tolerance_continuation=(), penalty_continuation=(), mesh=[])`: one stage on the grid itself, the first k iterations from zero torque (their LPs are the "
       "hardest: the first is a cold solve, later ones warm-start from the previous basis). *LP* is HiGHS `run()`; "
       "*correction* is the second-order correction (a second LP assembly + solve + rollout, only on poor steps); "
       "*rest* is the remainder of the iteration (loading the LP into HiGHS, reading the solution, bookkeeping). "
       "Budgeted rows stop after the first iteration that ends past the budget, and give HiGHS a time limit. "
-      "LP method *simplex* is the default (dual simplex, warm-started from the previous basis); *auto* "
-      "(`lp_method='auto'`, new in lp.py, opt-in) solves the cold first LP by the interior point method with crossover "
-      "and the later ones by the dual simplex with Devex pricing from the basis.")
+      "LP method *auto* is the default: the cold first LP by the interior point method with crossover, the later "
+      "ones by the dual simplex with Devex pricing from the basis; *simplex* is the dual simplex throughout "
+      "(warm-started from the previous basis).")
     A("")
     A("| form | LP method | m | n_sub | iterations | total / it. | linearise | assemble | LP solve | rollout | correction | rest | all HiGHS runs | non-LP share | simplex its (median) | peak MB | note |")
     A("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
@@ -609,20 +613,23 @@ def report(data: dict) -> str:
     A("")
     A("### 1c. Complete solves of the paper case (sparse form, defaults, capped)")
     A("")
-    A("`flexdlcc.solve(paper_two_link().with_set_points(m), mesh=...)` with default options (initial guess 'best', "
-      "tolerance continuation, verification). A callback stops the solve after the first iteration past the cap; "
+    A("`flexdlcc.solve(paper_two_link().with_set_points(m), mesh=...)` with default options (smooth start, penalty "
+      "continuation rho 0.1, 1, tolerance continuation x100, x10, verification). *mesh*: the coarse grids solved "
+      "first; *auto* is the default `mesh=None` (`flexdlcc.ilp.auto_mesh`: the continuation stages on 30 set points, "
+      "then x10 grids below m/2), *none* is `mesh=[]`. *fine its*: iterations on the grid m itself. A callback stops the solve after the first iteration past the cap; "
       "rows with a HiGHS time limit end (lp_failed) when one LP exceeds it. *LP s*: HiGHS time of the iterations "
       "recorded.")
     A("")
-    A("| m | mesh | n_sub | status | iterations | wall s | LP s | payload kg | verified | peak MB | note |")
-    A("|---|---|---|---|---|---|---|---|---|---|---|")
+    A("| m | mesh | n_sub | status | iterations | fine its | wall s | LP s | payload kg | verified | peak MB | note |")
+    A("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in data["full"]:
         sp = r["spec"]
         if not _ok(r):
-            A(f"| {sp['m']} | {sp.get('mesh') or '-'} | - | {r['error']} | | | | | | | |")
+            A(f"| {sp['m']} | {_mesh_label(sp.get('mesh'), sp.get('mesh') is None)} | - | {r['error']} | | | | | | | | |")
             continue
         status = r["status"] + (f" (cap {r['budget']:.0f} s)" if r["budget_hit"] else "")
-        A(f"| {r['m']} | {r['mesh'] or '-'} | {r['n_sub']} | {status} | {r['iterations']} | {r['wall']:.1f} | "
+        A(f"| {r['m']} | {_mesh_label(r['mesh'], r.get('mesh_auto'))} | {r['n_sub']} | {status} | {r['iterations']} | "
+          f"{r.get('fine_iterations', '-')} | {r['wall']:.1f} | "
           f"{r['lp_seconds']:.1f} | {r['payload']:.4g} | {r['verified']} | {fmt_mb(r['peak_rss'])} | "
           + (f"an LP hit the HiGHS time limit ({sp.get('lp_time_limit')} s) after {r['lp_timed_out'][0]:.0f} s; " if r.get("lp_timed_out") else "")
           + (f"{r['message'][:120]}" if r["status"] != "converged" else "") + " |")
@@ -669,6 +676,13 @@ def report(data: dict) -> str:
         A("- " + line)
     A("")
     return "\n".join(L) + "\n"
+
+
+def _mesh_label(mesh, auto) -> str:
+    """'auto [30, 300]', '[30]' or 'none'."""
+    if auto:
+        return "auto" + (f" {list(mesh)}" if mesh else "")
+    return str(list(mesh)) if mesh else "none"
 
 
 def _non_lp_share(r) -> float:
@@ -754,13 +768,15 @@ def targets(data: dict) -> list[str]:
         parts, ok = [], False
         for r in rows:
             if not _ok(r):
-                parts.append(f"mesh {r['spec'].get('mesh') or 'none'}: {r['error']} (process wall {r['child_wall']:.0f} s)")
+                parts.append(f"mesh {_mesh_label(r['spec'].get('mesh'), r['spec'].get('mesh') is None)}: {r['error']} "
+                             f"(process wall {r['child_wall']:.0f} s)")
         rows = [r for r in rows if _ok(r)]
         for r in rows:
             done = not r["budget_hit"] and r["status"] in ("converged", "not_verified", "max_iterations", "trust_region_collapsed")
             good = done and r["wall"] < 120 and r["status"] in ("converged",)
             ok |= good
-            parts.append(f"mesh {r['mesh'] or 'none'}: {r['status']} after {r['iterations']} iterations, {r['wall']:.0f} s"
+            parts.append(f"mesh {_mesh_label(r['mesh'], r.get('mesh_auto'))}: {r['status']}, {r['payload']:.4g} kg "
+                         f"{'verified' if r['verified'] else 'not verified'}, after {r['iterations']} iterations, {r['wall']:.0f} s"
                          + (" (stopped at the cap)" if r["budget_hit"] else "")
                          + (f", an LP hit the HiGHS limit after {r['lp_timed_out'][0]:.0f} s" if r.get("lp_timed_out") else ""))
         out.append(f"(c) complete paper-case solve at m = 10000 in < 2 min: **{'met' if ok else 'missed'}** — " + "; ".join(parts) + ".")

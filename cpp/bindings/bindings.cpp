@@ -453,6 +453,7 @@ PYBIND11_MODULE(_core, mod) {
       .def_readwrite("substep_points", &LpSettings::substep_points)
       .def_readwrite("tip_substep_points", &LpSettings::tip_substep_points)
       .def_readwrite("elastic", &LpSettings::elastic)
+      .def_readwrite("rho_elastic", &LpSettings::rho_elastic)
       .def_readwrite("d_max", &LpSettings::d_max)
       .def_readwrite("polygon_sides", &LpSettings::polygon_sides)
       .def_property("slack_scale", [](const LpSettings& s) { return Vec(s.slack_scale); }, [](LpSettings& s, const py::object& v) {

@@ -65,6 +65,8 @@ void LpSettings::validate(int n, int n1, int m) const {
   if (!(d_max > 0)) throw std::invalid_argument("d_max must be > 0");
   if (polygon_sides < 3) throw std::invalid_argument("polygon_sides must be >= 3");
   if (!(rho > 0 && std::isfinite(rho))) throw std::invalid_argument("rho must be finite and > 0");
+  if (!(rho_elastic >= 0 && std::isfinite(rho_elastic)))
+    throw std::invalid_argument("rho_elastic must be finite and >= 0 (0: rho)");
   if (!(payload_max >= 0)) throw std::invalid_argument("payload_max must be >= 0");
   if (q_path.size() > 0 && (q_path.rows() != n || q_path.cols() != m + 1))
     throw std::invalid_argument("q_path must be n x (m+1)");
@@ -231,7 +233,7 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
     lp.col_lower[lp.col_zeta + g] = 0.0;
   }
   for (int c = lp.col_elastic; c >= 0 && c < lp.n_col; ++c) {
-    lp.cost[c] = s.rho;
+    lp.cost[c] = s.rho_elastic > 0 ? s.rho_elastic : s.rho;
     lp.col_lower[c] = 0.0;
   }
 

@@ -22,7 +22,7 @@ from .problem import FinalTolerance, Problem
 from .result import IterationRecord, Result
 from .verify import verify
 
-__all__ = ["SolverOptions", "solve", "initial_torques", "RolloutError"]
+__all__ = ["SolverOptions", "solve", "initial_torques", "auto_mesh", "RolloutError"]
 
 
 class RolloutError(RuntimeError):
@@ -54,7 +54,10 @@ class SolverOptions:
       by this fraction of the torque move limit (a trust-region shape; None: off).
     lp_tolerance_fraction: the LP aims at this fraction of the final-state tolerances, leaving
       the rest for the discretisation error that the verification measures.
-    mesh: grid sizes to solve on first, coarse to fine (the problem's own set_points last).
+    mesh: grid sizes to solve on first, coarse to fine (the problem's own set_points last);
+      the continuation stages run on the first. None: automatic (`auto_mesh`): a flexible
+      arm on more than AUTO_MESH_ABOVE set points (with n_sub chosen automatically) is solved
+      on 30 set points first, then on x10 finer grids below half of its own; [] for none.
     path_continuation: given-path mode: path tolerances [rad] solved for first, loosest first
       (those above the problem's eps_path), each from the previous solution.
     tolerance_continuation: flexible arms: factors on the final-state tolerances solved for
@@ -348,7 +351,8 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
         raise ValueError("pass either options or keyword arguments, not both")
     if not isinstance(problem, Problem):
         raise ValueError(f"problem must be a flexdlcc.Problem, got {type(problem).__name__}")
-    grids = [V.integer(int(m), "mesh entry", 2) for m in (options.mesh or [])] + [problem.set_points]
+    mesh = auto_mesh(problem) if options.mesh is None else options.mesh
+    grids = [V.integer(int(m), "mesh entry", 2) for m in mesh] + [problem.set_points]
     flexible = problem.arm.n_coordinates > problem.arm.n_links
     base_tol = np.array(problem.final_tolerance.as_tuple())
     stages: list[dict] = []
@@ -379,6 +383,7 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
             last = level == len(stages) - 1
             changes = dict(changes)
             stage_opt = options if "_rho" not in changes else replace(options, rho=changes.pop("_rho"))
+            elastic_rho = None if stage_opt is options else options.rho
             prob = problem if last else problem.replace(**changes)
             Ip0 = None
             if result is None:
@@ -389,7 +394,7 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
                 mp0, Ip0 = result.payload_mass, result.payload_inertia
                 dT = 0.25 * float(prob.K1.max()) if options.torque_move_limit is None else options.torque_move_limit
                 dm = max(0.05 * mp0, 1e-3) if options.payload_move_limit is None else options.payload_move_limit
-            result = _solve_grid(prob, stage_opt, T0, mp0, dT, dm, len(history), last, Ip0, iterates)
+            result = _solve_grid(prob, stage_opt, T0, mp0, dT, dm, len(history), last, Ip0, iterates, elastic_rho)
             for h in result.history:
                 h.phase = "main" if last else f"stage {level + 1}/{len(stages)}"
             history.extend(result.history)
@@ -406,7 +411,59 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
     result.iterations = len(history)
     result.solve_seconds = time.perf_counter() - t0
     result.settings = options.describe()
+    if (options.penalty_continuation is None and any(r < options.rho for r in penalties)
+            and result.status != "interrupted" and not (result.converged and result.verified)):
+        result = _retry_without_penalty_stages(problem, options, result)
     return result
+
+
+def _retry_without_penalty_stages(problem: Problem, options: SolverOptions, first: Result) -> Result:
+    """The default penalty stages can climb to a payload whose end state the later stages
+    cannot pull back (paper arm, d_max = 0.05 m: 0.57 kg, 0.042 rad short of the goal after
+    1648 iterations). Solve again without them and keep the better of the two results:
+    verified first, then converged, then the heavier payload. The history holds both runs."""
+    retry = solve(problem, replace(options, penalty_continuation=()))
+    offset = len(first.history)
+    for h in retry.history:
+        h.iteration += offset
+        h.phase = "retry: " + h.phase
+    if retry.returned_iteration is not None:
+        retry.returned_iteration += offset
+    rank = lambda r: (r.verified, r.converged, r.payload_mass)  # noqa: E731
+    said = lambda r: f"{r.status}, {r.payload_mass:.6g} kg, {'verified' if r.verified else 'not verified'}"  # noqa: E731
+    if rank(retry) > rank(first):
+        best = retry
+        best.message = (f"{retry.message} (solved again without the penalty stages: with them the solve ended "
+                        f"{said(first)})")
+    else:
+        best = first
+        best.message = f"{first.message} (a second solve without the penalty stages ended {said(retry)})"
+    best.history = first.history + retry.history
+    best.iterations = len(best.history)
+    best.solve_seconds = first.solve_seconds + retry.solve_seconds
+    return best
+
+
+AUTO_MESH_ABOVE = 100  # set points; on the paper arm a coarse start is measured 4x faster from 300 on
+AUTO_MESH_COARSE = 30
+
+
+def auto_mesh(problem: Problem) -> list[int]:
+    """The coarse grids (set points, coarse to fine) that `solve` uses with mesh=None.
+
+    A flexible arm's continuation stages take hundreds of iterations; on a coarse grid each
+    costs a fraction of a fine one, and the fine grid then starts from the interpolated coarse
+    torques (paper arm at m = 300: 34 iterations on the fine grid, 153 s in all, against no
+    convergence in 200 fine iterations). Rigid arms and problems with a fixed n_sub (whose
+    coarse step would be longer) get none."""
+    m = problem.set_points
+    flexible = problem.arm.n_coordinates > problem.arm.n_links
+    if not flexible or problem.n_sub is not None or m <= AUTO_MESH_ABOVE:
+        return []
+    grids = [AUTO_MESH_COARSE]
+    while 10 * grids[-1] < m / 2:
+        grids.append(10 * grids[-1])
+    return grids
 
 
 def _initial_guess(prob: Problem, options: SolverOptions, history: list,
@@ -478,7 +535,7 @@ def _rigid_start(problem: Problem, options: SolverOptions,
     """Initial guess from the rigid counterpart solved from zero torque: its torques, and
     95% of its payload (flexibility costs capacity; the margin keeps the first LP feasible)."""
     rigid = rigid_counterpart(problem)
-    opt = replace(options, initial_torque="zero", mesh=None, verify=False, callback=options.callback)
+    opt = replace(options, initial_torque="zero", mesh=[], verify=False, callback=options.callback)
     r = _solve_grid(rigid, opt, np.zeros((rigid.torque_nodes, rigid.arm.n_links)), options.initial_payload,
                     options.torque_move_limit, options.payload_move_limit, 0, False, None, iterates)
     for h in r.history:
@@ -540,7 +597,7 @@ def _second_order_correction(problem, core, lin, tr, settings, lp, x, X_new, lp_
 
 def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, dT: float | None,
                 dm: float | None, it0: int, final_level: bool, Ip: float | None = None,
-                iterates: _Iterates | None = None) -> Result:
+                iterates: _Iterates | None = None, elastic_rho: float | None = None) -> Result:
     arm, core = problem.arm, problem.arm.core
     n = arm.n_links
     scheme, n_sub, Omega = problem.scheme_used, problem.n_sub_used, problem.interval
@@ -555,6 +612,12 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
     dI = dm * float(sum(l.length for l in arm.links)) ** 2
     evaluator = _Evaluator(problem, opt)
     settings = _lp_settings(problem, opt)
+    # The elastic slacks keep the user's penalty in a penalty-continuation stage: at a small
+    # rho the elastic LP would buy payload with motor-bound violations (measured: 6e9 kg).
+    # (The merit keeps the stage's rho for both parts: that the nonlinear rollout may break
+    # the motor bounds a little at rho 0.1 is what lets those stages climb: 0.166 kg on the
+    # paper case, 0.055 kg with the path part at the full penalty.)
+    settings.rho_elastic = opt.rho if elastic_rho is None else elastic_rho
     lp_solver = LpSolver(opt.lp_method)
     progress = _Progress(sys.stderr.isatty() if opt.progress is None else bool(opt.progress))
 

@@ -54,12 +54,22 @@ def verify(problem: Problem, torques: np.ndarray, payload_mass: float, payload_i
     smallest stall torque (the LP imposes the bounds at the grid and sub-step points)."""
     arm = problem.arm
     n, n1 = arm.n_links, arm.n_coordinates
-    sim = arm.simulate(problem.X_initial, problem.t, torques, payload_mass, payload_inertia,
-                       torque="linear" if problem.linear_torque else "hold", rtol=rtol, atol=1e-12,
-                       samples_per_interval=samples_per_interval)
+    allowed = 1e-3 * float(problem.K1.min()) if torque_violation_allowed is None else float(torque_violation_allowed)
+    tol = dict(zip(GROUPS, problem.final_tolerance.as_tuple()))
+    try:
+        sim = arm.simulate(problem.X_initial, problem.t, torques, payload_mass, payload_inertia,
+                           torque="linear" if problem.linear_torque else "hold", rtol=rtol, atol=1e-12,
+                           samples_per_interval=samples_per_interval)
+    except (RuntimeError, ValueError) as exc:
+        # An iterate the continuous model cannot follow (e.g. a step-size underflow) is not
+        # verified; the solve reports it instead of failing.
+        nan = float("nan")
+        return Verification(rtol=rtol, final_error={g: nan for g in GROUPS}, final_tolerance=tol,
+                            peak_tip_deflection=nan, d_max=problem.d_max, residual_vibration=nan,
+                            worst_torque_violation=nan, torque_violation_allowed=allowed, discretisation_gap=nan,
+                            verified=False, reasons=[f"the continuous re-simulation failed: {exc}"])
     S = samples_per_interval
     errors = group_errors(problem, sim.states[-1])
-    tol = dict(zip(GROUPS, problem.final_tolerance.as_tuple()))
     reasons = [f"final {g} error {errors[g]:.3g} > tolerance {tol[g]:.3g}" for g in GROUPS if errors[g] > tol[g]]
 
     peak = float(sim.tip_deflection.max())
@@ -87,7 +97,6 @@ def verify(problem: Problem, torques: np.ndarray, payload_mass: float, payload_i
         worst = float(max(viol.max(), viol_end.max()))
     else:
         worst = float(viol.max())
-    allowed = 1e-3 * float(K1.min()) if torque_violation_allowed is None else float(torque_violation_allowed)
     if problem.torque_limits and worst > allowed:
         reasons.append(f"torque bound violated by {worst:.3g} N m (allowed {allowed:.3g})")
 

@@ -328,3 +328,92 @@ def test_infeasible_constraints_go_elastic_and_end_named():
     r0 = flexdlcc.solve(p, max_iterations=40, path_continuation=(), elastic=False)
     assert r0.status == "lp_infeasible" and r0.iterations == 0
     assert set(r0.infeasible_groups) & {"torque_speed", "path"}
+    # A penalty continuation lowers rho for the final state only: in elastic mode the motor
+    # and path rows keep the full penalty (before, at rho = 0.1 the LP bought 5.6e6 kg of
+    # payload with motor-bound violations, and the verification's simulation then failed).
+    r1 = flexdlcc.solve(p, max_iterations=40, path_continuation=(), penalty_continuation=(0.1,))
+    assert r1.status == "lp_infeasible", r1.message
+    assert max(h.payload_mass for h in r1.history) <= 1e-6
+    assert r1.verification is not None
+
+
+def test_elastic_slacks_cost_rho_elastic():
+    p = rigid_problem(1.0, 1e12, 10)
+    core = p.arm.core
+    T = np.zeros((p.torque_nodes, 1))
+    X = core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.0, 0.0)
+    lin = core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, 0.0, 0.0, 1)
+    s = _lp_settings(p, SolverOptions(rho=0.1))
+    s.Delta_T, s.Delta_m, s.Delta_I, s.elastic = np.array([1.0]), 1.0, 1.0, True
+    for rho_elastic, expect in ((0.0, 0.1), (1e3, 1e3)):
+        s.rho_elastic = rho_elastic
+        lp = _core.assemble_lp(core, lin, s, None)
+        assert np.all(lp["cost"][lp["col_elastic"]:] == expect)
+        assert np.all(lp["cost"][lp["col_zeta"]:lp["col_zeta"] + 4] == 0.1)
+    s.rho_elastic = -1.0
+    with pytest.raises(ValueError, match="rho_elastic"):
+        _core.assemble_lp(core, lin, s, None)
+
+
+def test_verification_reports_a_failed_simulation(monkeypatch):
+    from flexdlcc import verify as V
+    p = rigid_problem(1.0, 1e12, 10)
+    T = np.zeros((p.torque_nodes, 1))
+    X = p.arm.core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.0, 0.0)
+
+    def underflow(*a, **k):
+        raise RuntimeError("simulate: step size underflow at t = 0.000000")
+    monkeypatch.setattr(type(p.arm), "simulate", underflow)
+    v = V.verify(p, T, 0.0, 0.0, X)
+    assert not v.verified and "re-simulation failed" in v.reasons[0] and "underflow" in v.reasons[0]
+
+
+def test_auto_mesh_grids():
+    from flexdlcc.ilp import auto_mesh
+    flex = hub_problem(1, 300.0)
+    assert auto_mesh(flex.with_set_points(100)) == []
+    assert auto_mesh(flex.with_set_points(300)) == [30]
+    assert auto_mesh(flex.with_set_points(1000)) == [30, 300]
+    assert auto_mesh(flex.with_set_points(10000)) == [30, 300, 3000]
+    assert auto_mesh(hub_problem(0, 1.0, m=1000)) == []            # rigid: cheap without
+    assert auto_mesh(flex.with_set_points(1000, n_sub=8)) == []     # a fixed n_sub stays put
+
+
+def test_auto_mesh_reaches_the_direct_fine_grid_answer():
+    prob = hub_problem(1, 300.0, m=150)
+    direct = flexdlcc.solve(prob, mesh=[], initial_torque="rigid")
+    meshed = flexdlcc.solve(prob, initial_torque="rigid")
+    for r in (direct, meshed):
+        assert r.status == "converged", r.message
+        assert r.verified, r.verification.reasons
+    assert {h.phase for h in meshed.history} >= {"main", "stage 3/4"}   # two tolerance stages, then m = 30
+    assert len(meshed.t) == 151
+    assert abs(meshed.payload_mass - direct.payload_mass) <= 1e-2 * direct.payload_mass
+
+
+def test_retry_without_penalty_stages_keeps_the_better_result(monkeypatch):
+    """When the default penalty stages end unverified, solve runs again without them and keeps
+    the verified result, with both runs in the history (the second renumbered after the first)."""
+    import copy
+    import flexdlcc.ilp as ilp
+    p = rigid_problem(4.0, 1e12, 10)
+    good = flexdlcc.solve(p)
+    assert good.converged and good.verified
+    bad = flexdlcc.solve(p, verify=False, max_iterations=2)
+    assert not bad.verified
+    calls = []
+
+    def fake_solve(problem, options=None, **kw):
+        calls.append(options.penalty_continuation)
+        return copy.deepcopy(good)
+    monkeypatch.setattr(ilp, "solve", fake_solve)
+    first = copy.deepcopy(bad)
+    out = ilp._retry_without_penalty_stages(p, SolverOptions(), first)
+    assert calls == [()]
+    assert out.verified and out.payload_mass == good.payload_mass
+    assert out.iterations == bad.iterations + good.iterations
+    assert [h.iteration for h in out.history][bad.iterations] == good.history[0].iteration + bad.iterations
+    assert out.history[-1].phase.startswith("retry: ") and "without the penalty stages" in out.message
+    # the other way round: a verified first result is kept
+    kept = ilp._retry_without_penalty_stages(p, SolverOptions(), copy.deepcopy(good))
+    assert kept.verified and "a second solve without the penalty stages ended" in kept.message

@@ -81,6 +81,10 @@ struct LpSettings {
   // cost rho, so the LP is always feasible and its objective is the ILP's l1 merit (row
   // scales as in the merit: K1, rad, rad/s, 1e-3 m, d_max, rad).
   bool elastic = false;
+  // Cost of the elastic slacks (<= 0: rho). A penalty continuation lowers rho for the final
+  // state only; the path constraints keep the full penalty, or a small one would let the LP
+  // buy payload with motor-bound violations.
+  double rho_elastic = 0.0;
 
   void validate(int n, int n1, int m) const;
 };
