@@ -198,6 +198,21 @@ def _payload_scale(problem: Problem) -> float:
     return float(max(est.min(), 1e-3))
 
 
+PAYLOAD_CAP_FACTOR = 1e3
+
+
+def _payload_cap(problem: Problem) -> float:
+    """Upper bound on the LP's payload [kg]: the problem's own bound (payload_max, SLCC), and
+    PAYLOAD_CAP_FACTOR x the rigid bang-bang estimate (_payload_scale). The l1 merit penalises a bounded
+    violation (the arm cannot miss its goal by more than the whole motion) and rewards the
+    payload without bound, so far from feasibility an ILP could otherwise climb to payloads
+    no motor moves (measured: 8.6e8 kg on the paper arm with d_max = 0.02 m). A payload_max
+    given by the user replaces the factor."""
+    if problem.payload_max is not None:
+        return float(problem.payload_bound)
+    return float(min(problem.payload_bound, PAYLOAD_CAP_FACTOR * _payload_scale(problem)))
+
+
 class _Evaluator:
     """Nonlinear measures of a trajectory: the l1 merit and its parts."""
 
@@ -306,7 +321,7 @@ def _lp_settings(problem: Problem, opt: SolverOptions) -> Any:
     s.rho = opt.rho
     s.optimise_inertia = problem.inertia_weight is not None
     s.w_I = problem.inertia_weight or 0.0
-    s.payload_max = problem.payload_bound
+    s.payload_max = _payload_cap(problem)
     if problem.q_path is not None:
         s.q_path = np.ascontiguousarray(problem.q_path.T)
         s.eps_path = problem.eps_path
@@ -378,11 +393,17 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
     result = None
     history: list[IterationRecord] = []
     iterates = _Iterates()
+    penalty_cap = None
     try:
         for level, changes in enumerate(stages):
             last = level == len(stages) - 1
             changes = dict(changes)
             stage_opt = options if "_rho" not in changes else replace(options, rho=changes.pop("_rho"))
+            if stage_opt is not options:
+                if penalty_cap is None:
+                    penalty_cap = _penalty_stage_cap(problem.replace(set_points=grids[0]), options, history, iterates)
+                if math.isfinite(penalty_cap):
+                    changes["payload_max"] = penalty_cap
             elastic_rho = None if stage_opt is options else options.rho
             prob = problem if last else problem.replace(**changes)
             Ip0 = None
@@ -411,17 +432,38 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
     result.iterations = len(history)
     result.solve_seconds = time.perf_counter() - t0
     result.settings = options.describe()
+    result.settings["mesh_used"] = list(grids[:-1])  # the coarse grids actually solved on
     if (options.penalty_continuation is None and any(r < options.rho for r in penalties)
             and result.status != "interrupted" and not (result.converged and result.verified)):
         result = _retry_without_penalty_stages(problem, options, result)
     return result
 
 
+PENALTY_STAGE_CAP = 2.0
+
+
+def _penalty_stage_cap(problem: Problem, options: SolverOptions, history: list, iterates: _Iterates) -> float:
+    """Payload bound [kg] of the penalty stages: PENALTY_STAGE_CAP x the DLCC of the rigid
+    counterpart (inf without motor limits, or if that solve does not converge). At rho = 0.1
+    the merit rewards payload far more than it penalises a missed goal (a bounded violation),
+    so a stage could climb to payloads that no later stage pulls back (paper arm, d_max =
+    0.02 m: 7,000 kg within 34 iterations)."""
+    if not problem.torque_limits:
+        return math.inf
+    _, mp_rigid, rigid = _rigid_start(problem, options, iterates)
+    history.extend(rigid.history)
+    if rigid.status == "interrupted":
+        raise _Interrupted
+    if rigid.status != "converged":
+        return math.inf
+    return float(min(problem.payload_bound, PENALTY_STAGE_CAP * rigid.payload_mass))
+
+
 def _retry_without_penalty_stages(problem: Problem, options: SolverOptions, first: Result) -> Result:
     """The default penalty stages can climb to a payload whose end state the later stages
     cannot pull back (paper arm, d_max = 0.05 m: 0.57 kg, 0.042 rad short of the goal after
     1648 iterations). Solve again without them and keep the better of the two results:
-    verified first, then converged, then the heavier payload. The history holds both runs."""
+    verified first, then converged, then the higher merit. The history holds both runs."""
     retry = solve(problem, replace(options, penalty_continuation=()))
     offset = len(first.history)
     for h in retry.history:
@@ -429,7 +471,9 @@ def _retry_without_penalty_stages(problem: Problem, options: SolverOptions, firs
         h.phase = "retry: " + h.phase
     if retry.returned_iteration is not None:
         retry.returned_iteration += offset
-    rank = lambda r: (r.verified, r.converged, r.payload_mass)  # noqa: E731
+    ev = _Evaluator(problem, options)
+    # verified first, then converged, then the merit on the problem itself (rho = options.rho)
+    rank = lambda r: (r.verified, r.converged, ev.merit(r.states, r.torques, r.payload_mass, r.payload_inertia)[0])  # noqa: E731
     said = lambda r: f"{r.status}, {r.payload_mass:.6g} kg, {'verified' if r.verified else 'not verified'}"  # noqa: E731
     if rank(retry) > rank(first):
         best = retry
@@ -830,8 +874,14 @@ def _finish(problem: Problem, opt: SolverOptions, status: str, message: str, T: 
             names = ("joint position", "joint velocity", "deflection", "deflection rate")
             missed = ", ".join(f"{nm} {v:.3g}" for nm, v in zip(names, slack) if v > opt.slack_tol)
             message += (f"; the goal is not reached (final-state slack, in units of slack_scale: {missed}): "
-                        "it may be unreachable in t_final; flexdlcc.minimum_t_final (CLI: --min-t-final) "
-                        "finds the shortest t_final that reaches it")
+                        f"it may be unreachable in t_final with {mp:.4g} kg, or the ILP stalled short of it "
+                        "(another initial_torque or more iterations may get there); flexdlcc.minimum_t_final "
+                        "(CLI: --min-t-final) finds the shortest t_final that reaches it with a given payload")
+    cap = _payload_cap(problem)
+    if cap < problem.payload_bound and mp >= (1 - 1e-6) * cap:
+        message += (f"; the payload is at the ILP's cap of {cap:.4g} kg (PAYLOAD_CAP_FACTOR = {PAYLOAD_CAP_FACTOR:g} x "
+                    f"a rigid bang-bang estimate): the iterates are far from feasible (a Problem.payload_max replaces "
+                    f"the cap if a payload that heavy is meant)")
     K1, K2 = problem.K1, problem.K2
     qd = X[:, arm.n_coordinates:arm.n_coordinates + n]
     qd_nodes = qd if problem.linear_torque else qd[:-1]

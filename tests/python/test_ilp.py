@@ -333,7 +333,7 @@ def test_infeasible_constraints_go_elastic_and_end_named():
     # payload with motor-bound violations, and the verification's simulation then failed).
     r1 = flexdlcc.solve(p, max_iterations=40, path_continuation=(), penalty_continuation=(0.1,))
     assert r1.status == "lp_infeasible", r1.message
-    assert max(h.payload_mass for h in r1.history) <= 1e-6
+    assert max(h.payload_mass for h in r1.history if h.phase != "rigid") <= 1e-6
     assert r1.verification is not None
 
 
@@ -388,6 +388,8 @@ def test_auto_mesh_reaches_the_direct_fine_grid_answer():
         assert r.verified, r.verification.reasons
     assert {h.phase for h in meshed.history} >= {"main", "stage 3/4"}   # two tolerance stages, then m = 30
     assert len(meshed.t) == 151
+    assert meshed.settings["mesh"] is None and meshed.settings["mesh_used"] == [30]
+    assert direct.settings["mesh_used"] == []
     assert abs(meshed.payload_mass - direct.payload_mass) <= 1e-2 * direct.payload_mass
 
 
@@ -417,3 +419,17 @@ def test_retry_without_penalty_stages_keeps_the_better_result(monkeypatch):
     # the other way round: a verified first result is kept
     kept = ilp._retry_without_penalty_stages(p, SolverOptions(), copy.deepcopy(good))
     assert kept.verified and "a second solve without the penalty stages ended" in kept.message
+
+
+def test_penalty_stages_are_capped_at_twice_the_rigid_capacity():
+    """At a tiny rho the merit pays for payload far more than it charges for missing the goal;
+    the penalty stages are capped at PENALTY_STAGE_CAP x the rigid counterpart's DLCC, and the
+    later stages still find the true capacity."""
+    from flexdlcc.ilp import PENALTY_STAGE_CAP
+    p = rigid_problem(4.0, 1e12, 20)
+    exact = (4.0 * T_F ** 2 / (4 * THETA_F) - J_ARM) / L ** 2
+    r = flexdlcc.solve(p, penalty_continuation=(1e-4,))
+    stage = [h.payload_mass for h in r.history if h.phase == "stage 1/2"]
+    assert stage and max(stage) <= PENALTY_STAGE_CAP * exact * 1.01
+    assert max(stage) > 1.2 * exact   # the exploit the cap stops is real here
+    assert r.converged and r.verified and abs(r.payload_mass - exact) / exact < 2e-2
