@@ -114,6 +114,9 @@ def _instrument_lp(seconds: float | None) -> None:
         def _run(self):
             if self._timed_out:
                 return LpSolution("time limit reached", None, float("nan"), 0.0, 0)
+            if seconds is not None:
+                # HiGHS's time_limit counts the instance's whole run time, not this run's.
+                self._h.setOptionValue("time_limit", self._h.getRunTime() + seconds)
             t0 = time.perf_counter()
             sol = super()._run()
             LP_CLOCK["run"] += time.perf_counter() - t0
@@ -365,6 +368,8 @@ def main() -> None:
     ap.add_argument("--no-results", action="store_true", help="do not rebuild bench/RESULTS.md")
     ap.add_argument("--sections", help="re-measure only these comma-separated sections (components, iterations, "
                                         "full, arms, lp_options) and keep the others from bench/results/scaling.json")
+    ap.add_argument("--full-m", help="with --sections full: re-measure only the complete solves at these "
+                                     "comma-separated m, keeping the other rows")
     ap.add_argument("--report-only", action="store_true",
                     help="no measurements: rebuild scaling.md, the plot and RESULTS.md from bench/results/scaling.json")
     args = ap.parse_args()
@@ -460,9 +465,14 @@ def main() -> None:
         full_cases = [(30, None, 400, None)]
         if not quick:
             full_cases += [(300, [], 150, 60), (300, None, 400, 60), (1000, None, 500, 60), (10000, None, 900, 120)]
+        if args.full_m:
+            only = {int(x) for x in args.full_m.split(",")}
+            full_cases = [c for c in full_cases if c[0] in only]
+            data["full"] = [r for r in (previous or {}).get("full", []) if r["spec"]["m"] not in only]
         for m, mesh, budget, limit in full_cases:
             data["full"].append(run_child({"kind": "full", "m": m, "mesh": mesh, "budget": budget, "lp_time_limit": limit},
                                           timeout=budget + 2 * (limit or 60) + 120))
+        data["full"].sort(key=lambda r: r["spec"]["m"])
 
     if want("arms"):
         print("2. arm size at m = 300", flush=True)
@@ -645,7 +655,13 @@ def report(data: dict) -> str:
     for r in data["arms"]:
         sp = r["spec"]
         if not _ok(r) or r["iterations_run"] == 0:
-            note = r.get("error") or f"no iteration completed: {r.get('status')} ({r.get('message', '')[:90]})"
+            if r.get("error"):
+                note = r["error"]
+            elif r.get("lp_timed_out"):
+                note = (f"no iteration completed: the first LP hit the HiGHS time limit ({sp.get('lp_time_limit')} s) "
+                        f"after {r['lp_timed_out'][0]:.0f} s")
+            else:
+                note = f"no iteration completed: {r.get('status')} ({r.get('message', '')[:90]})"
             A(f"| {sp['n']} | {sp['modes']} | {r.get('n_state', '-')} | {r.get('n_sub', '-')} | 0 | | | | | | | | "
               f"{fmt_mb(r.get('peak_rss'))} | {note} |")
             continue

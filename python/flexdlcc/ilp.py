@@ -203,9 +203,9 @@ PAYLOAD_CAP_FACTOR = 1e3
 
 def _payload_cap(problem: Problem) -> float:
     """Upper bound on the LP's payload [kg]: the problem's own bound (payload_max, SLCC), and
-    PAYLOAD_CAP_FACTOR x the rigid bang-bang estimate (_payload_scale). The l1 merit penalises a bounded
-    violation (the arm cannot miss its goal by more than the whole motion) and rewards the
-    payload without bound, so far from feasibility an ILP could otherwise climb to payloads
+    PAYLOAD_CAP_FACTOR x the rigid bang-bang estimate (_payload_scale). The l1 merit penalises
+    a bounded violation (the arm cannot miss its goal by more than the whole motion) and
+    rewards the payload without bound, so far from feasibility an ILP could otherwise climb to payloads
     no motor moves (measured: 8.6e8 kg on the paper arm with d_max = 0.02 m). A payload_max
     given by the user replaces the factor."""
     if problem.payload_max is not None:
@@ -434,7 +434,8 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
     result.settings = options.describe()
     result.settings["mesh_used"] = list(grids[:-1])  # the coarse grids actually solved on
     if (options.penalty_continuation is None and any(r < options.rho for r in penalties)
-            and result.status != "interrupted" and not (result.converged and result.verified)):
+            and result.status in ("max_iterations", "trust_region_collapsed", "not_verified", "lp_infeasible")
+            and not result.verified):
         result = _retry_without_penalty_stages(problem, options, result)
     return result
 
@@ -450,7 +451,7 @@ def _penalty_stage_cap(problem: Problem, options: SolverOptions, history: list, 
     0.02 m: 7,000 kg within 34 iterations)."""
     if not problem.torque_limits:
         return math.inf
-    _, mp_rigid, rigid = _rigid_start(problem, options, iterates)
+    _, _, rigid = _rigid_start(problem, options, iterates)
     history.extend(rigid.history)
     if rigid.status == "interrupted":
         raise _Interrupted
@@ -472,8 +473,11 @@ def _retry_without_penalty_stages(problem: Problem, options: SolverOptions, firs
     if retry.returned_iteration is not None:
         retry.returned_iteration += offset
     ev = _Evaluator(problem, options)
-    # verified first, then converged, then the merit on the problem itself (rho = options.rho)
-    rank = lambda r: (r.verified, r.converged, ev.merit(r.states, r.torques, r.payload_mass, r.payload_inertia)[0])  # noqa: E731
+
+    def rank(r: Result) -> tuple:
+        # verified first, then converged, then the merit on the problem itself (rho = options.rho)
+        return r.verified, r.converged, ev.merit(r.states, r.torques, r.payload_mass, r.payload_inertia)[0]
+
     said = lambda r: f"{r.status}, {r.payload_mass:.6g} kg, {'verified' if r.verified else 'not verified'}"  # noqa: E731
     if rank(retry) > rank(first):
         best = retry
