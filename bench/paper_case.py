@@ -55,6 +55,8 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--max-iterations", type=int, default=400, help="ILP iterations per stage")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1, help="rows solved in parallel")
+    ap.add_argument("--rows", help="only the rows whose label contains this text (e.g. 'given path')")
+    ap.add_argument("--out", help="output file (default bench/PAPER_CASE.md)")
     args = ap.parse_args()
     it = {"max_iterations": args.max_iterations, "threads": 1}
     specs = [("rigid counterpart, optimal", None, "rigid", {}, it)]
@@ -64,8 +66,10 @@ def main() -> None:
     specs += [("hubs 0.01 kg m^2, optimal", d, "free", {"hub_inertia": 1e-2}, it) for d in (None, 0.05, 0.02)]
     specs += [("hubs 0.01 kg m^2, given path", None, "path", {"hub_inertia": 1e-2}, it)]
     specs += [("paper-faithful: euler, n_sub = 1", None, "free", {"scheme": "euler", "n_sub": 1}, it)]
+    if args.rows:
+        specs = [sp for sp in specs if args.rows in sp[0]]
     t0 = time.time()
-    out = os.path.join(os.path.dirname(os.path.abspath(__file__)), "PAPER_CASE.md")
+    out = args.out or os.path.join(os.path.dirname(os.path.abspath(__file__)), "PAPER_CASE.md")
     partial = out + ".partial"
     import multiprocessing as mp
     rows = [None] * len(specs)
