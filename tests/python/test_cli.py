@@ -39,7 +39,9 @@ def test_ctrl_c_saves_best_iterate_flagged_interrupted(tmp_path):
     out = tmp_path / "res"
     proc = subprocess.Popen([sys.executable, "-m", "flexdlcc", "solve", problem, "--max-iterations", "1000",
                              "--out", str(out), "--no-plots", "--verbose"],
-                            stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+                            stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+                            # SIGINT must not be inherited as ignored (a background job without job control)
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     lines = []
     t0 = time.time()
     try:

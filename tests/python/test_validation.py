@@ -352,6 +352,9 @@ def test_long_simulation_is_interruptible():
     X0 = np.zeros(arm.n_state)
     X0[1] = 1.57
     timer = threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT))
+    # A shell that starts a job in the background without job control makes it ignore SIGINT;
+    # Python then installs no KeyboardInterrupt handler. Install it for this test.
+    before = signal.signal(signal.SIGINT, signal.default_int_handler)
     t0 = time.perf_counter()
     timer.start()
     try:
@@ -359,6 +362,7 @@ def test_long_simulation_is_interruptible():
             arm.simulate(X0, [0.0, 5000.0], np.full((1, 2), 0.01), rtol=1e-10)  # ~minutes uninterrupted
     finally:
         timer.cancel()
+        signal.signal(signal.SIGINT, before)
     assert time.perf_counter() - t0 < 5.0
     # the arm is still usable afterwards
     assert arm.simulate(X0, [0.0, 0.1], np.zeros((1, 2))).states.shape == (2, arm.n_state)
