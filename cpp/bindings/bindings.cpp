@@ -347,6 +347,32 @@ PYBIND11_MODULE(_core, mod) {
            py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("X1"), py::arg("T"),
            py::arg("payload_mass"), py::arg("payload_inertia"),
            "Nonlinear discrete rollout: T (m or m+1, n) -> states (m+1, 2 n1).")
+      .def("track_joint_path",
+           [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const py::object& X1_,
+              const py::object& q_path_, const py::object& T_, double mp, double Ip) {
+             const Vec X1 = as_vec(X1_, "X1");
+             const CArray qp = as_carray(q_path_, "q_path"); const CArray T = as_carray(T_, "T");
+             DiscreteMap dm = make_map(scheme, n_sub, Omega);
+             auto Qv = series_view(qp, a.n_links(), "q_path");
+             auto Tv = series_view(T, a.n_links(), "T");
+             PathTracking tr;
+             {
+               py::gil_scoped_release release;
+               tr = track_joint_path(a, dm, X1, Qv, Tv, payload(mp, Ip));
+             }
+             CArray T_out = new_series(tr.T.cols(), a.n_links());
+             auto To = series_out(T_out);
+             To = tr.T;
+             CArray X_out = new_series(tr.Xs.cols(), a.n_state());
+             auto Xo = series_out(X_out);
+             Xo = tr.Xs;
+             return py::make_tuple(T_out, X_out, tr.max_residual, tr.failed_interval);
+           },
+           py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("X1"), py::arg("q_path"), py::arg("T"),
+           py::arg("payload_mass"), py::arg("payload_inertia"),
+           "Discrete inverse dynamics along a joint path: q_path (m+1, n) [rad], torque guess T "
+           "(m or m+1, n) [N m] -> (T, states (m+1, 2 n1), max joint residual [rad], index of the "
+           "interval where Newton failed or -1).")
       .def("linearise",
            [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const py::object& Xs_,
               const py::object& T_, double mp, double Ip, int threads) {

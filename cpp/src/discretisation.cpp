@@ -225,6 +225,81 @@ Mat rollout(const ArmModel& model, const DiscreteMap& map, const CRefVec& X1,
   return Xs;
 }
 
+PathTracking track_joint_path(const ArmModel& model, const DiscreteMap& map, const CRefVec& X1,
+                              const Eigen::Ref<const Mat>& q_path, const Eigen::Ref<const Mat>& T_guess,
+                              const Payload& pl, double tol, int max_iter) {
+  map.validate();
+  const int n = model.n_links(), ns = model.n_state();
+  const bool linear = torque_is_linear(map.scheme);
+  const int m = static_cast<int>(q_path.cols()) - 1;
+  if (q_path.rows() != n || m < 1) throw std::invalid_argument("q_path must be n x (m+1) with m >= 1");
+  check_torques(n, map, T_guess, m);
+  require_size(X1, ns, "X1");
+  require_finite(X1, "X1");
+  if (!q_path.allFinite()) throw std::invalid_argument("q_path must be finite");
+  if (!T_guess.allFinite()) throw std::invalid_argument("T_guess must be finite");
+  PathTracking out;
+  out.T = T_guess;
+  out.Xs.resize(ns, m + 1);
+  out.Xs.col(0) = X1;
+  DynamicsData data(model);
+  IntervalJacobian J;
+  Vec next(ns), trial(ns);
+  const int c0 = linear ? n : 0;  // columns of Pp for the torque being solved for
+  for (int j = 0; j < m; ++j) {
+    const Vec X = out.Xs.col(j);
+    auto map_at = [&](const Vec& Tj, Vec& Xn, IntervalJacobian* Jp) {
+      const Vec Ta = linear ? Vec(out.T.col(j)) : Tj;
+      interval_map(model, data, map, X, Ta, Tj, pl, Xn, Jp);
+    };
+    Vec Tj = out.T.col(linear ? j + 1 : j);
+    bool ok = out.failed_interval < 0;
+    if (ok) {
+      try {
+        map_at(Tj, next, &J);
+        Vec r = next.head(n) - q_path.col(j + 1);
+        int it = 0;
+        while (r.cwiseAbs().maxCoeff() > tol) {
+          if (++it > max_iter) { ok = false; break; }
+          const Mat D = J.Pp.block(0, c0, n, n);
+          Eigen::PartialPivLU<Mat> lu(D);
+          Vec step = lu.solve(r);
+          if (!step.allFinite() || std::abs(lu.determinant()) < 1e-300) { ok = false; break; }
+          // Halve the step while it does not reduce the residual (a far guess).
+          double s = 1.0;
+          const double r0 = r.norm();
+          for (int h = 0; h < 30; ++h, s *= 0.5) {
+            try {
+              map_at(Tj - s * step, trial, nullptr);
+            } catch (const std::exception&) {
+              continue;  // the step left the model's domain: shorter
+            }
+            if (trial.allFinite() && (trial.head(n) - q_path.col(j + 1)).norm() < r0) break;
+          }
+          Tj -= s * step;
+          map_at(Tj, next, &J);
+          const Vec r_new = next.head(n) - q_path.col(j + 1);
+          if (!r_new.allFinite() || r_new.norm() >= r0) { ok = false; break; }
+          r = r_new;
+        }
+      } catch (const std::exception&) {
+        ok = false;
+      }
+      if (ok) {
+        out.T.col(linear ? j + 1 : j) = Tj;
+        out.max_residual = std::max(out.max_residual, (next.head(n) - q_path.col(j + 1)).cwiseAbs().maxCoeff());
+      } else {
+        out.failed_interval = j;
+      }
+    }
+    if (!ok) {  // the guess from here on
+      map_at(Vec(out.T.col(linear ? j + 1 : j)), next, nullptr);
+    }
+    out.Xs.col(j + 1) = next;
+  }
+  return out;
+}
+
 Linearisation linearise(const ArmModel& model, const DiscreteMap& map,
                         const Eigen::Ref<const Mat>& Xs, const Eigen::Ref<const Mat>& T,
                         const Payload& pl, int threads) {

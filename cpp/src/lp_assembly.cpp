@@ -56,8 +56,8 @@ void LpSettings::validate(int n, int n1, int m) const {
   if (!((Delta_jump.array() >= 0).all())) throw std::invalid_argument("Delta_jump must be >= 0 (+inf: off)");
   if (!(w_I >= 0 && std::isfinite(w_I))) throw std::invalid_argument("w_I must be finite and >= 0");
   if (!q_path.allFinite()) throw std::invalid_argument("q_path must be finite");
-  if (!((final_tol.array() >= 0).all() && final_tol.allFinite()))
-    throw std::invalid_argument("final_tol must be finite and >= 0");
+  if (!((final_tol.array() >= 0).all()))
+    throw std::invalid_argument("final_tol must be >= 0 (+inf: not imposed)");
   if (!((slack_scale.array() > 0).all() && slack_scale.allFinite()))
     throw std::invalid_argument("slack_scale must be finite and > 0");
   if (!((Delta_T.array() > 0).all())) throw std::invalid_argument("Delta_T must be > 0");
@@ -401,6 +401,7 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
     const RowGroup rg = static_cast<RowGroup>(static_cast<int>(RowGroup::FinalPosition) + g);
     const int zc = lp.col_zeta + g;
     const double sc = s.slack_scale[g];
+    if (std::isinf(s.final_tol[q])) continue;  // not imposed (given path: the path fixes it)
     rows.add(m, {{q, 1.0}}, {{zc, -sc}}, -kInf, s.X_final[q] + s.final_tol[q], rg);
     rows.add(m, {{q, 1.0}}, {{zc, sc}}, s.X_final[q] - s.final_tol[q], kInf, rg);
   }

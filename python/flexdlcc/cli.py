@@ -55,6 +55,9 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("name", choices=sorted(CASES), help="reference case")
     c.add_argument("--d-max", type=float, default=None, help="end-effector deflection bound [m] (default: off)")
     c.add_argument("--path", action="store_true", help="DLCC along the case's prescribed path instead of the optimal trajectory")
+    c.add_argument("--path-end", choices=("report", "impose"), default=None,
+                   help="with --path: report (default) the final joint speeds and vibration the path fixes, "
+                        "or impose the free path's final-state rows")
     _add_grid(c, "the case's")
     c.add_argument("--form", choices=("sparse", "condensed"), default="sparse", help="LP form")
     c.add_argument("--max-iterations", type=int, default=None, help="ILP iterations per stage (default 400)")
@@ -154,6 +157,10 @@ def _case(args: argparse.Namespace) -> int:
         kw["scheme"] = args.scheme
     if args.n_sub is not None:
         kw["n_sub"] = args.n_sub
+    if args.path_end is not None:
+        if not args.path:
+            raise _BadInput("--path-end needs --path (it says what happens to the end state along a given path)")
+        kw["path_end"] = args.path_end
     _check_out(args.out)
     try:
         with warnings.catch_warnings():
@@ -257,11 +264,16 @@ def _verification_rows(v) -> list:
     rows = []
     for g, e in v.final_error.items():
         tol = v.final_tolerance.get(g)
-        rows.append((f"final {g}", f"{e:.3g} (tolerance {tol:.3g})"))
+        imposed = tol is not None and math.isfinite(tol)
+        rows.append((f"final {g}", f"{e:.3g} " + (f"(tolerance {tol:.3g})" if imposed else "(not imposed: the path fixes it)")))
     rows.append(("peak tip deflection", f"{v.peak_tip_deflection:.4g} m" + ("" if v.d_max is None else f" (d_max {v.d_max:.4g} m)")))
     rows.append(("residual vibration", f"{v.residual_vibration:.3g} m"))
     rows.append(("torque-bound violation", f"{v.worst_torque_violation:.3g} N m (allowed {v.torque_violation_allowed:.3g})"))
     rows.append(("discretisation gap", f"{v.discretisation_gap:.3g}"))
+    if v.path_error is not None:
+        rows.append(("path error at grid points", f"{v.path_error:.3g} rad"))
+    if v.path_deviation is not None:
+        rows.append(("path deviation, all samples", f"{v.path_deviation:.3g} rad"))
     return rows
 
 

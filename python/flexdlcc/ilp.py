@@ -59,12 +59,15 @@ class SolverOptions:
       arm on more than AUTO_MESH_ABOVE set points (with n_sub chosen automatically) is solved
       on 30 set points first, then on x10 finer grids below half of its own; [] for none.
     path_continuation: given-path mode: path tolerances [rad] solved for first, loosest first
-      (those above the problem's eps_path), each from the previous solution.
-    tolerance_continuation: flexible arms: factors on the final-state tolerances solved for
-      first, loosest first (each stage runs up to max_iterations).
+      (those above the problem's eps_path), each from the previous solution; none by default
+      (initial_torque 'path' starts on the path; e.g. (0.1, 0.01, 0.001) helps a start that
+      is not).
+    tolerance_continuation: flexible arms whose final deflections are imposed (not a given
+      path with path_end 'report'): factors on the final-state tolerances solved for first,
+      loosest first (each stage runs up to max_iterations).
     penalty_continuation: smaller penalties rho solved for before everything else, smallest
-      first (each a stage of up to max_iterations); None: (0.1, 1.0) on a flexible arm with
-      light hubs (a hub inertia below LIGHT_HUB_FRACTION = 0.1 of its link's own inertia about
+      first (each a stage of up to max_iterations); None: (0.1, 1.0) on a flexible arm whose
+      final deflections are imposed, with light hubs (a hub inertia below LIGHT_HUB_FRACTION = 0.1 of its link's own inertia about
       the joint, as the paper's massless hubs: fast link-pivoting modes make the end state
       hypersensitive), else none.
     expand_ratio: step ratio above which a step at the move limit doubles them.
@@ -100,7 +103,7 @@ class SolverOptions:
     second_order_correction: bool = True
     probe_iterations: int = 20
     expand_ratio: float = 0.75
-    path_continuation: Sequence[float] = (1e-1, 1e-2, 1e-3)
+    path_continuation: Sequence[float] = ()
     penalty_continuation: Sequence[float] | None = None
     tolerance_continuation: Sequence[float] = (100.0, 10.0)
     lp_tolerance_fraction: float = 0.5
@@ -148,10 +151,11 @@ class SolverOptions:
 
 
 def initial_torques(problem: Problem, how: Any, payload_mass: float = 0.0) -> np.ndarray:
-    """Initial torque guess (K, n) [N m]: 'zero'; 'path': rigid-pose inverse dynamics of the
-    prescribed joint path (deflections zero) at the interval midpoints (held torque) or
-    at the nodes (linear torque); 'smooth': the same for a quintic rest-to-rest joint motion
-    from start to goal; or a given array."""
+    """Initial torque guess (K, n) [N m]: 'zero'; 'path': the discrete inverse dynamics of
+    the flexible arm along the prescribed joint path (`track_path`: the discrete map's joint
+    angles hit the path at every grid point); 'smooth': rigid-pose inverse dynamics
+    (deflections zero) of a quintic rest-to-rest joint motion from start to goal, at the
+    interval midpoints (held torque) or at the nodes (linear torque); or a given array."""
     n, n1, K = problem.arm.n_links, problem.arm.n_coordinates, problem.torque_nodes
     if isinstance(how, str):
         if how == "auto":
@@ -184,8 +188,33 @@ def initial_torques(problem: Problem, how: Any, payload_mass: float = 0.0) -> np
         for k in range(K):  # once per solve, not per iteration
             z[:n], zd[:n], zdd[:n] = q[k], qd[k], qdd[k]
             out[k] = problem.arm.inverse_dynamics(z, zd, zdd, payload_mass, problem.payload_inertia)[:n]
+        if how == "path":
+            out = track_path(problem, out, payload_mass)
         return out
     return V.array(how, "initial_torque", (K, n))
+
+
+def track_path(problem: Problem, T_guess: np.ndarray, payload_mass: float = 0.0) -> np.ndarray:
+    """Torques (K, n) [N m] under which the discrete map's joint angles follow the prescribed
+    path at every grid point (Newton per interval from T_guess). The rigid-pose inverse
+    dynamics alone is no start for a light flexible arm: on the paper arm its rollout leaves
+    the path by 0.041 rad (400 x eps_path), while these torques stay on it (to 1e-12 rad)
+    within the motor bounds. Where a Newton solve fails, the guess is kept from that interval on (a warning
+    says where)."""
+    import warnings
+    try:
+        T, _, _, failed = problem.arm.core.track_joint_path(
+            problem.scheme_used, problem.n_sub_used, problem.interval, problem.X_initial, problem.q_path,
+            T_guess, payload_mass, problem.payload_inertia)
+    except (RuntimeError, ValueError) as exc:
+        warnings.warn(f"initial_torque='path': the discrete inverse dynamics failed ({exc}); "
+                      "starting from the rigid-pose inverse dynamics", RuntimeWarning, stacklevel=3)
+        return T_guess
+    if failed >= 0:
+        warnings.warn(f"initial_torque='path': the path is tracked up to t = {problem.t[failed]:.4g} s only "
+                      "(Newton failed there); the rigid-pose inverse dynamics from there on",
+                      RuntimeWarning, stacklevel=3)
+    return np.asarray(T)
 
 
 def _payload_scale(problem: Problem) -> float:
@@ -232,17 +261,57 @@ class _Evaluator:
         e = np.maximum(np.abs(X[-1] - self.p.X_final) - self.tol, 0.0) / self.scale
         return np.array([e[self.group == k].max() if np.any(self.group == k) else 0.0 for k in range(4)])
 
-    def path_violation(self, X: np.ndarray, T: np.ndarray) -> float:
-        """Scaled violation of the LP's hard constraints by the nonlinear trajectory."""
-        p, n, n1 = self.p, self.n, self.n1
+    def substep_points(self, points: int) -> np.ndarray:
+        """Interior sub-step indices k (1..n_sub-1) of each interval where the LP imposes a
+        bound with `points` points per interval (the assembly's evenly spread stride)."""
+        S = self.p.n_sub_used - 1
+        if points <= 0 or S <= 0:
+            return np.zeros(0, dtype=int)
+        stride = max(1, (S + points - 1) // points)
+        return np.arange(stride, S + 1, stride)
+
+    def substep_states(self, T: np.ndarray, mp: float, Ip: float) -> np.ndarray:
+        """States at every sub-step (m n_sub + 1, 2 n1): the same discrete map, one sub-step
+        per interval of length Omega / n_sub (torques held, or interpolated at the sub-step
+        nodes when linear)."""
+        p = self.p
+        ns = p.n_sub_used
+        if p.linear_torque:
+            lam = np.arange(ns) / ns
+            Tf = ((1 - lam)[None, :, None] * T[:-1, None, :] + lam[None, :, None] * T[1:, None, :]).reshape(-1, self.n)
+            Tf = np.vstack([Tf, T[-1:]])
+        else:
+            Tf = np.repeat(T, ns, axis=0)
+        return p.arm.core.rollout(p.scheme_used, 1, p.interval / ns, p.X_initial, Tf, mp, Ip)
+
+    def path_violation(self, X: np.ndarray, T: np.ndarray, mp: float, Ip: float) -> float:
+        """Scaled violation of the LP's hard constraints by the nonlinear trajectory, at the
+        grid points and at the sub-step points where the LP imposes the motor bounds and the
+        tip polygon (a step whose sub-steps break a bound the LP holds would be accepted and
+        then leave the next LP infeasible inside its move limits)."""
+        p, n, n1, opt = self.p, self.n, self.n1, self.opt
         v = 0.0
         qd = X[:, n1:n1 + n]
+        ns = p.n_sub_used
+        k_torque = self.substep_points(ns if opt.substep_points is None else opt.substep_points) if p.torque_limits else []
+        k_tip = self.substep_points(opt.tip_substep_points) if p.d_max is not None and n1 > n else []
+        Xf = self.substep_states(T, mp, Ip) if len(k_torque) or len(k_tip) else None
         if p.torque_limits:
             if p.linear_torque:
                 viol = np.abs(T + p.K2 * qd) - p.K1
             else:
                 viol = np.maximum(np.abs(T + p.K2 * qd[:-1]), np.abs(T + p.K2 * qd[1:])) - p.K1
-            v += float(np.maximum(viol / p.K1, 0.0).max())
+            v_T = float(np.maximum(viol / p.K1, 0.0).max())
+            if len(k_torque):
+                idx = (np.arange(p.set_points)[:, None] * ns + k_torque[None, :])  # (m, points)
+                qd_s = Xf[idx, n1:n1 + n]                                          # (m, points, n)
+                if p.linear_torque:
+                    lam = (k_torque / ns)[None, :, None]
+                    tau = (1 - lam) * T[:-1, None, :] + lam * T[1:, None, :]
+                else:
+                    tau = T[:, None, :]
+                v_T = max(v_T, float(np.maximum((np.abs(tau + p.K2 * qd_s) - p.K1) / p.K1, 0.0).max()))
+            v += v_T
         q = X[1:, :n]
         v += float(np.maximum(np.maximum(p.q_lower - q, q - p.q_upper), 0.0).max())
         if np.any(np.isfinite(p.qd_max)):
@@ -250,7 +319,8 @@ class _Evaluator:
         if np.any(np.isfinite(p.delta_max)):
             v += float(np.maximum(np.abs(X[1:, n:n1]) - p.delta_max, 0.0).max() / 1e-3)
         if p.d_max is not None and n1 > n:
-            tip, rigid = p.arm.tip_paths(X)
+            Xd = X if not len(k_tip) else np.vstack([X, Xf[(np.arange(p.set_points)[:, None] * ns + k_tip[None, :]).ravel()]])
+            tip, rigid = p.arm.tip_paths(Xd)
             d = np.linalg.norm(tip - rigid, axis=1)
             v += float(np.maximum(d - p.d_max, 0.0).max() / p.d_max)
         if p.q_path is not None:
@@ -259,7 +329,10 @@ class _Evaluator:
 
     def merit(self, X: np.ndarray, T: np.ndarray, mp: float, Ip: float) -> tuple[float, float]:
         slack = self.final_slacks(X)
-        viol = float(slack.sum()) + self.path_violation(X, T)
+        # Violations below slack_tol count as met, like the LP's own feasibility tolerance: an
+        # active bound that the rollout breaks by 1e-8 would otherwise keep rejecting steps
+        # that gain 1e-7 kg until the trust region collapses (given path, paper arm).
+        viol = float(slack.sum()) + max(self.path_violation(X, T, mp, Ip) - self.opt.slack_tol, 0.0)
         return mp + self.w_I * Ip - self.opt.rho * viol, float(slack.max())
 
 
@@ -288,6 +361,7 @@ class _Iterates:
     def __init__(self) -> None:
         self.runs: list[tuple] = []      # (problem, T, mp, Ip, iteration) per run
         self.feasible: list[tuple] = []  # (mp, Ip, T, X, iteration) of the final stage
+        self.rigid: dict = {}            # set_points -> (T, mp, Result) of the rigid counterpart
 
     def start_run(self, problem: Problem, T: np.ndarray, mp: float, Ip: float, iteration: int) -> None:
         self.runs.append((problem, T, mp, Ip, iteration))
@@ -369,6 +443,9 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
     mesh = auto_mesh(problem) if options.mesh is None else options.mesh
     grids = [V.integer(int(m), "mesh entry", 2) for m in mesh] + [problem.set_points]
     flexible = problem.arm.n_coordinates > problem.arm.n_links
+    # The continuation stages below serve the hypersensitive end state of a flexible arm;
+    # along a given path with path_end 'report' the LP imposes none of it.
+    end_vibration = flexible and math.isfinite(problem.imposed_final_tolerance[2])
     base_tol = np.array(problem.final_tolerance.as_tuple())
     stages: list[dict] = []
     # Given path: tighten the path tolerance step by step (a ringing initial rollout is far
@@ -378,7 +455,7 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
             stages.append({"set_points": grids[0], "eps_path": eps})
     # Loose final-state tolerances first: the nonlinearity of the final vibration state
     # limits the ILP's steps, and a loose end condition lets it find the payload first.
-    for f in (options.tolerance_continuation if flexible else ()):
+    for f in (options.tolerance_continuation if end_vibration else ()):
         if f > 1:
             stages.append({"set_points": grids[0], "final_tolerance": FinalTolerance(*(f * base_tol))})
     # A small penalty first: the ILP may then trade final-state error for payload and climb to
@@ -386,7 +463,7 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
     # after it pull the end state back (a penalty continuation, like an infeasible-path method).
     penalties = options.penalty_continuation
     if penalties is None:
-        penalties = (0.1, 1.0) if flexible and _light_hubs(problem) else ()
+        penalties = (0.1, 1.0) if end_vibration and _light_hubs(problem) else ()
     stages[:0] = [{"set_points": grids[0], "_rho": r} for r in penalties if r < options.rho]
     stages += [{"set_points": m} for m in grids]
     t0 = time.perf_counter()
@@ -394,6 +471,7 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
     history: list[IterationRecord] = []
     iterates = _Iterates()
     penalty_cap = None
+    start_note = ""
     try:
         for level, changes in enumerate(stages):
             last = level == len(stages) - 1
@@ -408,14 +486,26 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
             prob = problem if last else problem.replace(**changes)
             Ip0 = None
             if result is None:
-                T0, mp0 = _initial_guess(prob, options, history, iterates)
                 dT, dm = options.torque_move_limit, options.payload_move_limit
+                try:
+                    T0, mp0 = _initial_guess(prob, options, history, iterates)
+                    result = _solve_grid(prob, stage_opt, T0, mp0, dT, dm, len(history), last, Ip0, iterates,
+                                         elastic_rho)
+                except RolloutError as exc:
+                    if not (isinstance(options.initial_torque, str) and options.initial_torque == "auto"):
+                        raise
+                    # The automatic guess diverged (e.g. explicit Euler with n_sub = 1 rings up a
+                    # torque step); zero torque keeps the arm at rest, which every map rolls out.
+                    start_note = f"; the automatic initial guess diverged ({exc}), so the solve started from zero torque"
+                    T0, mp0 = initial_torques(prob, "zero"), options.initial_payload
+                    result = _solve_grid(prob, stage_opt, T0, mp0, dT, dm, len(history), last, Ip0, iterates,
+                                         elastic_rho)
             else:
                 T0 = _interpolate_torques(result, prob)
                 mp0, Ip0 = result.payload_mass, result.payload_inertia
                 dT = 0.25 * float(prob.K1.max()) if options.torque_move_limit is None else options.torque_move_limit
                 dm = max(0.05 * mp0, 1e-3) if options.payload_move_limit is None else options.payload_move_limit
-            result = _solve_grid(prob, stage_opt, T0, mp0, dT, dm, len(history), last, Ip0, iterates, elastic_rho)
+                result = _solve_grid(prob, stage_opt, T0, mp0, dT, dm, len(history), last, Ip0, iterates, elastic_rho)
             for h in result.history:
                 h.phase = "main" if last else f"stage {level + 1}/{len(stages)}"
             history.extend(result.history)
@@ -430,6 +520,7 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
         result = _interrupted_result(problem, options, iterates, history)
     result.history = history
     result.iterations = len(history)
+    result.message += start_note
     result.solve_seconds = time.perf_counter() - t0
     result.settings = options.describe()
     result.settings["mesh_used"] = list(grids[:-1])  # the coarse grids actually solved on
@@ -581,7 +672,12 @@ def rigid_counterpart(problem: Problem) -> Problem:
 def _rigid_start(problem: Problem, options: SolverOptions,
                  iterates: _Iterates | None = None) -> tuple[np.ndarray, float, Result]:
     """Initial guess from the rigid counterpart solved from zero torque: its torques, and
-    95% of its payload (flexibility costs capacity; the margin keeps the first LP feasible)."""
+    95% of its payload (flexibility costs capacity; the margin keeps the first LP feasible).
+    Solved once per grid and solve (the penalty-stage cap and the initial guess both ask);
+    a repeated call returns the Result with an empty history (its iterations are counted once)."""
+    if iterates is not None and problem.set_points in iterates.rigid:
+        T, mp, r = iterates.rigid[problem.set_points]
+        return T, mp, replace(r, history=[])
     rigid = rigid_counterpart(problem)
     opt = replace(options, initial_torque="zero", mesh=[], verify=False, callback=options.callback)
     r = _solve_grid(rigid, opt, np.zeros((rigid.torque_nodes, rigid.arm.n_links)), options.initial_payload,
@@ -589,11 +685,15 @@ def _rigid_start(problem: Problem, options: SolverOptions,
     for h in r.history:
         h.phase = "rigid"
     if r.status != "converged":
-        return np.zeros((problem.torque_nodes, problem.arm.n_links)), options.initial_payload, r
-    T = r.torques
-    if rigid.torque_nodes != problem.torque_nodes:
-        T = _interpolate_torques(r, problem)
-    return T, 0.95 * r.payload_mass, r
+        out = np.zeros((problem.torque_nodes, problem.arm.n_links)), options.initial_payload, r
+    else:
+        T = r.torques
+        if rigid.torque_nodes != problem.torque_nodes:
+            T = _interpolate_torques(r, problem)
+        out = T, 0.95 * r.payload_mass, r
+    if iterates is not None and r.status != "interrupted":
+        iterates.rigid[problem.set_points] = out
+    return out
 
 
 def _interpolate_torques(coarse: Result, fine: Problem) -> np.ndarray:
@@ -636,11 +736,33 @@ def _second_order_correction(problem, core, lin, tr, settings, lp, x, X_new, lp_
     T2 = x2[c_T:c_T + n * problem.torque_nodes].reshape(problem.torque_nodes, n)
     mp2, Ip2 = max(0.0, float(x2[lp2["col_mp"]])), max(0.0, float(x2[lp2["col_Ip"]]))
     try:
-        X2 = core.rollout(scheme, n_sub, Omega, problem.X_initial, T2, mp2, Ip2)
+        T2, X2 = _step_rollout(problem, T2, mp2, Ip2)
     except (RuntimeError, ValueError):
         return None
     merit2, slack2 = evaluator.merit(X2, T2, mp2, Ip2)
     return T2, mp2, Ip2, merit2, slack2, X2, x2[lp2["col_zeta"]:lp2["col_zeta"] + 4]
+
+
+def _step_rollout(problem: Problem, T: np.ndarray, mp: float, Ip: float) -> tuple[np.ndarray, np.ndarray]:
+    """The nonlinear rollout of an LP step (torques, states). Along a given path, grid points
+    that the rollout takes out of the band q_path +- eps_path are pulled back to its edge by
+    re-solving the torques (`track_joint_path` from the step's torques): the LP meets the path
+    rows to first order only, and its vertex steps chatter the torques, so the second-order
+    path error would outweigh the payload gained unless the move limit were tiny (paper arm:
+    115 rad per (N m)^2; 0.0065 kg after 370 iterations at 4e-5 N m). Points inside the band
+    keep their angles, so the step keeps the room the LP found in it."""
+    core = problem.arm.core
+    args = (problem.scheme_used, problem.n_sub_used, problem.interval, problem.X_initial)
+    X = core.rollout(*args, T, mp, Ip)
+    if problem.q_path is not None:
+        band = problem.eps_path * (1 - 1e-6)  # inside, not on, the edge
+        q = X[:, :problem.arm.n_links]
+        target = np.clip(q, problem.q_path - band, problem.q_path + band)
+        if np.any(target != q):
+            T_p, X_p, _, failed = core.track_joint_path(*args, target, T, mp, Ip)
+            if failed < 0:
+                return np.asarray(T_p), np.asarray(X_p)
+    return T, X
 
 
 def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, dT: float | None,
@@ -753,7 +875,7 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
             predicted = -sol.objective
             t_roll = time.perf_counter()
             try:
-                X_new = core.rollout(scheme, n_sub, Omega, problem.X_initial, T_new, mp_new, Ip_new)
+                T_new, X_new = _step_rollout(problem, T_new, mp_new, Ip_new)
                 merit_new, slack_new = evaluator.merit(X_new, T_new, mp_new, Ip_new)
             except (RuntimeError, ValueError):  # the step left the model's domain
                 X_new, merit_new, slack_new = None, -math.inf, math.inf
@@ -831,7 +953,7 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
         status, message = "interrupted", f"interrupted by the user at iteration {k}; the last accepted iterate is returned"
 
     if elastic_from is not None and status in ("max_iterations", "trust_region_collapsed"):
-        violation = evaluator.path_violation(X, T)
+        violation = evaluator.path_violation(X, T, mp, Ip)
         if violation > opt.slack_tol:
             message = (elastic_from[1] + f"; elastic mode from there on ended ({status}: {message}) with the "
                        f"constraints still broken (scaled violation {violation:.3g})")

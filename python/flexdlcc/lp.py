@@ -39,6 +39,10 @@ def _quiet_highs() -> "highspy.Highs":
         os.close(saved)
 
 
+#: HiGHS's default simplex_iteration_limit (no limit in practice).
+ITERATION_UNLIMITED = 2147483647
+
+
 class LpSolver:
     """One HiGHS instance reused across iterations (warm-started from the last basis when
     the LP keeps its shape). method: 'simplex' (dual simplex), 'ipm', 'choose', 'pdlp', or
@@ -121,6 +125,11 @@ class LpSolver:
             self._h.setBasis(self._basis)
         if self._method == "auto":
             self._set_solver("simplex" if warm else "ipm")
+        # A warm dual simplex can cycle: on a 30-point given-path LP (8524 rows) it ran 61,000
+        # iterations in 10 s with the infeasibilities growing, where a cold solve takes 680.
+        # More iterations than rows + columns is slower than the cold solve below anyway.
+        self._h.setOptionValue("simplex_iteration_limit",
+                               max(1000, sum(shape)) if warm else ITERATION_UNLIMITED)
         sol = self._run()
         if sol.status not in ("optimal", "infeasible", "unbounded"):
             # Simplex trouble (a warm start it could not use, or numerical difficulty on a badly
@@ -128,6 +137,7 @@ class LpSolver:
             self._pass(lp)
             before = self._solver
             self._set_solver("ipm")
+            self._h.setOptionValue("simplex_iteration_limit", ITERATION_UNLIMITED)
             try:
                 sol = self._run()
             finally:

@@ -155,7 +155,11 @@ class Problem:
     TipPoint [m]; t_final [s]; set_points m (intervals of the time grid, >= 2).
     path: None (free, optimal trajectory) or a prescribed tip path (callable t [s] ->
       (len(t), 2) [m], or an (m+1, 2) array): the joint angles then follow its inverse
-      kinematics within eps_path [rad] at every grid point (given-path DLCC).
+      kinematics within eps_path [rad] at every grid point (given-path DLCC). path_end:
+      'report' (default): the final joint speeds, deflections and deflection rates, which
+      the path and the held torques fix (SPEC 4), are not imposed but reported by the
+      verification; 'impose': the final-state rows with their slacks as on a free path (the
+      ILP then trades payload for a smaller end-state error: 0 kg on the paper case).
     scheme: 'euler', 'trapezoid' or 'rk4' (None: rk4); n_sub: sub-steps per interval (None:
       chosen so that h w_max <= 0.5, w_max the highest linearised frequency).
     Constraints: torque_limits (motor torque-speed bounds on/off); d_max [m]: end-effector
@@ -188,6 +192,7 @@ class Problem:
     inertia_weight: float | None = None
     payload_inertia: float = 0.0
     eps_path: float = 1e-4
+    path_end: str = "report"
     t_start: float = 0.0
     name: str = ""
 
@@ -220,6 +225,8 @@ class Problem:
             self.inertia_weight = V.positive(self.inertia_weight, "inertia_weight")
         self.payload_inertia = V.non_negative(self.payload_inertia, "payload_inertia")
         self.eps_path = V.positive(self.eps_path, "eps_path")
+        if self.path_end not in ("report", "impose"):
+            raise ValueError(f"path_end must be 'report' or 'impose', got {self.path_end!r}")
         if not self.torque_limits and self.d_max is None and self.payload_max is None:
             raise ValueError("torque_limits is False and d_max is None: nothing bounds the payload; "
                              "set d_max or payload_max")
@@ -323,10 +330,20 @@ class Problem:
         kw.update(start=self.q_start, goal=self.q_goal, **changes)
         return Problem(**kw)
 
+    @property
+    def imposed_final_tolerance(self) -> tuple[float, float, float, float]:
+        """The final-state tolerances the LP imposes (joint position [rad], joint velocity
+        [rad/s], deflection [m], deflection rate [m/s]); inf: not imposed (given path with
+        path_end 'report': the path fixes them)."""
+        tol = self.final_tolerance.as_tuple()
+        if self.q_path is not None and self.path_end == "report":
+            return (tol[0], math.inf, math.inf, math.inf)
+        return tol
+
     def tolerance_vector(self) -> np.ndarray:
-        """Per-component final-state tolerances (2 n1)."""
+        """Per-component final-state tolerances (2 n1); inf where not imposed."""
         n, n1 = self.arm.n_links, self.arm.n_coordinates
-        tp, tv, td, tr = self.final_tolerance.as_tuple()
+        tp, tv, td, tr = self.imposed_final_tolerance
         return np.concatenate([np.full(n, tp), np.full(n1 - n, td), np.full(n, tv), np.full(n1 - n, tr)])
 
     def describe(self) -> dict:
@@ -338,7 +355,7 @@ class Problem:
             "q_start": self.q_start.tolist(), "q_goal": self.q_goal.tolist(),
             "t_start": self.t_start, "t_final": self.t_final, "set_points": self.set_points,
             "scheme": self.scheme_used, "n_sub": self.n_sub_used, "w_max": self.w_max,
-            "given_path": self.q_path is not None, "eps_path": self.eps_path,
+            "given_path": self.q_path is not None, "eps_path": self.eps_path, "path_end": self.path_end,
             "torque_limits": bool(self.torque_limits), "d_max": self.d_max, "polygon_sides": self.polygon_sides,
             "joint_lower": f(self.q_lower), "joint_upper": f(self.q_upper), "joint_speed_max": f(self.qd_max),
             "deflection_max": f(self.delta_max),

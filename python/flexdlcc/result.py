@@ -72,7 +72,12 @@ class Verification:
     deflection_rate [m/s]) against the tolerance; peak tip deflection from the rigid pose [m];
     residual vibration: peak tip deflection after the stop with the joints locked [m];
     worst torque-bound violation [N m] (negative: margin); gap between the discrete map and
-    the continuous model at the grid points (max |X_discrete - X_continuous|)."""
+    the continuous model at the grid points (max |X_discrete - X_continuous|); given path:
+    path_error, the largest joint-angle deviation from the path at the grid points [rad] (what
+    the LP holds within eps_path), and path_deviation, the same at every sample (between the
+    grid points a light arm's joints ring; reported, not judged). A
+    final_tolerance of inf (None in JSON) marks a group that is not imposed (given path,
+    path_end 'report')."""
 
     rtol: float
     final_error: dict
@@ -85,6 +90,8 @@ class Verification:
     discretisation_gap: float
     verified: bool
     reasons: list = field(default_factory=list)
+    path_error: float | None = None      # given path: max |q - q_path| at the grid points [rad]
+    path_deviation: float | None = None  # given path: the same at every sample, between grid points too
 
 
 @dataclass
@@ -220,7 +227,7 @@ class Result:
             t=arr["t"], states=arr["states"], torques=arr["torques"],
             torque_bounds=(arr["torque_lower"], arr["torque_upper"]), tip_path=arr["tip_path"],
             rigid_tip_path=arr["rigid_tip_path"],
-            verification=None if ver is None else Verification(**{k: ver[k] for k in (f.name for f in fields(Verification))}),
+            verification=None if ver is None else Verification(**{k: ver[k] for k in (f.name for f in fields(Verification)) if k in ver}),
             problem=d["problem"], solve_seconds=d["solve_seconds"],
             infeasible_groups=d.get("infeasible_groups", []), settings=d.get("settings", {}),
             returned_iteration=d.get("returned_iteration"), minimum_t_final=d.get("minimum_t_final"))

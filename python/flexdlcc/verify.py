@@ -47,15 +47,20 @@ def residual_vibration(problem: Problem, X_end: np.ndarray, payload_mass: float,
 
 
 def verify(problem: Problem, torques: np.ndarray, payload_mass: float, payload_inertia: float,
-           discrete_states: np.ndarray, rtol: float = 1e-9, samples_per_interval: int = 8,
+           discrete_states: np.ndarray, rtol: float = 1e-9, samples_per_interval: int | None = None,
            torque_violation_allowed: float | None = None) -> Verification:
     """Re-simulate with the continuous model and check final-state tolerances, d_max (0.1%
     allowed) and the motor bounds. torque_violation_allowed [N m] defaults to 1e-3 of the
-    smallest stall torque (the LP imposes the bounds at the grid and sub-step points)."""
+    smallest stall torque (the LP imposes the bounds at the grid and sub-step points).
+    samples_per_interval: where the motor bounds and the tip deflection are checked; None:
+    the discrete map's sub-steps, 8 to 64 (on the paper arm the joint speeds ring at 298 rad/s
+    and 8 samples per interval missed a 0.011 N m violation between them)."""
+    if samples_per_interval is None:
+        samples_per_interval = min(max(8, problem.n_sub_used), 64)
     arm = problem.arm
     n, n1 = arm.n_links, arm.n_coordinates
     allowed = 1e-3 * float(problem.K1.min()) if torque_violation_allowed is None else float(torque_violation_allowed)
-    tol = dict(zip(GROUPS, problem.final_tolerance.as_tuple()))
+    tol = dict(zip(GROUPS, problem.imposed_final_tolerance))  # inf: not imposed (given path)
     try:
         sim = arm.simulate(problem.X_initial, problem.t, torques, payload_mass, payload_inertia,
                            torque="linear" if problem.linear_torque else "hold", rtol=rtol, atol=1e-12,
@@ -101,8 +106,22 @@ def verify(problem: Problem, torques: np.ndarray, payload_mass: float, payload_i
         reasons.append(f"torque bound violated by {worst:.3g} N m (allowed {allowed:.3g})")
 
     gap = float(np.abs(sim.states[::S] - discrete_states).max())
+    path_error = path_deviation = None
+    if problem.q_path is not None:
+        # The LP holds the joint angles within eps_path of the path at the grid points; the
+        # continuous model may differ from the discrete map there by the gap.
+        path_error = float(np.abs(sim.states[::S, :n] - problem.q_path).max())
+        if callable(problem.path):  # between the grid points too (reported, not judged)
+            from .kinematics import joint_path
+            idx = np.arange(0, sim.t.size, max(1, sim.t.size // 20000))  # an IK per sample: cap them
+            q_d = joint_path(arm, problem.path, sim.t[idx], problem.q_start)
+            path_deviation = float(np.abs(sim.states[idx, :n] - q_d).max())
+        if path_error > problem.eps_path + gap:
+            reasons.append(f"path error {path_error:.3g} rad > eps_path {problem.eps_path:.3g} rad + "
+                           f"discretisation gap {gap:.2g}")
     resid = residual_vibration(problem, sim.states[-1], payload_mass, payload_inertia)
     return Verification(rtol=rtol, final_error=errors, final_tolerance=tol, peak_tip_deflection=peak,
                         d_max=problem.d_max, residual_vibration=resid, worst_torque_violation=worst,
                         torque_violation_allowed=allowed, discretisation_gap=gap,
-                        verified=not reasons, reasons=reasons)
+                        verified=not reasons, reasons=reasons, path_error=path_error,
+                        path_deviation=path_deviation)

@@ -236,6 +236,33 @@ TEST(IntervalMap, ConvergenceOrdersAgainstContinuousSimulation) {
 
 // ---------------------------------------------------------------------------------------
 
+// Discrete inverse dynamics: the joint angles of a rollout under known torques are tracked
+// back to those torques (unique: the joint angles are collocated with the torques), from a
+// guess far off, for every scheme; the tracked rollout passes through the path.
+TEST(TrackJointPath, RecoversTheTorquesOfARollout) {
+  ArmModel model(three_link_params());
+  const int n = model.n_links(), m = 5;
+  const Vec X1 = test_state(model, 52);
+  for (Scheme s : {Scheme::Euler, Scheme::RK4, Scheme::Trapezoid}) {
+    const DiscreteMap map = make_map(s, 3, 0.004);
+    const int cols = torque_is_linear(s) ? m + 1 : m;
+    Mat T(n, cols);
+    for (int j = 0; j < cols; ++j) T.col(j) = Vec::LinSpaced(n, 0.3 * std::sin(j), -0.2 * j + 0.1);
+    const Mat Xs = rollout(model, map, X1, T, kPl, m);
+    const Mat q_path = Xs.topRows(n);
+    Mat guess = Mat::Zero(n, cols);
+    if (torque_is_linear(s)) guess.col(0) = T.col(0);  // linear torque: T(0) is kept
+    const PathTracking tr = track_joint_path(model, map, X1, q_path, guess, kPl);
+    EXPECT_EQ(tr.failed_interval, -1) << name(s);
+    EXPECT_LT(tr.max_residual, 1e-11) << name(s);
+    EXPECT_LT((tr.T - T).cwiseAbs().maxCoeff(), 1e-7) << name(s);
+    EXPECT_LT((tr.Xs.topRows(n) - q_path).cwiseAbs().maxCoeff(), 1e-11) << name(s);
+    const Mat Xr = rollout(model, map, X1, tr.T, kPl, m);
+    EXPECT_LT((Xr - tr.Xs).cwiseAbs().maxCoeff(), 1e-14) << name(s);
+    EXPECT_THROW(track_joint_path(model, map, X1, q_path.topRows(n - 1), guess, kPl), std::invalid_argument);
+  }
+}
+
 TEST(Rollout, EqualsRepeatedIntervalMap) {
   ArmModel model(three_link_params());
   const int n = model.n_links(), ns = model.n_state(), m = 6;

@@ -129,6 +129,8 @@ def _calls(ctx):
                     dict(X1=ctx["X"][0], T=ctx["Tm"])),
         "rollout_trapezoid": (lambda X1, T: c.rollout("trapezoid", 20, 0.05, X1, T, 0.1, 0.0),
                               dict(X1=ctx["X"][0], T=ctx["Tm"])),
+        "track_joint_path": (lambda X1, q_path, T: c.track_joint_path("rk4", 40, 0.05, X1, q_path, T, 0.1, 0.0)[:2],
+                             dict(X1=ctx["X"][0], q_path=ctx["Xs"][:, :ctx["n"]].copy(), T=ctx["Tm"])),
         "linearise": (lambda Xs, T: _lin_arrays(c.linearise("rk4", 40, 0.05, Xs, T, 0.0, 0.0, 2)),
                       dict(Xs=ctx["Xs"], T=ctx["Tm"])),
         "simulate": (lambda X0, t, tau: c.simulate(X0, t, tau, False, 0.1, 0.0, 1e-8, 1e-10, 1)[:2],
@@ -430,7 +432,8 @@ def test_case(child_results, name):
 def test_case_table_is_broad():
     # Guard against a refactor that silently empties the table.
     assert len(CASES) > 300
-    for method in ("state_derivative_batch", "rollout", "linearise", "simulate", "tip_paths", "assemble_lp"):
+    for method in ("state_derivative_batch", "rollout", "track_joint_path", "linearise", "simulate", "tip_paths",
+                   "assemble_lp"):
         kinds = ("strided", "complex", "bool", "object_str", "nan", "inf", "int64", "list")
         for kind in kinds + (("fortran", "transposed_view") if method != "assemble_lp" else ()):
             assert any(n.startswith(method + ":") and n.endswith(":" + kind) for n in CASES), (method, kind)

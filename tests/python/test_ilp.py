@@ -322,7 +322,7 @@ def test_infeasible_constraints_go_elastic_and_end_named():
     r = flexdlcc.solve(p, max_iterations=40, path_continuation=())
     assert r.status == "lp_infeasible", r.message
     assert set(r.infeasible_groups) & {"torque_speed", "path"}, r.infeasible_groups
-    assert "still broken" in r.message and "elastic mode" in r.message
+    assert ("still broken" in r.message or "still breaks them" in r.message) and "elastic mode" in r.message
     assert r.iterations > 1 and r.payload_mass >= 0
     assert np.all(np.isfinite(r.states))
     r0 = flexdlcc.solve(p, max_iterations=40, path_continuation=(), elastic=False)
@@ -333,7 +333,9 @@ def test_infeasible_constraints_go_elastic_and_end_named():
     # payload with motor-bound violations, and the verification's simulation then failed).
     r1 = flexdlcc.solve(p, max_iterations=40, path_continuation=(), penalty_continuation=(0.1,))
     assert r1.status == "lp_infeasible", r1.message
-    assert max(h.payload_mass for h in r1.history if h.phase != "rigid") <= 1e-6
+    # (The elastic slacks are one per family, a max: once the path slack is nonzero the LP may
+    # add grams of payload where the worst points do not move, as the merit also allows.)
+    assert max(h.payload_mass for h in r1.history if h.phase != "rigid") <= 0.01
     assert r1.verification is not None
 
 
@@ -433,3 +435,104 @@ def test_penalty_stages_are_capped_at_twice_the_rigid_capacity():
     assert stage and max(stage) <= PENALTY_STAGE_CAP * exact * 1.01
     assert max(stage) > 1.2 * exact   # the exploit the cap stops is real here
     assert r.converged and r.verified and abs(r.payload_mass - exact) / exact < 2e-2
+
+
+def test_path_start_is_the_discrete_inverse_dynamics_of_the_flexible_arm(monkeypatch):
+    """initial_torque='path' on the paper arm: the rollout of its torques passes through the
+    path at every grid point, within the motor bounds. The rigid-pose inverse dynamics alone
+    (what it starts Newton from) leaves the path by 0.04 rad, 400 x eps_path."""
+    from flexdlcc import ilp
+    p = flexdlcc.cases.paper_two_link_path()
+    roll = lambda T: p.arm.core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.0, 0.0)  # noqa: E731
+    T = ilp.initial_torques(p, "path")
+    assert np.abs(roll(T)[:, :2] - p.q_path).max() < 1e-9
+    assert np.abs(T).max() < 0.5 * p.K1.min()
+    monkeypatch.setattr(ilp, "track_path", lambda problem, T_guess, payload_mass=0.0: T_guess)
+    assert np.abs(roll(ilp.initial_torques(p, "path"))[:, :2] - p.q_path).max() > 100 * p.eps_path
+
+
+def test_given_path_end_state_is_reported_or_imposed():
+    """path_end='report' (default) leaves the final joint speeds and vibration, which the path
+    fixes, out of the LP; 'impose' keeps the final-state rows of a free path."""
+    from flexdlcc import ilp
+    rep = flexdlcc.cases.paper_two_link_path()
+    imp = flexdlcc.cases.paper_two_link_path(path_end="impose")
+    tol = flexdlcc.FinalTolerance()
+    assert rep.imposed_final_tolerance == (tol.joint_position, math.inf, math.inf, math.inf)
+    assert imp.imposed_final_tolerance == tol.as_tuple()
+    assert flexdlcc.cases.paper_two_link().imposed_final_tolerance == tol.as_tuple()
+    with pytest.raises(ValueError, match="path_end"):
+        flexdlcc.cases.paper_two_link_path(path_end="free")
+    groups = {}
+    for name, p in (("report", rep), ("impose", imp)):
+        T = ilp.initial_torques(p, "path")
+        X = p.arm.core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.0, 0.0)
+        lin = p.arm.core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, 0.0, 0.0, 1)
+        lp = _core.assemble_lp(p.arm.core, lin, _lp_settings(p, SolverOptions()), None)
+        g = np.asarray(lp["row_group"])
+        groups[name] = {k: int(np.sum(g == _core.ROW_GROUPS.index(k))) for k in
+                        ("final_joint_position", "final_joint_velocity", "final_deflection", "final_deflection_rate")}
+    assert groups["report"] == {"final_joint_position": 4, "final_joint_velocity": 0, "final_deflection": 0,
+                                "final_deflection_rate": 0}
+    assert groups["impose"] == {k: 4 for k in groups["impose"]}
+    # The verification reports the groups that are not imposed without judging them.
+    ev = ilp._Evaluator(rep, SolverOptions())
+    assert np.isinf(ev.tol[2:]).all() and np.isfinite(ev.tol[:2]).all()
+
+
+def test_paper_given_path_is_verified_and_d_max_lowers_it():
+    """The paper's given path (eq. 41), end state reported: every iterate passes through the
+    path (the steps are projected back onto it), the payload climbs past 0.4 kg within 60
+    iterations and is verified; d_max = 0.05 m converges to a lower, verified payload that
+    the continuous model keeps within d_max."""
+    p = flexdlcc.cases.paper_two_link_path()
+    r = flexdlcc.solve(p, max_iterations=60)
+    assert r.verified, r.verification.reasons
+    assert 0.4 < r.payload_mass < 2.0
+    assert np.abs(r.states[:, :2] - p.q_path).max() <= p.eps_path * (1 + 1e-6)
+    assert r.verification.path_error <= p.eps_path + r.verification.discretisation_gap
+    assert r.verification.path_deviation >= r.verification.path_error
+    # the end state is reported, and the LP did not impose it
+    assert math.isinf(r.verification.final_tolerance["deflection"])
+    assert r.verification.final_error["joint_velocity"] > 0
+    r5 = flexdlcc.solve(flexdlcc.cases.paper_two_link_path(d_max=0.05))
+    assert r5.status == "converged", r5.message
+    assert r5.verified, r5.verification.reasons
+    assert r5.payload_mass <= r.payload_mass * (1 + 1e-6)
+    assert r5.verification.peak_tip_deflection <= 0.05 * 1.001
+
+
+@pytest.mark.parametrize("scheme", ["euler", "trapezoid", "rk4"])
+def test_merit_checks_the_motor_bounds_where_the_lp_does(scheme):
+    """The merit's constraint violation takes the motor bounds at the sub-step points the LP
+    imposes them on (all by default): the sub-step states are the discrete map's own, and the
+    violation is the brute-force maximum over them (above the grid-point one here, where the
+    light arm's fast modes ring between the grid points)."""
+    from flexdlcc import ilp
+    arm, motors = flexdlcc.cases.paper_two_link_arm()
+    n_sub = 12 if scheme != "euler" else 60  # explicit Euler: h w_max = 0.25 (it grows the mode 3% a step)
+    p = flexdlcc.Problem(arm, motors, [0.0, 1.5], [0.4, 1.2], 0.3, 6, scheme=scheme, n_sub=n_sub)
+    rng = np.random.default_rng(1)
+    T = rng.uniform(-0.7, 0.7, (p.torque_nodes, 2))
+    mp = 0.1
+    X = arm.core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, mp, 0.0)
+    ev = ilp._Evaluator(p, SolverOptions())
+    Xf = ev.substep_states(T, mp, 0.0)
+    np.testing.assert_allclose(Xf[::n_sub], X, rtol=0, atol=1e-12)
+    lam = np.arange(n_sub * 6 + 1) / n_sub
+    j = np.minimum(lam.astype(int), 5)
+    frac = lam - j
+    n1 = arm.n_coordinates
+    qd = Xf[:, n1:n1 + 2]
+    worst = 0.0
+    for side in ((0,), (1,)) if not p.linear_torque else ((0,),):
+        if p.linear_torque:
+            tau = (1 - frac)[:, None] * T[j] + frac[:, None] * T[np.minimum(j + 1, 6)]
+        else:  # a held torque meets the speeds at both ends of its interval
+            jj = j if side == (0,) else np.maximum(np.ceil(lam).astype(int) - 1, 0)
+            tau = T[np.minimum(jj, 5)]
+        worst = max(worst, float((np.abs(tau + p.K2 * qd) - p.K1).max() / p.K1.min()))
+    grid_only = ilp._Evaluator(p, SolverOptions(substep_points=0)).path_violation(X, T, mp, 0.0)
+    full = ev.path_violation(X, T, mp, 0.0)
+    assert full == pytest.approx(max(worst, 0.0), rel=1e-12, abs=1e-15)
+    assert full > grid_only

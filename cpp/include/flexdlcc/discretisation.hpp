@@ -48,6 +48,23 @@ void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& 
 Mat rollout(const ArmModel& model, const DiscreteMap& map, const CRefVec& X1, const Eigen::Ref<const Mat>& T,
             const Payload& pl, int m);
 
+// Discrete inverse dynamics along a joint path (given-path mode): the torques under which
+// the map's joint angles hit q_path (n x (m+1)) at every grid point, found interval by
+// interval by Newton's method on dF/dT (the joint angles are collocated with the torques, so
+// the tracking is well posed; the deflections follow). T_guess (n x m held, n x (m+1)
+// linear) starts each Newton solve; with linear torque T(0) is kept. An interval whose solve
+// fails (singular, non-finite, no convergence in max_iter) ends the tracking: from there on
+// the guess is kept and failed_interval says where (-1: none).
+struct PathTracking {
+  Mat T;                    // n x (m or m+1)
+  Mat Xs;                   // 2n1 x (m+1), the rollout under T
+  double max_residual = 0;  // max |q(j) - q_path(j)| over the tracked grid points [rad]
+  int failed_interval = -1;
+};
+PathTracking track_joint_path(const ArmModel& model, const DiscreteMap& map, const CRefVec& X1,
+                              const Eigen::Ref<const Mat>& q_path, const Eigen::Ref<const Mat>& T_guess,
+                              const Payload& pl, double tol = 1e-12, int max_iter = 30);
+
 // Linearisation of all m intervals about an iterate (states Xs 2n1 x (m+1), torques T):
 // Psi_x[j] (2n1 x 2n1), Psi_p[j] (2n1 x (torque_params + 2)), F[j] = F_j(X(j)) (2n1).
 struct Linearisation {

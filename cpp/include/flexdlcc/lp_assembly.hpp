@@ -59,7 +59,7 @@ struct LpSettings {
   // Final state: |X(m+1) - X_f| <= tol + scale_g zeta_g (g: joint position, joint velocity,
   // deflection, deflection rate).
   Vec X_final;       // 2 n1
-  Vec final_tol;     // 2 n1
+  Vec final_tol;     // 2 n1 (+inf: that component is not imposed)
   Eigen::Vector4d slack_scale = Eigen::Vector4d::Ones();
   double rho = 1e3;
   // Objective m_p + w_I I_p.
