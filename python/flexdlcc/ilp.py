@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import sys
 import time
+import warnings
 from dataclasses import asdict, dataclass, replace
 from typing import Any, Callable, Sequence
 
@@ -67,9 +68,9 @@ class SolverOptions:
       loosest first (each stage runs up to max_iterations).
     penalty_continuation: smaller penalties rho solved for before everything else, smallest
       first (each a stage of up to max_iterations); None: (0.1, 1.0) on a flexible arm whose
-      final deflections are imposed, with light hubs (a hub inertia below LIGHT_HUB_FRACTION = 0.1 of its link's own inertia about
-      the joint, as the paper's massless hubs: fast link-pivoting modes make the end state
-      hypersensitive), else none.
+      final deflections are imposed, with light hubs (a hub inertia below
+      LIGHT_HUB_FRACTION = 0.1 of its link's own inertia about the joint, as the paper's
+      massless hubs: fast link-pivoting modes make the end state hypersensitive), else none.
     expand_ratio: step ratio above which a step at the move limit doubles them.
     verify: re-simulate the result with the continuous model (rtol verify_rtol).
     elastic: after an LP that is infeasible beyond its move limits, go on in elastic mode (the
@@ -199,9 +200,8 @@ def track_path(problem: Problem, T_guess: np.ndarray, payload_mass: float = 0.0)
     path at every grid point (Newton per interval from T_guess). The rigid-pose inverse
     dynamics alone is no start for a light flexible arm: on the paper arm its rollout leaves
     the path by 0.041 rad (400 x eps_path), while these torques stay on it (to 1e-12 rad)
-    within the motor bounds. Where a Newton solve fails, the guess is kept from that interval on (a warning
-    says where)."""
-    import warnings
+    within the motor bounds. Where a Newton solve fails, the guess is kept from that interval
+    on (a warning says where)."""
     try:
         T, _, _, failed = problem.arm.core.track_joint_path(
             problem.scheme_used, problem.n_sub_used, problem.interval, problem.X_initial, problem.q_path,

@@ -536,3 +536,27 @@ def test_merit_checks_the_motor_bounds_where_the_lp_does(scheme):
     full = ev.path_violation(X, T, mp, 0.0)
     assert full == pytest.approx(max(worst, 0.0), rel=1e-12, abs=1e-15)
     assert full > grid_only
+
+
+def test_diverging_automatic_start_falls_back_to_zero_torque():
+    """The paper's explicit Euler with one sub-step per interval: the automatic (smooth) start
+    diverges; the solve starts from zero torque instead and returns a Result that says so."""
+    p = flexdlcc.cases.paper_two_link(scheme="euler", n_sub=1)
+    r = flexdlcc.solve(p, max_iterations=3, penalty_continuation=(), tolerance_continuation=())
+    assert isinstance(r, flexdlcc.Result)
+    assert "started from zero torque" in r.message
+    assert r.iterations >= 1
+    with pytest.raises(flexdlcc.ilp.RolloutError):
+        flexdlcc.solve(p, max_iterations=3, initial_torque="smooth", penalty_continuation=(),
+                       tolerance_continuation=())
+
+
+def test_rigid_counterpart_is_solved_once_per_grid():
+    """initial_torque='rigid' with a penalty stage: the penalty-stage cap and the initial guess
+    share one rigid solve (its iterations appear once in the history)."""
+    p = flexdlcc.cases.paper_two_link()
+    rigid_alone = flexdlcc.solve(flexdlcc.ilp.rigid_counterpart(p), initial_torque="zero", max_iterations=2,
+                                 verify=False)
+    r = flexdlcc.solve(p, initial_torque="rigid", penalty_continuation=(0.1,), tolerance_continuation=(),
+                       max_iterations=2, verify=False)
+    assert sum(h.phase == "rigid" for h in r.history) == rigid_alone.iterations
