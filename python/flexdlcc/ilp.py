@@ -503,6 +503,9 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
             else:
                 T0 = _interpolate_torques(result, prob)
                 mp0, Ip0 = result.payload_mass, result.payload_inertia
+                if prob.q_path is not None and prob.set_points != result.t.size - 1:
+                    # held coarse torques leave a finer grid's path points: back onto the path
+                    T0 = track_path(prob, T0, mp0)
                 dT = 0.25 * float(prob.K1.max()) if options.torque_move_limit is None else options.torque_move_limit
                 dm = max(0.05 * mp0, 1e-3) if options.payload_move_limit is None else options.payload_move_limit
                 result = _solve_grid(prob, stage_opt, T0, mp0, dT, dm, len(history), last, Ip0, iterates, elastic_rho)

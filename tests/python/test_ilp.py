@@ -560,3 +560,21 @@ def test_rigid_counterpart_is_solved_once_per_grid():
     r = flexdlcc.solve(p, initial_torque="rigid", penalty_continuation=(0.1,), tolerance_continuation=(),
                        max_iterations=2, verify=False)
     assert sum(h.phase == "rigid" for h in r.history) == rigid_alone.iterations
+
+
+def test_given_path_on_a_fine_grid_goes_through_the_coarse_grid():
+    """A flexible link (EI = 300 N m^2) along the quintic path on 120 set points: the automatic
+    coarse grid (30 points) first, its torques interpolated and put back onto the finer grid's
+    path; converged and verified, following the path, just below the rigid link's closed form
+    (K1 / (theta''_max L^2) - J_arm - J_hub) as a flexible arm must."""
+    arm = single_link(modes=1, EI=300.0, hub_inertia=HUB)
+    p = flexdlcc.Problem(arm, [flexdlcc.Motor(4.0, 1e12)], [0.0], [THETA_F], T_F, 120, path=quintic_tip_path)
+    assert flexdlcc.ilp.auto_mesh(p) == [30]
+    r = flexdlcc.solve(p)
+    assert r.status == "converged", r.message
+    assert r.verified, r.verification.reasons
+    assert r.settings["mesh_used"] == [30]
+    assert r.verification.path_error <= p.eps_path + r.verification.discretisation_gap
+    peak_acc = 10 * math.sqrt(3) / 3 * THETA_F / T_F ** 2
+    rigid = 4.0 / peak_acc / L ** 2 - J_ARM - HUB
+    assert 0.9 * rigid < r.payload_mass < rigid * 1.001
