@@ -21,6 +21,21 @@ def test_case_json_and_saved_results(tmp_path):
         assert (out / f).stat().st_size > 0
 
 
+def test_case_given_path_reports_the_end_state(tmp_path):
+    """--path: the summary carries the path error; the end state the path fixes is reported
+    with an infinite (null) tolerance; --path-end needs --path."""
+    p = run("case", "paper-two-link", "--path", "--max-iterations", "3", "--quiet", "--json")
+    assert p.returncode in (0, 1), p.stderr
+    v = json.loads(p.stdout)["verification"]
+    assert v["final_tolerance"]["deflection"] is None and v["final_tolerance"]["joint_position"] == 1e-3
+    assert v["path_error"] <= 1e-4 + v["discretisation_gap"]
+    p = run("case", "paper-two-link", "--path", "--path-end", "impose", "--max-iterations", "1", "--quiet", "--json")
+    assert p.returncode in (0, 1), p.stderr
+    assert json.loads(p.stdout)["verification"]["final_tolerance"]["deflection"] == 1e-4
+    p = run("case", "paper-two-link", "--path-end", "impose", "--quiet")
+    assert p.returncode == 2 and "--path-end needs --path" in p.stderr
+
+
 def test_bad_input_exit_code_2():
     p = run("case", "paper-two-link", "--d-max", "-1", "--quiet")
     assert p.returncode == 2
