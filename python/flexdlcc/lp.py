@@ -127,7 +127,7 @@ class LpSolver:
             self._set_solver("simplex" if warm else "ipm")
         # A warm dual simplex can cycle: on a 30-point given-path LP (8524 rows) it ran 61,000
         # iterations in 10 s with the infeasibilities growing, where a cold solve takes 680.
-        # More iterations than rows + columns is slower than the cold solve below anyway.
+        # A warm solve that needs more than rows + columns iterations gives way to the cold one.
         self._h.setOptionValue("simplex_iteration_limit",
                                max(1000, sum(shape)) if warm else ITERATION_UNLIMITED)
         sol = self._run()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import eigh
 
+from .kinematics import joint_path
 from .problem import Problem
 from .result import Verification
 
@@ -112,7 +113,6 @@ def verify(problem: Problem, torques: np.ndarray, payload_mass: float, payload_i
         # continuous model may differ from the discrete map there by the gap.
         path_error = float(np.abs(sim.states[::S, :n] - problem.q_path).max())
         if callable(problem.path):  # between the grid points too (reported, not judged)
-            from .kinematics import joint_path
             idx = np.arange(0, sim.t.size, max(1, sim.t.size // 20000))  # an IK per sample: cap them
             q_d = joint_path(arm, problem.path, sim.t[idx], problem.q_start)
             path_deviation = float(np.abs(sim.states[idx, :n] - q_d).max())
