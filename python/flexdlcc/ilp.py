@@ -484,22 +484,21 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
                     changes["payload_max"] = penalty_cap
             elastic_rho = None if stage_opt is options else options.rho
             prob = problem if last else problem.replace(**changes)
-            Ip0 = None
+
+            def run(T0: np.ndarray, mp0: float, dT: float | None, dm: float | None, Ip0: float | None = None) -> Result:
+                return _solve_grid(prob, stage_opt, T0, mp0, dT, dm, len(history), last, Ip0, iterates, elastic_rho)
+
             if result is None:
                 dT, dm = options.torque_move_limit, options.payload_move_limit
                 try:
-                    T0, mp0 = _initial_guess(prob, options, history, iterates)
-                    result = _solve_grid(prob, stage_opt, T0, mp0, dT, dm, len(history), last, Ip0, iterates,
-                                         elastic_rho)
+                    result = run(*_initial_guess(prob, options, history, iterates), dT, dm)
                 except RolloutError as exc:
                     if not (isinstance(options.initial_torque, str) and options.initial_torque == "auto"):
                         raise
                     # The automatic guess diverged (e.g. explicit Euler with n_sub = 1 rings up a
                     # torque step); zero torque keeps the arm at rest, which every map rolls out.
                     start_note = f"; the automatic initial guess diverged ({exc}), so the solve started from zero torque"
-                    T0, mp0 = initial_torques(prob, "zero"), options.initial_payload
-                    result = _solve_grid(prob, stage_opt, T0, mp0, dT, dm, len(history), last, Ip0, iterates,
-                                         elastic_rho)
+                    result = run(initial_torques(prob, "zero"), options.initial_payload, dT, dm)
             else:
                 T0 = _interpolate_torques(result, prob)
                 mp0, Ip0 = result.payload_mass, result.payload_inertia
@@ -508,7 +507,7 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
                     T0 = track_path(prob, T0, mp0)
                 dT = 0.25 * float(prob.K1.max()) if options.torque_move_limit is None else options.torque_move_limit
                 dm = max(0.05 * mp0, 1e-3) if options.payload_move_limit is None else options.payload_move_limit
-                result = _solve_grid(prob, stage_opt, T0, mp0, dT, dm, len(history), last, Ip0, iterates, elastic_rho)
+                result = run(T0, mp0, dT, dm, Ip0)
             for h in result.history:
                 h.phase = "main" if last else f"stage {level + 1}/{len(stages)}"
             history.extend(result.history)
