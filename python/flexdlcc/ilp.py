@@ -81,9 +81,10 @@ class SolverOptions:
       modes of a light arm ring); None: every interior sub-step of the discrete map; 0: grid
       points only. tip_substep_points: the same for the tip polygon (default 4: the tip
       deflection is carried by the slow modes; 8 rows a point make every sub-step costly).
-    lp_method: HiGHS solver: 'auto' (interior point with crossover for an LP without a basis
-      to start from, dual simplex from the previous basis otherwise: measured fastest, see
-      bench/RESULTS.md), 'simplex', 'ipm', 'choose', 'pdlp'; threads: C++ linearisation threads
+    lp_method: LP engine: 'auto' (HiGHS: interior point with crossover for an LP without a
+      basis to start from, dual simplex from the previous basis otherwise: measured fastest
+      of HiGHS's, see bench/RESULTS.md), 'simplex', 'ipm', 'choose', 'pdlp' (HiGHS), or
+      'piqp' (PIQP's sparse interior point on every LP); threads: C++ linearisation threads
       (0: all cores). callback(record) after each iteration; progress: print one line per
       iteration to stderr (None: only on a terminal).
     """

@@ -1,17 +1,21 @@
-"""HiGHS for the LP of one ILP iteration: deterministic options, warm starts, and a
-diagnosis of which constraint family makes an infeasible LP infeasible."""
+"""Engines for the LP of one ILP iteration: HiGHS (deterministic options, warm starts, and a
+diagnosis of which constraint family makes an infeasible LP infeasible) and PIQP (a sparse
+proximal interior-point QP solver: the same LPs in a fraction of the time at large m, and the
+QPs of a step with second-order information)."""
 from __future__ import annotations
 
+import math
 import sys
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import highspy
 import numpy as np
 
 from . import _core
 
-__all__ = ["LpSolution", "LpSolver", "ROW_GROUPS"]
+__all__ = ["LpSolution", "LpSolver", "PiqpEngine", "QpSolution", "ROW_GROUPS"]
 
 ROW_GROUPS: list[str] = list(_core.ROW_GROUPS)
 
@@ -39,27 +43,108 @@ def _quiet_highs() -> "highspy.Highs":
         os.close(saved)
 
 
+@dataclass
+class QpSolution:
+    """One PIQP solve: status ('optimal', 'infeasible' or 'failed'), columns x, row multipliers y
+    (one per LP row, signed so that the Lagrangian is f + y . (A x): at the solution
+    cost + P x + A' y vanishes on the columns off their bounds), the minimised objective,
+    wall time [s] and interior-point iterations (over every setting tried)."""
+    status: str
+    x: np.ndarray | None
+    y: np.ndarray | None
+    objective: float
+    seconds: float
+    iterations: int
+
+
+class PiqpEngine:
+    """PIQP for an assembled LP, or the QP min cost . x + q . x + 1/2 x' P x over its rows
+    and column bounds (P symmetric positive semidefinite, only its upper triangle is read).
+
+    The settings are those that solved every one of the project's own LPs (cold, refined,
+    mid-solve and nearly converged LPs of the paper case, m = 30 to 10000; see
+    bench/RESULTS.md): cost preconditioning with the LDL^T on the condensed inequalities at
+    eps 1e-9 / 1e-10 (at 1e-8 the row residuals, chained over 1000 intervals, cost 1e-6 of
+    the objective); when that does not solve it, from scratch without cost scaling; then
+    PIQP's defaults with more iterations. No single setting solved all hard LPs."""
+
+    CHAIN = (
+        {"preconditioner_scale_cost": True, "kkt_solver": "sparse_ldlt_ineq_cond", "max_iter": 100},
+        {"preconditioner_scale_cost": False, "kkt_solver": "sparse_ldlt_ineq_cond", "max_iter": 100},
+        {"max_iter": 500},
+    )
+
+    def __init__(self, eps_abs: float = 1e-9, eps_rel: float = 1e-10) -> None:
+        try:
+            import piqp
+        except ImportError as exc:  # pragma: no cover (a dependency)
+            raise RuntimeError("lp_method='piqp' needs the piqp package: pip install piqp") from exc
+        self._piqp = piqp
+        self.eps_abs, self.eps_rel = eps_abs, eps_rel
+
+    def solve(self, lp: dict, P: "Any" = None, q: np.ndarray | None = None) -> QpSolution:
+        import scipy.sparse as sp
+        piqp = self._piqp
+        n_col, n_row = int(lp["n_col"]), int(lp["n_row"])
+        A = sp.csc_matrix((lp["a_value"], lp["a_index"], lp["a_start"]), shape=(n_row, n_col)).tocsr()
+        lo, hi = np.asarray(lp["row_lower"]), np.asarray(lp["row_upper"])
+        eq = lo == hi  # the dynamics rows (and any other equality)
+        A_eq, G = A[eq].tocsc(), A[~eq].tocsc()
+        c = np.asarray(lp["cost"], dtype=float) + (0.0 if q is None else q)
+        P_upper = sp.csc_matrix((n_col, n_col)) if P is None else sp.triu(P, format="csc")
+        t0 = time.perf_counter()
+        iterations, status, solver = 0, "failed", None
+        for settings in self.CHAIN:
+            solver = piqp.SparseSolver()
+            for k, v in (("eps_abs", self.eps_abs), ("eps_rel", self.eps_rel),
+                         ("eps_duality_gap_abs", self.eps_abs), ("eps_duality_gap_rel", self.eps_rel)):
+                setattr(solver.settings, k, v)
+            for k, v in settings.items():
+                setattr(solver.settings, k, getattr(piqp, v) if k == "kkt_solver" else v)
+            solver.setup(P_upper, c, A_eq, lo[eq], G, lo[~eq], hi[~eq], lp["col_lower"], lp["col_upper"])
+            st = solver.solve()
+            iterations += int(solver.result.info.iter)
+            if st == piqp.PIQP_SOLVED:
+                status = "optimal"
+                break
+            if st == piqp.PIQP_PRIMAL_INFEASIBLE:
+                status = "infeasible"
+                break
+        seconds = time.perf_counter() - t0
+        if status != "optimal":
+            return QpSolution(status, None, None, math.nan, seconds, iterations)
+        r = solver.result
+        x = np.array(r.x)
+        y = np.empty(n_row)
+        y[eq] = r.y
+        y[~eq] = np.asarray(r.z_u) - np.asarray(r.z_l)
+        objective = float(c @ x) + (0.0 if P is None else 0.5 * float(x @ (P @ x)))
+        return QpSolution(status, x, y, objective, seconds, iterations)
+
+
 #: HiGHS's default simplex_iteration_limit (no limit in practice).
 ITERATION_UNLIMITED = 2147483647
 
 
 class LpSolver:
     """One HiGHS instance reused across iterations (warm-started from the last basis when
-    the LP keeps its shape). method: 'simplex' (dual simplex), 'ipm', 'choose', 'pdlp', or
+    the LP keeps its shape). method: 'simplex' (dual simplex), 'ipm', 'choose', 'pdlp',
+    'piqp' (every LP by PiqpEngine, cold; HiGHS still diagnoses infeasible LPs), or
     'auto': the interior point method (with crossover to a basis) when there is no basis to
     start from, the dual simplex with Devex pricing from the last basis otherwise (cold LPs of
     large grids solve several times faster by ipm, warm ones faster by simplex, and Devex
     skips the initial steepest-edge weights that dominate a warm start on a large LP)."""
 
     def __init__(self, method: str = "simplex", time_limit: float | None = None) -> None:
-        if method not in ("simplex", "ipm", "choose", "pdlp", "auto"):
-            raise ValueError(f"lp_method must be 'simplex', 'ipm', 'choose', 'pdlp' or 'auto', got {method!r}")
+        if method not in ("simplex", "ipm", "choose", "pdlp", "auto", "piqp"):
+            raise ValueError(f"lp_method must be 'simplex', 'ipm', 'choose', 'pdlp', 'piqp' or 'auto', got {method!r}")
+        self._piqp = PiqpEngine() if method == "piqp" else None
         self._h = _quiet_highs()
         h = self._h
         h.setOptionValue("output_flag", False)
         h.setOptionValue("threads", 1)          # bit-for-bit reproducible
         h.setOptionValue("random_seed", 0)
-        h.setOptionValue("solver", "simplex" if method == "auto" else method)
+        h.setOptionValue("solver", method if method in ("simplex", "ipm", "choose", "pdlp") else "simplex")
         if method == "auto":
             # Devex pricing: from a given basis the default dual steepest edge first computes
             # exact edge weights, one solve per row (2.9 s of a 3 s warm solve at m = 1000).
@@ -71,7 +156,7 @@ class LpSolver:
         if time_limit is not None:
             h.setOptionValue("time_limit", float(time_limit))
         self._method = method
-        self._solver = "simplex" if method == "auto" else method  # HiGHS 'solver' option set
+        self._solver = method if method in ("simplex", "ipm", "choose", "pdlp") else "simplex"  # HiGHS 'solver' option set
         self._basis = None
         self._shape: tuple[int, int] | None = None
         self._continuous = np.zeros(0, dtype=np.int32)  # integrality of every column: continuous
@@ -118,6 +203,9 @@ class LpSolver:
 
     def solve(self, lp: dict) -> LpSolution:
         """Solve the assembled LP (dict from flexdlcc._core.assemble_lp)."""
+        if self._piqp is not None:
+            q = self._piqp.solve(lp)
+            return LpSolution(q.status, q.x, q.objective, q.seconds, q.iterations)
         self._pass(lp)
         shape = (int(lp["n_col"]), int(lp["n_row"]))
         warm = self._basis is not None and self._shape == shape

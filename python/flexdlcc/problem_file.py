@@ -358,7 +358,7 @@ def _solver(c: _Checker, sd: Any) -> dict:
         if k == "form":
             out[k] = c.choice(v, key, ("sparse", "condensed"))
         elif k == "lp_method":
-            out[k] = c.choice(v, key, ("auto", "simplex", "ipm", "choose", "pdlp"))
+            out[k] = c.choice(v, key, ("auto", "simplex", "ipm", "choose", "pdlp", "piqp"))
         elif k in ("max_iterations", "probe_iterations"):
             out[k] = c.integer(v, key, 1, 100000)
         elif k == "threads":

@@ -70,6 +70,19 @@ def test_rigid_single_link_with_speed_dependent_bound():
     assert r.payload_mass < (K1 / 4 - J_ARM)
 
 
+def test_piqp_engine_reaches_the_closed_form_payload_like_highs():
+    """lp_method='piqp': interior-point LP solutions (not vertices) in the same ILP iteration
+    reach the closed-form rigid payload that HiGHS's vertices reach."""
+    K1, w0 = 4.0, 3.0
+    exact = bang_bang_payload_k2(K1, K1 / w0)
+    r = flexdlcc.solve(rigid_problem(K1, w0, 200), lp_method="piqp")
+    assert r.converged, r.message
+    assert r.verified
+    assert abs(r.payload_mass - exact) / exact < 1e-2
+    h = flexdlcc.solve(rigid_problem(K1, w0, 200))
+    assert r.payload_mass == pytest.approx(h.payload_mass, rel=1e-4)
+
+
 def test_condensed_and_sparse_forms_give_the_same_lp_optimum():
     arm, motors = flexdlcc.cases.paper_two_link_arm()
     p = flexdlcc.Problem(arm, motors, [0.0, np.pi / 2], [0.1, 1.4], 1.0, 12, d_max=0.05)
