@@ -39,6 +39,7 @@ add_library(flexdlcc_core STATIC
   cpp/src/simulation.cpp
   cpp/src/transition.cpp
   cpp/src/lp_assembly.cpp
+  cpp/src/hessian.cpp
 )
 target_include_directories(flexdlcc_core PUBLIC ${CMAKE_CURRENT_SOURCE_DIR}/cpp/include)
 target_link_libraries(flexdlcc_core PUBLIC Eigen3::Eigen)

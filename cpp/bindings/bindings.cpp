@@ -8,6 +8,7 @@
 
 #include "flexdlcc/discretisation.hpp"
 #include "flexdlcc/dynamics.hpp"
+#include "flexdlcc/hessian.hpp"
 #include "flexdlcc/lp_assembly.hpp"
 #include "flexdlcc/transition.hpp"
 #include "flexdlcc/model.hpp"
@@ -385,6 +386,52 @@ PYBIND11_MODULE(_core, mod) {
            },
            py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("states"), py::arg("T"),
            py::arg("payload_mass"), py::arg("payload_inertia"), py::arg("threads") = 0)
+      .def("shoot",
+           [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const py::object& Xs_,
+              const py::object& T_, double mp, double Ip, int threads) {
+             const CArray Xs = as_carray(Xs_, "Xs"); const CArray T = as_carray(T_, "T");
+             DiscreteMap dm = make_map(scheme, n_sub, Omega);
+             auto Xv = series_view(Xs, a.n_state(), "states");
+             auto Tv = series_view(T, a.n_links(), "T");
+             Shooting sh;
+             {
+               py::gil_scoped_release release;
+               sh = shoot(a, dm, Xv, Tv, payload(mp, Ip), threads);
+             }
+             CArray F = new_series(sh.F.cols(), sh.F.rows());
+             series_out(F) = sh.F;
+             CArray sub = new_series(sh.sub_x.cols(), sh.sub_x.rows());
+             series_out(sub) = sh.sub_x;
+             return py::make_tuple(F, sub);
+           },
+           py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("states"), py::arg("T"),
+           py::arg("payload_mass"), py::arg("payload_inertia"), py::arg("threads") = 0,
+           "Multiple shooting from every node state: (F_j (m, 2n1), interior sub-step [z, thetadot] "
+           "(m, (n1 + n)(n_sub - 1))).")
+      .def("lagrangian_hessian",
+           [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const py::object& Xs_,
+              const py::object& T_, double mp, double Ip, const py::object& W_, const py::object& step_, int threads) {
+             const CArray Xs = as_carray(Xs_, "Xs"); const CArray T = as_carray(T_, "T");
+             const CArray W = as_carray(W_, "weights");
+             const Vec step = as_vec(step_, "step");
+             DiscreteMap dm = make_map(scheme, n_sub, Omega);
+             auto Xv = series_view(Xs, a.n_state(), "states");
+             auto Tv = series_view(T, a.n_links(), "T");
+             auto Wv = series_view(W, W.ndim() == 2 ? W.shape(1) : 0, "weights");
+             Mat H;
+             {
+               py::gil_scoped_release release;
+               H = lagrangian_hessian(a, dm, Xv, Tv, payload(mp, Ip), Wv, step, threads);
+             }
+             return stack_blocks(H, static_cast<int>(H.rows()), static_cast<int>(H.rows()),
+                                 static_cast<int>(H.cols() / std::max<Eigen::Index>(1, H.rows())));
+           },
+           py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("states"), py::arg("T"),
+           py::arg("payload_mass"), py::arg("payload_inertia"), py::arg("weights"), py::arg("step"),
+           py::arg("threads") = 0,
+           "Hessian blocks (m, 2n1 + np, 2n1 + np) over [X(j), T-part, m_p, I_p] of sum_j W_j . G_j, "
+           "G_j = [F_j, sub-step [z, thetadot]]; weights (m, 2n1 + (n1 + n)(n_sub - 1)), step "
+           "(2n1 + np) central-difference steps.")
       .def("simulate",
            [](const ArmModel& a, const py::object& X0_, const py::object& t_, const py::object& tau_, bool linear,
               double mp, double Ip, double rtol, double atol, int samples, int stages) {
@@ -542,6 +589,19 @@ PYBIND11_MODULE(_core, mod) {
             d["col_X"] = lp.col_X;
             d["col_elastic"] = lp.col_elastic;
             d["torque_nodes"] = lp.torque_nodes;
+            {
+              const auto& C = lp.curvature;
+              const auto cn = C.nonZeros();
+              py::array_t<int> cs(C.outerSize() + 1), ci(cn);
+              py::array_t<double> cv(cn);
+              std::copy(C.outerIndexPtr(), C.outerIndexPtr() + C.outerSize() + 1, cs.mutable_data());
+              std::copy(C.innerIndexPtr(), C.innerIndexPtr() + cn, ci.mutable_data());
+              std::copy(C.valuePtr(), C.valuePtr() + cn, cv.mutable_data());
+              d["curvature_shape"] = py::make_tuple(C.rows(), C.cols());
+              d["curvature_start"] = cs;
+              d["curvature_index"] = ci;
+              d["curvature_value"] = cv;
+            }
             return d;
           },
           py::arg("arm"), py::arg("linearisation"), py::arg("settings"), py::arg("transition") = nullptr,

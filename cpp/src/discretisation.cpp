@@ -367,6 +367,60 @@ Linearisation linearise(const ArmModel& model, const DiscreteMap& map,
   return lin;
 }
 
+Shooting shoot(const ArmModel& model, const DiscreteMap& map, const Eigen::Ref<const Mat>& Xs,
+               const Eigen::Ref<const Mat>& T, const Payload& pl, int threads) {
+  map.validate();
+  const int n = model.n_links(), n1 = model.n_coordinates(), ns = 2 * n1, w = n1 + n;
+  const bool linear = torque_is_linear(map.scheme);
+  const int m = static_cast<int>(Xs.cols()) - 1;
+  if (Xs.rows() != ns || m < 1) throw std::invalid_argument("states must be 2n1 x (m+1) with m >= 1");
+  check_torques(n, map, T, m);
+  if (!Xs.allFinite()) throw std::invalid_argument("states must be finite");
+  if (!T.allFinite()) throw std::invalid_argument("torques must be finite");
+  const int S = map.n_sub - 1;
+  Shooting out;
+  out.F.resize(ns, m);
+  out.sub_x.resize(w * S, m);
+  DiscreteMap step = map;  // one sub-step of the interval map
+  step.n_sub = 1;
+  step.Omega = map.Omega / map.n_sub;
+  if (threads <= 0) threads = std::max(1u, std::thread::hardware_concurrency());
+  threads = std::min(threads, m);
+  std::exception_ptr error;
+  std::mutex error_mutex;
+  auto work = [&](int begin, int end) {
+    try {
+      DynamicsData data(model);
+      Vec Y(ns), next(ns);
+      for (int j = begin; j < end; ++j) {
+        Y = Xs.col(j);
+        const Vec Ta = T.col(j), Tb = linear ? Vec(T.col(j + 1)) : Ta;
+        for (int sub = 0; sub < map.n_sub; ++sub) {
+          const double la = double(sub) / map.n_sub, lb = double(sub + 1) / map.n_sub;
+          const Vec Tsa = linear ? Vec((1 - la) * Ta + la * Tb) : Ta;
+          const Vec Tsb = linear ? Vec((1 - lb) * Ta + lb * Tb) : Ta;
+          interval_map(model, data, step, Y, Tsa, Tsb, pl, next, nullptr);
+          Y = next;
+          if (sub < S) out.sub_x.block(w * sub, j, w, 1) = Y.head(w);
+        }
+        out.F.col(j) = Y;
+      }
+    } catch (...) {
+      std::lock_guard<std::mutex> lock(error_mutex);
+      if (!error) error = std::current_exception();
+    }
+  };
+  if (threads <= 1 || m < 8) {
+    work(0, m);
+  } else {
+    std::vector<std::thread> pool;
+    for (int t = 0; t < threads; ++t) pool.emplace_back(work, m * t / threads, m * (t + 1) / threads);
+    for (auto& th : pool) th.join();
+  }
+  if (error) std::rethrow_exception(error);
+  return out;
+}
+
 double max_natural_frequency(const ArmModel& model, const CRefVec& z, const Payload& pl) {
   const int n1 = model.n_coordinates();
   Mat M(n1, n1), K(n1, n1);

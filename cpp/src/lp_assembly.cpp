@@ -87,23 +87,40 @@ class RowBuilder {
   // state: (index into X, coefficient) pairs at state column j (0 = the given X(1));
   // direct: (column, coefficient) pairs. In elastic mode a row of a path family becomes
   // lo <= a x + scale e_g and a x - scale e_g <= hi (two rows when both sides are finite).
+  // curv: (index into the interval values G, coefficient) pairs of the row's nonlinear part
+  // (LpData::curvature).
   void add(int j, const std::vector<std::pair<int, double>>& state,
-           const std::vector<std::pair<int, double>>& direct, double lo, double hi, RowGroup g) {
+           const std::vector<std::pair<int, double>>& direct, double lo, double hi, RowGroup g,
+           const std::vector<std::pair<int, double>>* curv = nullptr) {
     const int gi = static_cast<int>(g);
     if (lp_.col_elastic < 0 || gi > static_cast<int>(RowGroup::Path) ||
         (gi >= static_cast<int>(RowGroup::FinalPosition) && g != RowGroup::Path)) {
+      add_curvature(curv);
       add_row(j, state, direct, lo, hi, g, -1, 0);
       return;
     }
     const double scale = elastic_scale(g, lo, hi);
     const int col = lp_.col_elastic + (g == RowGroup::Path ? 5 : gi);
-    if (std::isfinite(lo)) add_row(j, state, direct, lo, kInf, g, col, scale);
-    if (std::isfinite(hi)) add_row(j, state, direct, -kInf, hi, g, col, -scale);
+    if (std::isfinite(lo)) {
+      add_curvature(curv);
+      add_row(j, state, direct, lo, kInf, g, col, scale);
+    }
+    if (std::isfinite(hi)) {
+      add_curvature(curv);
+      add_row(j, state, direct, -kInf, hi, g, col, -scale);
+    }
+  }
+
+  // Curvature entries of the next row.
+  void add_curvature(const std::vector<std::pair<int, double>>* curv) {
+    if (curv == nullptr) return;
+    const int r = static_cast<int>(lower.size());
+    for (auto& [i, c] : *curv) curvature.emplace_back(r, i, c);
   }
 
   double d_max = 1.0;  // scale of the tip-polygon rows
 
-  std::vector<Triplet> trip;
+  std::vector<Triplet> trip, curvature;
   std::vector<double> lower, upper;
   std::vector<int> group;
 
@@ -242,6 +259,7 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
   using Terms = std::vector<std::pair<int, double>>;
 
   // Linearised dynamics (sparse form): X(j+1) - Psi_x X(j) - Psi_p p = Psi_j.
+  const int n_values = ns + lin.sub_width() * lin.interior_substeps();  // G per interval
   if (s.form == LpForm::Sparse) {
     const Mat psi = affine_terms(lin);
     const int nT = lin.map.torque_params(n);
@@ -253,6 +271,7 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
       for (int r = 0; r < ns; ++r) {
         const int row = static_cast<int>(rows.lower.size());
         rows.trip.emplace_back(row, lp.col_X + ns * j + r, 1.0);
+        rows.curvature.emplace_back(row, n_values * j + r, -1.0);  // the row is X(j+1) - F_j
         if (j > 0)
           for (int c = 0; c < ns; ++c)
             if (Px(r, c) != 0) rows.trip.emplace_back(row, lp.col_X + ns * (j - 1) + c, -Px(r, c));
@@ -303,9 +322,10 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
     Vec hi;
     // Buffers reused by every sub-step row (thousands per LP on a light arm).
     Eigen::RowVectorXd g(w), gx(ns), gp(np);
-    Terms state, direct;
+    Terms state, direct, curv;
     state.reserve(ns);
     direct.reserve(np + 2);
+    curv.reserve(w);
     // Adds lo <= g . x_s + direct . T_applied <= hi for the row g over x_s (w values).
     auto add_substep_row = [&](int j, int q, const Vec& pk, const Terms& applied, double lo, double hi) {
       const auto Jx = lin.sub_Jx.block(w * q, ns * j, w, ns);
@@ -321,7 +341,11 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
         if (gp[i] != 0) direct.emplace_back(lp.col_T + n * (j + i / n) + i % n, gp[i]);
       if (gp[nT] != 0) direct.emplace_back(lp.col_mp, gp[nT]);
       if (gp[nT + 1] != 0) direct.emplace_back(lp.col_Ip, gp[nT + 1]);
-      rows.add(j, state, direct, lo - c0, hi - c0, lo > -kInf ? RowGroup::TorqueSpeed : RowGroup::TipDeflection);
+      curv.clear();
+      for (int i = 0; i < w; ++i)
+        if (g[i] != 0) curv.emplace_back(n_values * j + ns + w * q + i, g[i]);
+      rows.add(j, state, direct, lo - c0, hi - c0, lo > -kInf ? RowGroup::TorqueSpeed : RowGroup::TipDeflection,
+               &curv);
     };
     Terms applied;
     applied.reserve(2);
@@ -413,6 +437,9 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
   lp.A.resize(lp.n_row, lp.n_col);
   lp.A.setFromTriplets(rows.trip.begin(), rows.trip.end());
   lp.A.makeCompressed();
+  lp.curvature.resize(lp.n_row, n_values * m);
+  lp.curvature.setFromTriplets(rows.curvature.begin(), rows.curvature.end());
+  lp.curvature.makeCompressed();
   return lp;
 }
 

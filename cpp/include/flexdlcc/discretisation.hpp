@@ -90,6 +90,16 @@ struct Linearisation {
 Linearisation linearise(const ArmModel& model, const DiscreteMap& map, const Eigen::Ref<const Mat>& Xs,
                         const Eigen::Ref<const Mat>& T, const Payload& pl, int threads = 0);
 
+// Multiple shooting: every interval mapped from its own node state Xs(j) (not from the end of
+// the previous interval): F_j (2n1 x m) and [z, thetadot] at its interior sub-steps
+// (w (n_sub-1) x m, w = n1 + n, sub-step by sub-step as Linearisation::sub_x), the values the
+// SQP merit judges, without the Jacobians (a third of linearise's cost).
+struct Shooting {
+  Mat F, sub_x;
+};
+Shooting shoot(const ArmModel& model, const DiscreteMap& map, const Eigen::Ref<const Mat>& Xs,
+               const Eigen::Ref<const Mat>& T, const Payload& pl, int threads = 0);
+
 // Highest natural frequency, or growth rate sqrt(|lambda|) of an unstable mode, of the
 // linearised model (free joints) at z [rad/s].
 double max_natural_frequency(const ArmModel& model, const CRefVec& z, const Payload& pl);

@@ -100,6 +100,14 @@ struct LpData {
   // every other column (-1: none).
   int col_elastic = -1;
   int torque_nodes = 0;
+  // Where each row depends nonlinearly on the discrete map (for the SQP's Hessian of the
+  // Lagrangian): row r is c_r(x) = sum_i curvature(r, i) G_i + (terms linear in the columns),
+  // G the interval values of lagrangian_hessian, interval j in [(2n1 + w S) j, ...): the map
+  // F_j first, then [z, thetadot] at each interior sub-step. The row multipliers y then weight
+  // the map by W = curvature^T y. Rows linear in the columns (grid-point motor bounds, final
+  // state, ...) have no entries; the tip-polygon rows carry the sub-step values only (the
+  // curvature of the deviation d(z) itself is left out).
+  Eigen::SparseMatrix<double, Eigen::ColMajor, int> curvature;
 };
 
 // Assemble the LP about the iterate held in `lin` (states, torques, payload). For the
