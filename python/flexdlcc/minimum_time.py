@@ -1,9 +1,10 @@
-"""The smallest travel time that reaches the goal (SPEC 4-5 feasibility, on request).
+"""The smallest travel time that reaches the goal (feasibility, on request).
 
 When a problem's goal cannot be reached in t_final even without payload, the ILP ends with a
 final-state slack it cannot remove. The smallest change that helps is a longer t_final: this
 finds the shortest one by bisection, each trial an ILP with the payload fixed (payload_max)
-that counts as reachable when it converges with every final-state slack zero."""
+that counts as reachable when one of its accepted iterates meets the goal and every
+constraint (see _reachable)."""
 from __future__ import annotations
 
 import math
@@ -38,6 +39,14 @@ class MinimumTime:
 
 
 def _reachable(problem: Problem, t_final: float, payload: float, options: SolverOptions) -> tuple[bool, str]:
+    """Whether the goal is reached at rest in t_final [s] with `payload` [kg]: the ILP minimises
+    the final-state slack with the payload fixed, and the goal counts as reached when any
+    accepted iterate of its last stage meets every constraint of the problem (final-state slack
+    and path violation within slack_tol): a trajectory that does is a certificate, whether or
+    not the iteration then converges. With the payload fixed the LP's objective is flat once the
+    goal is met, so its vertex steps may wander without meeting the convergence tests; reading
+    "did not converge" as "unreachable" made the answer depend on the ILP's path, not on t_final
+    (one link, 0 -> 3 rad: 1.414 s "unreachable" although t_final = 1.0 s carries 0.015 kg)."""
     # The payload is carried as part of the end effector, and the LP's own payload is held at 0.
     a = problem.arm
     arm = Arm(a.links, a.tip_mass + payload, a.tip_inertia + problem.payload_inertia, a.gravity)
@@ -48,7 +57,11 @@ def _reachable(problem: Problem, t_final: float, payload: float, options: Solver
         r = solve(trial, opt)
     except RolloutError as exc:
         return False, f"rollout failed ({exc})"
-    at_goal = r.history and r.history[-1].max_slack <= opt.slack_tol and r.status == "converged"
+    # merit = m_p - rho (violation) with m_p = 0: an accepted iterate with merit >= -rho slack_tol
+    # meets the final state and every path constraint (violations below slack_tol count as met).
+    final_stage = [h for h in r.history if h.phase.endswith("main")]
+    certified = any(h.accepted and h.merit_new >= -opt.rho * opt.slack_tol for h in final_stage)
+    at_goal = certified or (r.status == "converged" and bool(r.history) and r.history[-1].max_slack <= opt.slack_tol)
     return bool(at_goal), r.status
 
 

@@ -591,3 +591,31 @@ def test_given_path_on_a_fine_grid_goes_through_the_coarse_grid():
     peak_acc = 10 * math.sqrt(3) / 3 * THETA_F / T_F ** 2
     rigid = 4.0 / peak_acc / L ** 2 - J_ARM - HUB
     assert 0.9 * rigid < r.payload_mass < rigid * 1.001
+
+
+def test_minimum_t_final_takes_a_feasible_iterate_as_proof_of_reach(monkeypatch):
+    """A trial whose ILP stops at max_iterations after an accepted iterate that meets the goal
+    and every constraint has reached the goal: with the payload fixed the LP's objective is
+    flat, so not converging says nothing about reachability (it made the bisection answer
+    1.42 s for a one-link arm that reaches its goal in 1.0 s). A trial without such an iterate
+    is not counted as reached."""
+    from types import SimpleNamespace
+
+    import flexdlcc.minimum_time as MT
+    from flexdlcc.result import IterationRecord
+
+    def fake_solve(problem, options):
+        feasible = problem.t_final >= 0.8  # the goal is reachable from 0.8 s on
+        rec = IterationRecord(1, 0.0, 0.0, 0.0, -1.0, 0.0 if feasible else -5.0, 0.0, 1.0, True, 1.0, 1.0,
+                              0.0, 0, 0.0, 0.0, 0.0)
+        rec.phase = "main"
+        stalled = IterationRecord(2, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, -1.0, False, 1.0, 1.0, 0.0, 0, 0.0, 0.0, 0.0)
+        stalled.phase = "main"
+        return SimpleNamespace(status="max_iterations", history=[rec, stalled])
+
+    monkeypatch.setattr(MT, "solve", fake_solve)
+    p = rigid_problem(4.0, 1e12, 20)
+    mt = flexdlcc.minimum_t_final(p, 0.0)
+    assert mt.t_final is not None and 0.8 <= mt.t_final <= 0.81
+    assert mt.t_unreachable < 0.8
+    assert all(status == "max_iterations" for _, _, status in mt.trials)
