@@ -12,7 +12,7 @@ from . import _validate as V
 from .kinematics import TipPoint, inverse_kinematics, joint_path
 from .model import Arm, Motor
 
-__all__ = ["Problem", "FinalTolerance", "static_load_capacity", "holding_torque", "choose_sub_steps"]
+__all__ = ["Problem", "FinalTolerance", "static_load_capacity", "holding_torque", "unheld_joints", "choose_sub_steps"]
 
 SCHEMES = ("euler", "trapezoid", "rk4")
 #: h * w_max bounds of SPEC 2: accurate (rk4, trapezoid) and stable (rk4) step sizes.
@@ -104,6 +104,23 @@ def static_load_capacity(arm: Arm, motors: Sequence[Motor], q: np.ndarray, upper
         else:
             hi = mid
     return lo
+
+
+def unheld_joints(problem: "Problem") -> list[str]:
+    """Why the motors cannot hold the unloaded arm at rest at the start or at the goal under
+    gravity, one sentence per end point and joint (empty when they can, or without gravity or
+    torque limits):
+    then no payload and no rest-to-rest motion exist at all, whatever t_final."""
+    if not problem.torque_limits or not np.any(problem.arm.gravity):
+        return []
+    out = []
+    for where, q in (("start", problem.q_start), ("goal", problem.q_goal)):
+        tau = holding_torque(problem.arm, q)
+        for i, (t, k1) in enumerate(zip(tau, problem.K1)):
+            if abs(t) > k1:
+                out.append(f"joint {i + 1} needs {abs(t):.3g} N m to hold the arm at rest at the {where} "
+                           f"(q = {np.array2string(np.asarray(q), precision=4)} rad), its motor stalls at {k1:.3g} N m")
+    return out
 
 
 def _phase_error(scheme: str, hw: float, steps: int) -> float:
@@ -265,11 +282,12 @@ class Problem:
             if np.abs(self.q_path[-1] - self.q_goal).max() > max(self.eps_path, self.final_tolerance.joint_position):
                 raise ValueError(f"path ends at joint angles {self.q_path[-1].tolist()}, not at goal {self.q_goal.tolist()}")
 
-        if np.any(self.arm.gravity):
-            tau = holding_torque(self.arm, self.q_goal)
-            if np.any(np.abs(tau) > self.K1):
-                raise ValueError(f"goal: the motors cannot hold the unloaded arm at rest there under gravity "
-                                 f"(holding torques {np.round(tau, 6).tolist()} N m, stall torques {self.K1.tolist()} N m)")
+        unheld = unheld_joints(self)
+        if unheld:
+            # No rest-to-rest motion, and no payload, exists at all: say so before any solve.
+            raise ValueError("the motors cannot hold the unloaded arm at rest under gravity: " + "; ".join(unheld)
+                             + " (static load capacity 0 kg): stronger motors (stall_torque), a lighter arm "
+                             "or other end points are needed")
         slcc = min(static_load_capacity(self.arm, self.motors, self.q_start),
                    static_load_capacity(self.arm, self.motors, self.q_goal))
         self.slcc = slcc
