@@ -181,6 +181,28 @@ class LpSolver:
         if status == highspy.HighsStatus.kError:
             raise RuntimeError("HiGHS rejected the assembled LP (passModel returned an error)")
 
+    def _interruptible_run(self) -> None:
+        """h.run() in HiGHS's solver thread, this thread waiting on it: Ctrl-C asks HiGHS to stop
+        at its next simplex or interior-point iteration (its interrupt callbacks), and once it
+        has, KeyboardInterrupt is raised here, so that a long LP (minutes at 10^5 set points)
+        ends the solve with its best iterate instead of running on with Ctrl-C ignored. A
+        blocking h.run() holds the interpreter in C++, where no Python signal handler runs."""
+        h = self._h
+        h.HandleUserInterrupt = True  # the callbacks that make cancelSolve() stop the solver
+        h.startSolve()
+        interrupted = False
+        while True:
+            try:
+                done, _ = h.wait(0.1)
+            except KeyboardInterrupt:  # a second Ctrl-C while it winds down: keep waiting
+                interrupted = True
+                h.cancelSolve()
+                continue
+            if done:
+                break
+        if interrupted:
+            raise KeyboardInterrupt
+
     def _set_solver(self, solver: str) -> None:
         if solver != self._solver:
             self._h.setOptionValue("solver", solver)
@@ -189,7 +211,7 @@ class LpSolver:
     def _run(self) -> LpSolution:
         h = self._h
         t0 = time.perf_counter()
-        h.run()
+        self._interruptible_run()
         dt = time.perf_counter() - t0
         st = h.getModelStatus()
         info = h.getInfo()
