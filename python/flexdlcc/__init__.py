@@ -6,7 +6,18 @@ planar arm with flexible links (assumed modes), under motor and end-effector pre
 from .model import Arm, Link, Motor, Simulation, StateJacobians
 from . import cases
 
-__version__ = "0.1.0"
+
+def _package_version() -> str:
+    """The installed distribution's version (its metadata, so that it cannot drift from
+    pyproject.toml); "0+unknown" when the package runs from a tree that was never installed."""
+    import importlib.metadata
+    try:
+        return importlib.metadata.version("flexdlcc")
+    except importlib.metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+__version__ = _package_version()
 __all__ = ["Arm", "Link", "Motor", "Simulation", "StateJacobians", "cases"]
 from .kinematics import TipPoint, inverse_kinematics
 from .problem import FinalTolerance, Problem, static_load_capacity

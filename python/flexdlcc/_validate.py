@@ -14,6 +14,16 @@ def positive(value: Any, name: str) -> float:
     return v
 
 
+def positive_or_inf(value: Any, name: str) -> float:
+    """A real number > 0, +inf allowed (NaN and -inf are not)."""
+    if isinstance(value, (float, np.floating)) and not isinstance(value, bool) and float(value) == math.inf:
+        return math.inf
+    v = finite_scalar(value, name)
+    if not v > 0:
+        raise ValueError(f"{name} must be > 0 (or inf), got {v!r}")
+    return v
+
+
 def non_negative(value: Any, name: str) -> float:
     v = finite_scalar(value, name)
     if v < 0:

@@ -56,6 +56,7 @@ class Motor:
 
     stall_torque K1 [N m], no_load_speed [rad/s]; K2 = K1 / no_load_speed [N m s/rad].
     Torque bounds at joint speed qdot: -K1 - K2 qdot <= T <= K1 - K2 qdot.
+    no_load_speed = inf gives K2 = 0: a pure stall-torque bound |T| <= K1 at every speed.
     """
 
     stall_torque: float
@@ -63,7 +64,7 @@ class Motor:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "stall_torque", V.positive(self.stall_torque, "stall_torque"))
-        object.__setattr__(self, "no_load_speed", V.positive(self.no_load_speed, "no_load_speed"))
+        object.__setattr__(self, "no_load_speed", V.positive_or_inf(self.no_load_speed, "no_load_speed"))
 
     @property
     def K1(self) -> float:
@@ -72,8 +73,8 @@ class Motor:
 
     @property
     def K2(self) -> float:
-        """Slope of the torque-speed line [N m s/rad]."""
-        return self.stall_torque / self.no_load_speed
+        """Slope of the torque-speed line [N m s/rad] (0 for an infinite no-load speed)."""
+        return self.stall_torque / self.no_load_speed  # K1 / inf = 0.0
 
     def torque_bounds(self, qdot: Any) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper) torque bounds [N m] at joint speeds qdot [rad/s]."""
@@ -91,6 +92,10 @@ class StateJacobians:
     fm: np.ndarray
     fI: np.ndarray
 
+    def __repr__(self) -> str:
+        return (f"StateJacobians(f={np.shape(self.f)}, fX={np.shape(self.fX)}, fT={np.shape(self.fT)}, "
+                f"fm={np.shape(self.fm)}, fI={np.shape(self.fI)})")
+
 
 @dataclass
 class Simulation:
@@ -103,6 +108,12 @@ class Simulation:
     tip_path: np.ndarray
     rigid_tip_path: np.ndarray
     stats: dict = field(default_factory=dict)
+
+    def __repr__(self) -> str:
+        # Shapes, not the samples (a simulation holds up to SIMULATION_OUTPUT_LIMIT bytes).
+        span = f"{self.t[0]:.6g} to {self.t[-1]:.6g} s" if np.size(self.t) else "empty"
+        return (f"Simulation(t={np.shape(self.t)} ({span}), states={np.shape(self.states)}, "
+                f"tip_path={np.shape(self.tip_path)}, stats={self.stats})")
 
     @property
     def tip_deflection(self) -> np.ndarray:
@@ -354,7 +365,17 @@ class Arm:
         if t.size < 2:
             raise ValueError(f"t must have at least 2 time points, got {t.size}")
         K = t.size - 1
-        tau = V.array(tau, "tau", (K + 1 if torque == "linear" else K, self.n_links))
+        rows = K + 1 if torque == "linear" else K
+        try:
+            tau = V.array(tau, "tau", (rows, self.n_links))
+        except ValueError as exc:
+            if "must have shape" not in str(exc):
+                raise
+            what = ("one row per node of t, linear between them" if torque == "linear"
+                    else "one row per interval of t, held on it")
+            raise ValueError(f"tau must have shape ({rows}, {self.n_links}) ({what}: t has {t.size} nodes, "
+                             f"{K} intervals; one column per joint, {self.n_links} joints), "
+                             f"got {np.asarray(tau).shape}") from None
         rtol = V.finite_scalar(rtol, "rtol")
         if not 1e-14 <= rtol < 1:
             raise ValueError(f"rtol must be in [1e-14, 1), got {rtol}")

@@ -13,6 +13,16 @@ import numpy as np
 __all__ = ["IterationRecord", "Verification", "Result"]
 
 
+def _package_version() -> str:
+    from . import __version__
+    return __version__
+
+
+def _shape(a: Any) -> str:
+    """An array's shape for a repr ("None" for None)."""
+    return str(tuple(np.shape(a))) if a is not None else "None"
+
+
 def _plain(v: Any) -> Any:
     """JSON-safe: numpy -> lists, non-finite floats -> None."""
     if isinstance(v, np.ndarray):
@@ -109,7 +119,9 @@ class Result:
     returned_iteration: the iteration whose iterate this is (an earlier one than the last when
     the last does not verify and an earlier one does, or after an interruption);
     minimum_t_final [s]: the shortest t_final that reaches the goal without payload, when it
-    was asked for (flexdlcc.minimum_t_final; CLI --min-t-final)."""
+    was asked for (flexdlcc.minimum_t_final; CLI --min-t-final); flexdlcc_version: the
+    version of flexdlcc that solved it (None for a result saved by a version that did not
+    record it)."""
 
     status: str
     message: str
@@ -130,6 +142,16 @@ class Result:
     settings: dict = field(default_factory=dict)
     returned_iteration: int | None = None
     minimum_t_final: float | None = None
+    flexdlcc_version: str | None = field(default_factory=_package_version)
+
+    def __repr__(self) -> str:
+        # The scalars that say what the result is and the arrays' shapes, not the arrays and
+        # the history (the dataclass repr of a small result ran to 125 kB).
+        return (f"Result(status={self.status!r}, payload_mass={self.payload_mass:.6g}, "
+                f"payload_inertia={self.payload_inertia:.6g}, verified={self.verified}, "
+                f"iterations={self.iterations}, solve_seconds={self.solve_seconds:.3g}, "
+                f"t={_shape(self.t)}, states={_shape(self.states)}, torques={_shape(self.torques)}, "
+                f"history={len(self.history)} records, problem={(self.problem or {}).get('name', '')!r})")
 
     @property
     def converged(self) -> bool:
@@ -142,6 +164,7 @@ class Result:
     def summary(self) -> dict:
         """Scalars and the history (JSON-ready), without the trajectory arrays."""
         d = {
+            "flexdlcc_version": self.flexdlcc_version,
             "status": self.status, "message": self.message, "payload_mass": self.payload_mass,
             "payload_inertia": self.payload_inertia, "iterations": self.iterations,
             "solve_seconds": self.solve_seconds, "verified": self.verified,
@@ -230,4 +253,5 @@ class Result:
             verification=None if ver is None else Verification(**{k: ver[k] for k in (f.name for f in fields(Verification)) if k in ver}),
             problem=d["problem"], solve_seconds=d["solve_seconds"],
             infeasible_groups=d.get("infeasible_groups", []), settings=d.get("settings", {}),
-            returned_iteration=d.get("returned_iteration"), minimum_t_final=d.get("minimum_t_final"))
+            returned_iteration=d.get("returned_iteration"), minimum_t_final=d.get("minimum_t_final"),
+            flexdlcc_version=d.get("flexdlcc_version"))

@@ -9,9 +9,11 @@ from .kinematics import joint_path
 from .problem import Problem
 from .result import Verification
 
-__all__ = ["verify", "residual_vibration"]
+__all__ = ["verify", "residual_vibration", "check_torques"]
 
 GROUPS = ("joint_position", "joint_velocity", "deflection", "deflection_rate")
+#: Units of the final-state groups (the deflections are the modal tip deflections).
+UNITS = {"joint_position": "rad", "joint_velocity": "rad/s", "deflection": "m", "deflection_rate": "m/s"}
 D_MAX_ALLOWANCE = 1e-3
 
 
@@ -47,6 +49,18 @@ def residual_vibration(problem: Problem, X_end: np.ndarray, payload_mass: float,
     return float(np.linalg.norm(G @ modal + d0[:, None], axis=0).max())
 
 
+def check_torques(problem: Problem, torques: np.ndarray, name: str = "torques") -> np.ndarray:
+    """torques as a float array if their shape fits problem (K torque nodes x n joints), else a
+    ValueError naming both shapes."""
+    T = np.asarray(torques, dtype=float)
+    K, n = problem.torque_nodes, problem.arm.n_links
+    if T.shape != (K, n):
+        what = "m + 1 node torques, linear between the nodes" if problem.linear_torque else "m held torques, one per interval"
+        raise ValueError(f"{name} of shape {T.shape} do not fit the problem: expected ({K}, {n}) ({what}, for "
+                         f"m = {problem.set_points} intervals; one column per joint, {n} joints)")
+    return T
+
+
 def verify(problem: Problem, torques: np.ndarray, payload_mass: float, payload_inertia: float,
            discrete_states: np.ndarray, rtol: float = 1e-9, samples_per_interval: int | None = None,
            torque_violation_allowed: float | None = None) -> Verification:
@@ -56,6 +70,7 @@ def verify(problem: Problem, torques: np.ndarray, payload_mass: float, payload_i
     samples_per_interval: where the motor bounds and the tip deflection are checked; None:
     the discrete map's sub-steps, 8 to 64 (on the paper arm the joint speeds ring at 298 rad/s
     and 8 samples per interval missed a 0.011 N m violation between them)."""
+    torques = check_torques(problem, torques)  # torques of another problem are an error, not "not verified"
     if samples_per_interval is None:
         samples_per_interval = min(max(8, problem.n_sub_used), 64)
     arm = problem.arm
@@ -76,7 +91,8 @@ def verify(problem: Problem, torques: np.ndarray, payload_mass: float, payload_i
                             verified=False, reasons=[f"the continuous re-simulation failed: {exc}"])
     S = samples_per_interval
     errors = group_errors(problem, sim.states[-1])
-    reasons = [f"final {g} error {errors[g]:.3g} > tolerance {tol[g]:.3g}" for g in GROUPS if errors[g] > tol[g]]
+    reasons = [f"final {g} error {errors[g]:.3g} {UNITS[g]} > tolerance {tol[g]:.3g} {UNITS[g]}"
+               for g in GROUPS if errors[g] > tol[g]]
 
     peak = float(sim.tip_deflection.max())
     # The LP bounds the deflection at the grid and sub-step points; between them the continuous

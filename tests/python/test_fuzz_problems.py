@@ -183,6 +183,9 @@ def test_link_rejects_bad_modes(value):
 @given(field=st.sampled_from(["stall_torque", "no_load_speed"]), value=BAD_VALUES)
 def test_motor_rejects_bad_fields_by_name(field, value):
     kw = {"stall_torque": 1.0, "no_load_speed": 10.0, field: value}
+    if field == "no_load_speed" and isinstance(value, float) and value == math.inf:
+        assert flexdlcc.Motor(**kw).K2 == 0.0  # an infinite no-load speed: a pure stall-torque bound
+        return
     if not _rejected(value, zero_ok=False):
         flexdlcc.Motor(**kw)
         return
