@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import os
 import sys
@@ -38,8 +39,11 @@ class _Parser(argparse.ArgumentParser):
 def _add_output(p: argparse.ArgumentParser) -> None:
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout (nothing else on stdout)")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--quiet", action="store_true", help="no progress lines, no summary table, no warnings")
-    g.add_argument("--verbose", action="store_true", help="progress lines even when not on a terminal")
+    g.add_argument("--quiet", action="store_true", help="no progress display, no summary table, no warnings")
+    g.add_argument("--verbose", action="store_true",
+                   help="the solver's log on stderr: a DEBUG line per ILP iteration (every field of its history "
+                        "record), INFO lines when a stage starts and ends (below a progress bar on a terminal, "
+                        "instead of the progress lines elsewhere)")
 
 
 def _add_grid(p: argparse.ArgumentParser, default_note: str) -> None:
@@ -49,7 +53,9 @@ def _add_grid(p: argparse.ArgumentParser, default_note: str) -> None:
 
 
 def _parser() -> argparse.ArgumentParser:
+    from . import __version__
     ap = _Parser(prog="flexdlcc", description="Dynamic load carrying capacity of flexible-link arms (ILP).")
+    ap.add_argument("--version", action="version", version=f"flexdlcc {__version__}")
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
     c = sub.add_parser("case", help="run a built-in reference case")
     c.add_argument("name", choices=sorted(CASES), help="reference case")
@@ -61,8 +67,13 @@ def _parser() -> argparse.ArgumentParser:
     _add_grid(c, "the case's")
     c.add_argument("--form", choices=("sparse", "condensed"), default="sparse", help="LP form")
     c.add_argument("--max-iterations", type=int, default=None, help="ILP iterations per stage (default 400)")
+    c.add_argument("--accept-long", action="store_true",
+                   help="solve even when one LP is estimated to take longer than an hour (refused otherwise)")
     c.add_argument("--out", default=None, help="folder for result.json, trajectory.npz and trajectory.csv")
-    c.add_argument("--plots", action="store_true", help="also write the figures into --out (needs matplotlib)")
+    c.add_argument("--plots", action="store_true",
+                   help="also write the figures (png and pdf) into --out, drawn from the saved result (needs "
+                        "matplotlib); --plots without --out is refused at once, before the solve (exit code 2), "
+                        "rather than solving and then having nowhere to write them")
     _add_output(c)
 
     s = sub.add_parser("solve", help="solve a problem file (TOML)")
@@ -70,6 +81,9 @@ def _parser() -> argparse.ArgumentParser:
     _add_grid(s, "the file's")
     s.add_argument("--form", choices=("sparse", "condensed"), default=None, help="LP form (default: the file's, else sparse)")
     s.add_argument("--max-iterations", type=int, default=None, help="ILP iterations per stage (default: the file's, else 400)")
+    s.add_argument("--accept-long", action="store_true",
+                   help="solve even when one LP is estimated to take longer than the file's max_lp_seconds "
+                        "(default an hour; refused otherwise)")
     s.add_argument("--initial-torque", choices=("auto", "zero", "smooth", "rigid", "best"), default=None,
                    help="initial guess (default: the file's, else auto)")
     s.add_argument("--min-t-final", action="store_true",
@@ -89,6 +103,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="payload inertia [kg m^2] (default: from result.json next to the torques, else the file's)")
     _add_grid(m, "the file's")
     m.add_argument("--rtol", type=float, default=1e-9, help="relative tolerance of the adaptive integrator")
+    m.add_argument("--other-problem", action="store_true",
+                   help="re-simulate torques whose result.json says they were solved for another problem (another "
+                        "arm, motors, end points, times or torque grid) instead of refusing them (a warning says what differs)")
     m.add_argument("--out", default=None, help="folder for simulation.json and simulation.csv")
     _add_output(m)
 
@@ -116,7 +133,43 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _progress(args: argparse.Namespace):
-    return False if args.quiet else (True if args.verbose else None)
+    """SolverOptions.progress for --quiet/--verbose, and the log: --verbose shows the logger
+    'flexdlcc' down to DEBUG on stderr (a bar on a terminal stays below it; elsewhere the log
+    replaces the progress lines, which would repeat its INFO lines); --quiet shows nothing."""
+    _log_to_stderr(args.verbose)
+    if args.quiet:
+        return False
+    if args.verbose:
+        try:
+            return None if sys.stderr.isatty() else False
+        except (AttributeError, ValueError):
+            return False
+    return None
+
+
+class _StderrLog(logging.Handler):
+    """The --verbose log on stderr, through tqdm.write: a progress bar stays below the lines."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        try:
+            from tqdm import tqdm
+            tqdm.write(self.format(record), file=sys.stderr)
+        except Exception:  # noqa: BLE001 - logging's own convention
+            self.handleError(record)
+
+
+def _log_to_stderr(on: bool) -> None:
+    """Install (on) or remove the --verbose handler of the logger 'flexdlcc' (one at most,
+    however often main() runs in a process)."""
+    logger = logging.getLogger("flexdlcc")
+    for h in [h for h in logger.handlers if isinstance(h, _StderrLog)]:
+        logger.removeHandler(h)
+        logger.setLevel(logging.NOTSET)
+    if on:
+        h = _StderrLog(logging.DEBUG)
+        h.setFormatter(logging.Formatter("%(name)s %(levelname)s: %(message)s"))
+        logger.addHandler(h)
+        logger.setLevel(logging.DEBUG)
 
 
 def _formats(text: str) -> tuple:
@@ -162,24 +215,30 @@ def _case(args: argparse.Namespace) -> int:
             raise _BadInput("--path-end needs --path (it says what happens to the end state along a given path)")
         kw["path_end"] = args.path_end
     _check_out(args.out)
+    if args.plots and not args.out:
+        raise _BadInput("--plots needs --out FOLDER: the figures are drawn from the result saved there "
+                        "(e.g. --out results/paper --plots); nothing was solved")
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore" if args.quiet else "default")
             problem = (path if args.path else free)(d_max=args.d_max, **kw)
         kw = {} if args.max_iterations is None else {"max_iterations": args.max_iterations}
+        if args.accept_long:
+            kw["max_lp_seconds"] = math.inf
         options = SolverOptions(form=args.form, progress=_progress(args), **kw)
     except ValueError as exc:
         raise _BadInput(str(exc)) from None
     if args.plots:
         _need_matplotlib()
-    result = solve(problem, options)
+    result = _run_solve(problem, options)
     figures = []
     if args.out:
         result.save(args.out)
         if args.plots:
             from .plotting import plot_result
             figures = plot_result(args.out)
-    title = f"case {args.name}{' (given path)' if args.path else ''}, d_max = {args.d_max} m"
+    bound = "no tip-deflection bound" if args.d_max is None else f"d_max = {args.d_max:g} m"
+    title = f"case {args.name}{' (given path)' if args.path else ''}, {bound}"
     _report(args, result, problem, title, figures)
     return _exit_code(result)
 
@@ -197,10 +256,11 @@ def _solve(args: argparse.Namespace) -> int:
         _need_matplotlib()
     pf = _load(args, over)
     try:
-        options = SolverOptions(**pf.solver, progress=_progress(args))
+        options = SolverOptions(**{**pf.solver, **({"max_lp_seconds": math.inf} if args.accept_long else {})},
+                                progress=_progress(args))
     except ValueError as exc:
         raise _BadInput(f"{pf.path}: solver: {exc}") from None
-    result = solve(pf.problem, options)
+    result = _run_solve(pf.problem, options)
     if args.min_t_final and result.status != "interrupted" and _goal_missed(result, options):
         from .minimum_time import minimum_t_final
         if not args.quiet:
@@ -216,6 +276,15 @@ def _solve(args: argparse.Namespace) -> int:
             figures = plot_result(args.out, formats=fmts)
     _report(args, result, pf.problem, f"problem {pf.path} ({pf.problem.name})", figures)
     return _exit_code(result)
+
+
+def _run_solve(problem, options: SolverOptions):
+    """solve(), with a problem too large for its LP engine reported as bad input (exit 2)."""
+    from .ilp import ProblemTooLargeError
+    try:
+        return solve(problem, options)
+    except ProblemTooLargeError as exc:
+        raise _BadInput(f"{exc}") from None
 
 
 def _goal_missed(result, options: SolverOptions) -> bool:
@@ -261,15 +330,19 @@ def _report(args, result, problem, title: str, figures: list) -> None:
 
 
 def _verification_rows(v) -> list:
+    from .verify import UNITS
     rows = []
     for g, e in v.final_error.items():
         tol = v.final_tolerance.get(g)
         imposed = tol is not None and math.isfinite(tol)
-        rows.append((f"final {g}", f"{e:.3g} " + (f"(tolerance {tol:.3g})" if imposed else "(not imposed: the path fixes it)")))
+        u = UNITS.get(g, "")
+        rows.append((f"final {g}", f"{e:.3g} {u} " + (f"(tolerance {tol:.3g} {u})" if imposed
+                                                      else "(not imposed: the path fixes it)")))
     rows.append(("peak tip deflection", f"{v.peak_tip_deflection:.4g} m" + ("" if v.d_max is None else f" (d_max {v.d_max:.4g} m)")))
     rows.append(("residual vibration", f"{v.residual_vibration:.3g} m"))
-    rows.append(("torque-bound violation", f"{v.worst_torque_violation:.3g} N m (allowed {v.torque_violation_allowed:.3g})"))
-    rows.append(("discretisation gap", f"{v.discretisation_gap:.3g}"))
+    rows.append(("torque-bound violation", f"{v.worst_torque_violation:.3g} N m (allowed {v.torque_violation_allowed:.3g} N m)"))
+    rows.append(("discretisation gap", f"{v.discretisation_gap:.3g} (largest state difference, in the state's own "
+                                       "units: rad, rad/s, m, m/s)"))
     if v.path_error is not None:
         rows.append(("path error at grid points", f"{v.path_error:.3g} rad"))
     if v.path_deviation is not None:
@@ -298,7 +371,8 @@ def _read_torques(path: str):
         try:
             with open(rj) as f:
                 d = json.load(f)
-            meta = {"payload_mass": d.get("payload_mass"), "payload_inertia": d.get("payload_inertia")}
+            meta = {"payload_mass": d.get("payload_mass"), "payload_inertia": d.get("payload_inertia"),
+                    "problem": d.get("problem"), "described_by": rj}
         except (OSError, ValueError):
             meta = {}
     try:
@@ -306,6 +380,12 @@ def _read_torques(path: str):
             with np.load(path) as z:
                 if "torques" not in z.files:
                     raise _BadInput(f"--torques {path}: no 'torques' array (found {', '.join(z.files)})")
+                if meta.get("problem") is None and "summary" in z.files:  # Result.save("x.npz"): the summary inside
+                    try:
+                        meta = {**meta, "problem": json.loads(str(z["summary"])).get("problem"),
+                                "described_by": f"the summary in {path}"}
+                    except (ValueError, AttributeError):
+                        pass
                 return np.asarray(z["torques"], dtype=float), False, meta
         if path.endswith(".csv"):
             with open(path) as f:
@@ -321,6 +401,44 @@ def _read_torques(path: str):
     except (OSError, ValueError) as exc:
         raise _BadInput(f"--torques {path}: cannot read: {exc}") from None
     raise _BadInput(f"--torques {path}: expected a .npz or .csv trajectory file (or a result folder)")
+
+
+# What makes torques belong to a problem: the model they drive and the task and grid they were
+# solved on. The constraints and tolerances are left out on purpose: checking a solution
+# against a tighter d_max or final tolerance is what `simulate` is for.
+_FINGERPRINT = ("arm", "motors", "q_start", "q_goal", "t_start", "t_final", "set_points")
+
+
+def _same(a, b) -> bool:
+    """Equal descriptions (JSON data), floats to 1e-9 relative; dicts on their common keys (a
+    result saved by another version may describe more or fewer fields)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        return all(_same(a[k], b[k]) for k in a.keys() & b.keys())
+    if isinstance(a, list) and isinstance(b, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    num = lambda x: isinstance(x, (int, float)) and not isinstance(x, bool)
+    if num(a) and num(b):
+        return math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12)
+    return a == b
+
+
+def _problem_differs(stored, problem) -> list:
+    """(field, description) for each field of the problem the torques were solved for (the
+    `problem` of the result.json beside them) that differs from `problem`; [] when the same,
+    or when there is no description to compare with."""
+    from .result import _plain
+    if not isinstance(stored, dict):
+        return []
+    now = _plain(problem.describe())
+    out = []
+    for k in _FINGERPRINT:
+        if k in stored and k in now and not _same(stored[k], now[k]):
+            scalar = not isinstance(now[k], (dict, list))
+            out.append((k, f"{k} ({stored[k]!r} there, {now[k]!r} here)" if scalar else k))
+    if "scheme" in stored and (stored["scheme"] == "trapezoid") != problem.linear_torque:
+        out.append(("scheme", f"scheme ({stored['scheme']!r} there, {problem.scheme_used!r} here: "
+                              "held against linear torques)"))
+    return out
 
 
 def _simulate(args: argparse.Namespace) -> int:
@@ -340,6 +458,14 @@ def _simulate(args: argparse.Namespace) -> int:
         raise _BadInput(f"--torques {args.torques}: torques of shape {T.shape} do not fit the problem: expected "
                         f"({K}, {n}) finite values ({'m + 1 node' if problem.linear_torque else 'm held'} torques "
                         f"for m = {problem.set_points}, {n} joints)")
+    differs = _problem_differs(meta.get("problem"), problem)
+    if differs:
+        what = (f"--torques {args.torques}: solved for another problem: {meta['described_by']} describes one that "
+                f"differs from {pf.path} in " + "; ".join(d for _, d in differs))
+        if not args.other_problem:
+            raise _BadInput(what + "; pass --other-problem to re-simulate them on this problem anyway")
+        if not args.quiet:
+            print(f"flexdlcc: warning: {what}; re-simulated on this problem (--other-problem)", file=sys.stderr)
     mp = args.payload_mass if args.payload_mass is not None else (meta.get("payload_mass") or 0.0)
     Ip = args.payload_inertia if args.payload_inertia is not None else (meta.get("payload_inertia") or problem.payload_inertia)
     for name, val in (("--payload-mass", mp), ("--payload-inertia", Ip)):
@@ -349,7 +475,9 @@ def _simulate(args: argparse.Namespace) -> int:
     X = arm.rollout(problem.X_initial, T, scheme=problem.scheme_used, n_sub=problem.n_sub_used,
                     interval=problem.interval, payload_mass=mp, payload_inertia=Ip)
     v = verify(problem, T, mp, Ip, X, rtol=args.rtol)
-    summary = _plain({"problem_file": pf.path, "name": problem.name, "torques": args.torques,
+    from . import __version__
+    summary = _plain({"flexdlcc_version": __version__, "problem_file": pf.path, "name": problem.name,
+                      "torques": args.torques, "problem_differs": [k for k, _ in differs],
                       "payload_mass": mp, "payload_inertia": Ip, "set_points": problem.set_points,
                       "scheme": problem.scheme_used, "n_sub": problem.n_sub_used,
                       "verified": v.verified, "verification": v.__dict__})

@@ -2,15 +2,19 @@
 
 Each iteration: linearise the discrete dynamics about the current trajectory (C++), assemble
 the LP (C++), solve it (HiGHS), roll out the nonlinear discrete dynamics with the new torques
-and payload, accept or reject by an l1 merit function, adapt the move limits. Stop on the
-tests of paper eqs. 35-37.
+and payload, accept or reject by an l1 merit function, adapt the move limits. Stop when the
+final-state slack, the change of the trajectory and the change of the payload are all small
+(the stopping tests, SolverOptions slack_tol, state_tol and payload_tol).
 """
 from __future__ import annotations
 
+import contextlib
+import logging
 import math
 import sys
 import time
 import warnings
+from contextvars import ContextVar
 from dataclasses import asdict, dataclass, replace
 from typing import Any, Callable, Sequence
 
@@ -23,7 +27,12 @@ from .problem import FinalTolerance, Problem
 from .result import IterationRecord, Result
 from .verify import verify
 
-__all__ = ["SolverOptions", "solve", "initial_torques", "auto_mesh", "RolloutError"]
+__all__ = ["SolverOptions", "solve", "initial_torques", "auto_mesh", "RolloutError", "ProblemTooLargeError",
+           "estimated_lp_seconds"]
+
+
+# The stopping tests (paper eqs. 35-37), as the messages name them.
+_STOPPING_TESTS = "the stopping tests (final-state slack, state change, payload change)"
 
 
 class RolloutError(RuntimeError):
@@ -35,8 +44,8 @@ class SolverOptions:
     """Settings of the ILP iteration.
 
     form: 'sparse' (states as LP variables) or 'condensed' (transition recursion).
-    max_iterations; slack_tol e1 (max scaled final-state slack), state_tol e2 (max change of
-    any state between iterates), payload_tol e3 [kg] (change of the payload) — paper eqs. 35-37.
+    max_iterations; the stopping tests: slack_tol e1 (max scaled final-state slack), state_tol e2
+    (max change of any state between iterates), payload_tol e3 [kg] (change of the payload).
     rho: penalty per unit of scaled slack (and of scaled nonlinear violation in the merit).
     slack_scale: units of the four slacks (joint position [rad], joint velocity [rad/s],
       deflection [m], deflection rate [m/s]).
@@ -84,9 +93,23 @@ class SolverOptions:
     lp_method: LP engine: 'auto' (HiGHS: interior point with crossover for an LP without a
       basis to start from, dual simplex from the previous basis otherwise: measured fastest
       of HiGHS's, see bench/RESULTS.md), 'simplex', 'ipm', 'choose', 'pdlp' (HiGHS), or
-      'piqp' (PIQP's sparse interior point on every LP); threads: C++ linearisation threads
-      (0: all cores). callback(record) after each iteration; progress: print one line per
-      iteration to stderr (None: only on a terminal).
+      'piqp' (PIQP's sparse interior point on every LP); max_lp_seconds [s]: a grid whose
+      first LP is estimated (`estimated_lp_seconds`) to take longer than this with a HiGHS
+      method is refused before anything is solved, naming the estimate (inf: accept it);
+      threads: C++ linearisation threads
+      (0: all cores). callback(record) after each iteration.
+    progress: the progress display on stderr, one per ILP run (each stage of the solve, the
+      rigid counterpart and the probes of an initial guess, the retry without the penalty
+      stages), named by its stage, with payload [kg], merit, max slack, trust region and the
+      iteration budget (an ETA): None (default): a tqdm bar when stderr is a terminal or in
+      Jupyter, else (redirected, CI) plain lines when a run starts and ends and every
+      PROGRESS_INTERVAL (15) s in between; True: the bar even where stderr is no terminal;
+      False: nothing. The detail goes to the logger 'flexdlcc' whatever the display (the
+      library adds no handler but a NullHandler; configure logging to see it): a DEBUG
+      record per iteration (every IterationRecord field, the run's name first; the fields
+      as a dict in the record's attribute flexdlcc_iteration), INFO when a run starts and
+      ends and for the retry, WARNING when the final run ends unconverged or unverified or
+      an LP fails.
     """
 
     form: str = "sparse"
@@ -116,6 +139,7 @@ class SolverOptions:
     tip_substep_points: int = 4
     elastic: bool = True
     lp_method: str = "auto"
+    max_lp_seconds: float = 3600.0
     threads: int = 0
     callback: Callable[[IterationRecord], None] | None = None
     progress: bool | None = None
@@ -137,6 +161,8 @@ class SolverOptions:
         if self.payload_move_limit is not None:
             self.payload_move_limit = V.positive(self.payload_move_limit, "payload_move_limit")
         self.threads = V.integer(self.threads, "threads", 0, 256)
+        if not (isinstance(self.max_lp_seconds, (int, float)) and self.max_lp_seconds > 0):
+            raise ValueError(f"max_lp_seconds must be > 0 [s] (inf: no limit), got {self.max_lp_seconds!r}")
         if self.penalty_continuation is not None:
             self.penalty_continuation = tuple(V.positive(r, "penalty_continuation entry")
                                               for r in self.penalty_continuation)
@@ -409,21 +435,172 @@ def _lp_settings(problem: Problem, opt: SolverOptions) -> Any:
     return s
 
 
+_log = logging.getLogger("flexdlcc")
+_log.addHandler(logging.NullHandler())  # no output unless the user configures logging
+
+# The name of the ILP run under way, for the progress display and the log: a stage of solve(),
+# the rigid counterpart, a probe; in the retry without the penalty stages, a prefix and the
+# offset of its iteration numbers (its history is numbered on from the first solve's).
+_RUN_LABEL: ContextVar[str] = ContextVar("flexdlcc_run_label", default="main")
+_RUN_PREFIX: ContextVar[tuple] = ContextVar("flexdlcc_run_prefix", default=("", 0))
+
+
+def _in_notebook() -> bool:
+    """A Jupyter session (an IPython kernel), as tqdm.autonotebook decides."""
+    ipython = sys.modules.get("IPython")
+    try:
+        shell = ipython.get_ipython() if ipython is not None else None
+        return shell is not None and "IPKernelApp" in getattr(shell, "config", {})
+    except Exception:  # noqa: BLE001 - an unusual shell: no notebook
+        return False
+
+
+def _log_value(v: Any) -> str:
+    return f"{v:.6g}" if isinstance(v, float) else str(v)
+
+
+def _clock(seconds: float) -> str:
+    if seconds < 60:
+        return f"{seconds:.1f} s"
+    from tqdm import tqdm
+    return tqdm.format_interval(seconds)
+
+
+PROGRESS_INTERVAL = 15.0  # [s] between two progress lines on a stream that is no terminal
+
+
 class _Progress:
-    def __init__(self, enabled: bool) -> None:
-        self.enabled = enabled
-        self.header = False
+    """Progress of one ILP run (SolverOptions.progress): a tqdm bar (tqdm.auto: a widget in
+    Jupyter) on a terminal; on another stream (a file, a pipe, CI) no animation, whose carriage
+    returns would pile up in a log, but plain lines: when the run starts, every
+    PROGRESS_INTERVAL seconds (so a redirected run is never silent for long, however fast or slow its
+    iterations) and when it ends. Whatever the display: the logger 'flexdlcc' (INFO at the
+    start and end of the run, one DEBUG record per iteration, WARNING for a failed end)."""
+
+    @staticmethod
+    @contextlib.contextmanager
+    def stage(label: str):
+        """The runs inside are named `label` (a stage, 'rigid counterpart', a probe)."""
+        token = _RUN_LABEL.set(label)
+        try:
+            yield
+        finally:
+            _RUN_LABEL.reset(token)
+
+    @staticmethod
+    @contextlib.contextmanager
+    def retry(prefix: str, offset: int):
+        """Runs inside are named prefix + label, their iterations numbered on from offset."""
+        token = _RUN_PREFIX.set((prefix, offset))
+        try:
+            yield
+        finally:
+            _RUN_PREFIX.reset(token)
+
+    @staticmethod
+    def stage_label(stages: list, level: int, problem: Problem) -> str:
+        """'main' for the last stage of solve(), else 'stage k/N (what it changes)'."""
+        if level == len(stages) - 1:
+            return "main"
+        s, notes = stages[level], []
+        if "_rho" in s:
+            notes.append(f"rho {s['_rho']:g}")
+        if "eps_path" in s:
+            notes.append(f"path tolerance {s['eps_path']:g} rad")
+        if "final_tolerance" in s:
+            f = [a / b for a, b in zip(s["final_tolerance"].as_tuple(), problem.final_tolerance.as_tuple())
+                 if math.isfinite(a) and math.isfinite(b) and b > 0]
+            notes.append(f"final tolerances x{max(f):g}" if f else "loose final tolerances")
+        if s.get("set_points", problem.set_points) != problem.set_points:
+            notes.append(f"{s['set_points']} set points")
+        return f"stage {level + 1}/{len(stages)}" + (f" ({', '.join(notes)})" if notes else "")
+
+    @staticmethod
+    def display_mode(setting: bool | None) -> str | None:
+        """'bar', 'lines' or None (nothing) for SolverOptions.progress."""
+        if (setting is not None and not setting) or sys.stderr is None:  # False; or no stderr (pythonw)
+            return None
+        if setting or _in_notebook():
+            return "bar"
+        try:
+            tty = sys.stderr.isatty()
+        except (AttributeError, ValueError):  # not a stream, or a closed one
+            tty = False
+        return "bar" if tty else "lines"
+
+    @classmethod
+    def announce(cls, setting: bool | None, message: str) -> None:
+        """An event between runs (the retry): INFO, and a line on the display."""
+        _log.info("%s", message)
+        mode = cls.display_mode(setting)
+        if mode == "bar":
+            from tqdm.auto import tqdm
+            tqdm.write(f"flexdlcc: {message}", file=sys.stderr)
+        elif mode == "lines":
+            print(f"flexdlcc: {message}", file=sys.stderr, flush=True)
+
+    def __init__(self, setting: bool | None, problem: Problem, total: int, final_level: bool = False) -> None:
+        prefix, self.offset = _RUN_PREFIX.get()
+        self.label = prefix + _RUN_LABEL.get()
+        self.mode = self.display_mode(setting)
+        self.total, self.final_level, self.n = total, final_level, 0
+        self.t0 = self.last = time.perf_counter()
+        self.bar = None
+        what = f"{problem.set_points} set points, up to {total} iterations"
+        _log.info("%s: started (%s)", self.label, what)
+        if self.mode == "bar":
+            from tqdm.auto import tqdm
+            # the budget as total gives the ETA (an upper bound: a run may converge earlier)
+            self.bar = tqdm(total=total, desc=self.label, unit="it", file=sys.stderr, dynamic_ncols=True,
+                            leave=True, mininterval=0.2,
+                            bar_format="{l_bar}{bar}| {n_fmt}/{total_fmt} [{elapsed}<{remaining}{postfix}]")
+        elif self.mode == "lines":
+            self._line(f"started ({what})")
+
+    def _line(self, text: str) -> None:
+        print(f"flexdlcc: {self.label}: {text}", file=sys.stderr, flush=True)
+
+    @staticmethod
+    def _state(r: IterationRecord) -> str:
+        return (f"payload {r.payload_mass:.6g} kg, merit {r.merit_new:.6g}, max slack {r.max_slack:.2e}, "
+                f"trust region {r.move_limit_torque:.3g} N m / {r.move_limit_payload:.3g} kg")
 
     def __call__(self, r: IterationRecord) -> None:
-        if not self.enabled:
-            return
-        if not self.header:
-            print(f"{'iter':>4} {'payload kg':>11} {'max slack':>10} {'merit':>11} {'ratio':>7} "
-                  f"{'step':>6} {'dT N m':>9} {'dm kg':>9} {'LP s':>7}", file=sys.stderr)
-            self.header = True
-        print(f"{r.iteration:4d} {r.payload_mass:11.6f} {r.max_slack:10.3e} {r.merit_new:11.5g} "
-              f"{r.ratio:7.3f} {'accept' if r.accepted else 'reject':>6} {r.move_limit_torque:9.3g} "
-              f"{r.move_limit_payload:9.3g} {r.lp_seconds:7.3f}", file=sys.stderr, flush=True)
+        self.n += 1
+        if _log.isEnabledFor(logging.DEBUG):
+            d = asdict(r)
+            d["iteration"] += self.offset
+            d["phase"] = self.label
+            _log.debug("%s: %s", self.label, ", ".join(f"{k}={_log_value(v)}" for k, v in d.items() if k != "phase"),
+                       extra={"flexdlcc_iteration": d})
+        if self.bar is not None:
+            self.bar.set_postfix_str(f"payload {r.payload_mass:.6g} kg, merit {r.merit_new:.4g}, slack "
+                                     f"{r.max_slack:.1e}, trust {r.move_limit_torque:.2g} N m/"
+                                     f"{r.move_limit_payload:.2g} kg", refresh=False)
+            self.bar.update(1)
+        elif self.mode == "lines":
+            now = time.perf_counter()
+            if now - self.last >= PROGRESS_INTERVAL:
+                self.last = now
+                spent = now - self.t0
+                left = spent / self.n * max(self.total - self.n, 0)
+                self._line(f"iteration {self.n}/{self.total} (#{r.iteration + self.offset}), {self._state(r)}, "
+                           f"{_clock(spent)} spent, at most {_clock(left)} left")
+
+    def close(self, result: Result) -> None:
+        """The run's end: how it ended, on the display and in the log."""
+        spent = time.perf_counter() - self.t0
+        text = f"ended: {result.status} after {self.n} iterations, payload {result.payload_mass:.6g} kg, {_clock(spent)}"
+        if result.verification is not None:
+            text += ", verified" if result.verified else ", not verified"
+        failed = result.status in ("lp_failed", "not_verified") or (
+            self.final_level and result.status not in ("converged", "interrupted"))
+        _log.log(logging.WARNING if failed else logging.INFO, "%s: %s: %s", self.label, text, result.message)
+        if self.bar is not None:
+            self.bar.set_description_str(f"{self.label}: {result.status}", refresh=False)
+            self.bar.close()
+        elif self.mode == "lines":
+            self._line(text)
 
 
 def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any) -> Result:
@@ -443,6 +620,7 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
         raise ValueError(f"problem must be a flexdlcc.Problem, got {type(problem).__name__}")
     mesh = auto_mesh(problem) if options.mesh is None else options.mesh
     grids = [V.integer(int(m), "mesh entry", 2) for m in mesh] + [problem.set_points]
+    _refuse_hopeless_lps(problem, options, grids)
     flexible = problem.arm.n_coordinates > problem.arm.n_links
     # The continuation stages below serve the hypersensitive end state of a flexible arm;
     # along a given path with path_end 'report' the LP imposes none of it.
@@ -486,8 +664,11 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
             elastic_rho = None if stage_opt is options else options.rho
             prob = problem if last else problem.replace(**changes)
 
+            label = _Progress.stage_label(stages, level, problem)
+
             def run(T0: np.ndarray, mp0: float, dT: float | None, dm: float | None, Ip0: float | None = None) -> Result:
-                return _solve_grid(prob, stage_opt, T0, mp0, dT, dm, len(history), last, Ip0, iterates, elastic_rho)
+                with _Progress.stage(label):
+                    return _solve_grid(prob, stage_opt, T0, mp0, dT, dm, len(history), last, Ip0, iterates, elastic_rho)
 
             if result is None:
                 dT, dm = options.torque_move_limit, options.payload_move_limit
@@ -534,6 +715,56 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
     return result
 
 
+class ProblemTooLargeError(ValueError):
+    """The problem's LPs are estimated to take longer than SolverOptions.max_lp_seconds."""
+
+
+#: Cold HiGHS interior-point LP time [s] at LP_TIME_COLUMNS columns and its growth exponent,
+#: measured on the paper case (2 cores, motor bounds at every sub-step): 2.0 s at 3006
+#: columns (m = 300), 13.8 s at 10006 (m = 1000), 112 s at 30006 (m = 3000), > 120 s at
+#: 100006. From m = 1000 to 3000 the time grew as columns^1.9.
+LP_TIME_AT_COLUMNS, LP_TIME_COLUMNS, LP_TIME_EXPONENT = 13.8, 10006, 1.9
+
+
+def estimated_lp_seconds(problem: Problem, set_points: int | None = None) -> float:
+    """Estimated wall time [s] of one cold HiGHS LP (interior point) of `problem` on
+    `set_points` intervals (default: its own), from the measured law
+    LP_TIME_AT_COLUMNS x (columns / LP_TIME_COLUMNS)^LP_TIME_EXPONENT (sparse form: the
+    torques, payload, slacks and every state are columns). An order of magnitude, not a
+    promise: it was measured on one arm and one machine."""
+    m = problem.set_points if set_points is None else set_points
+    n, ns = problem.arm.n_links, problem.arm.n_state
+    K = m + 1 if problem.linear_torque else m
+    columns = 2 + n * K + 4 + ns * m
+    return LP_TIME_AT_COLUMNS * (columns / LP_TIME_COLUMNS) ** LP_TIME_EXPONENT
+
+
+def _refuse_hopeless_lps(problem: Problem, options: SolverOptions, grids: Sequence[int]) -> None:
+    """Refuse, before any work, a grid whose single HiGHS LP would outlast max_lp_seconds (a
+    user asking for 10^5 set points waited 11 minutes inside the first LP)."""
+    if options.lp_method == "piqp" or not math.isfinite(options.max_lp_seconds):
+        return
+    m = max(grids)  # the problem's own grid (the coarse grids of a mesh come before it)
+    est = estimated_lp_seconds(problem, m)
+    if est > options.max_lp_seconds:
+        fit = [k for k in (10000, 3000, 1000, 300, 100, 30) if estimated_lp_seconds(problem, k) <= options.max_lp_seconds]
+        raise ProblemTooLargeError(
+            f"set_points = {m}: one LP is estimated to take {_duration(est)} with HiGHS (cold interior point, "
+            f"{LP_TIME_AT_COLUMNS:g} s x (columns / {LP_TIME_COLUMNS})^{LP_TIME_EXPONENT:g}, measured on the paper "
+            f"case), above max_lp_seconds = {options.max_lp_seconds:g} s, and a solve takes tens to hundreds of "
+            f"them; use set_points <= {fit[0] if fit else 30}, or lp_method='piqp' (its LPs measured 1.4 s at "
+            "10^4 set points, though the ILP converges less reliably with it), or max_lp_seconds=inf "
+            "(CLI: --accept-long) to run it anyway")
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.0f} h"
+
+
 PENALTY_STAGE_CAP = 2.0
 
 
@@ -559,8 +790,12 @@ def _retry_without_penalty_stages(problem: Problem, options: SolverOptions, firs
     cannot pull back (paper arm, d_max = 0.05 m: 0.57 kg, 0.042 rad short of the goal after
     1648 iterations). Solve again without them and keep the better of the two results:
     verified first, then converged, then the higher merit. The history holds both runs."""
-    retry = solve(problem, replace(options, penalty_continuation=()))
+    said = lambda r: f"{r.status}, {r.payload_mass:.6g} kg, {'verified' if r.verified else 'not verified'}"  # noqa: E731
     offset = len(first.history)
+    _Progress.announce(options.progress, f"the solve ended after {offset} iterations ({said(first)}); solving again "
+                       f"without the penalty stages (iterations numbered on from {offset + 1})")
+    with _Progress.retry("retry without penalty stages: ", offset):
+        retry = solve(problem, replace(options, penalty_continuation=()))
     for h in retry.history:
         h.iteration += offset
         h.phase = "retry: " + h.phase
@@ -572,7 +807,6 @@ def _retry_without_penalty_stages(problem: Problem, options: SolverOptions, firs
         # verified first, then converged, then the merit on the problem itself (rho = options.rho)
         return r.verified, r.converged, ev.merit(r.states, r.torques, r.payload_mass, r.payload_inertia)[0]
 
-    said = lambda r: f"{r.status}, {r.payload_mass:.6g} kg, {'verified' if r.verified else 'not verified'}"  # noqa: E731
     if rank(retry) > rank(first):
         best = retry
         best.message = (f"{retry.message} (solved again without the penalty stages: with them the solve ended "
@@ -583,6 +817,9 @@ def _retry_without_penalty_stages(problem: Problem, options: SolverOptions, firs
     best.history = first.history + retry.history
     best.iterations = len(best.history)
     best.solve_seconds = first.solve_seconds + retry.solve_seconds
+    _Progress.announce(options.progress, f"keeping the {'retry' if best is retry else 'first solve'} ("
+                       f"{said(best)}; the {'first solve' if best is retry else 'retry'} ended "
+                       f"{said(first if best is retry else retry)})")
     return best
 
 
@@ -636,9 +873,10 @@ def _initial_guess(prob: Problem, options: SolverOptions, history: list,
     core = prob.arm.core
     probe_opt = replace(options, max_iterations=options.probe_iterations, verify=False)
     best = None
-    for T_c, mp_c in candidates:
+    for start, (T_c, mp_c) in zip(("zero", "smooth", "rigid"), candidates):
         try:
-            r = _solve_grid(prob, probe_opt, T_c, mp_c, dT, dm, 0, False, None, iterates)
+            with _Progress.stage(f"probe ({start} start)"):
+                r = _solve_grid(prob, probe_opt, T_c, mp_c, dT, dm, 0, False, None, iterates)
         except RolloutError:
             continue
         for h in r.history:
@@ -683,8 +921,9 @@ def _rigid_start(problem: Problem, options: SolverOptions,
         return T, mp, replace(r, history=[])
     rigid = rigid_counterpart(problem)
     opt = replace(options, initial_torque="zero", mesh=[], verify=False, callback=options.callback)
-    r = _solve_grid(rigid, opt, np.zeros((rigid.torque_nodes, rigid.arm.n_links)), options.initial_payload,
-                    options.torque_move_limit, options.payload_move_limit, 0, False, None, iterates)
+    with _Progress.stage("rigid counterpart"):
+        r = _solve_grid(rigid, opt, np.zeros((rigid.torque_nodes, rigid.arm.n_links)), options.initial_payload,
+                        options.torque_move_limit, options.payload_move_limit, 0, False, None, iterates)
     for h in r.history:
         h.phase = "rigid"
     if r.status != "converged":
@@ -792,7 +1031,6 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
     # paper case, 0.055 kg with the path part at the full penalty.)
     settings.rho_elastic = opt.rho if elastic_rho is None else elastic_rho
     lp_solver = LpSolver(opt.lp_method)
-    progress = _Progress(sys.stderr.isatty() if opt.progress is None else bool(opt.progress))
 
     try:
         X = core.rollout(scheme, n_sub, Omega, problem.X_initial, T, mp, Ip)
@@ -803,8 +1041,9 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
     merit, max_slack = evaluator.merit(X, T, mp, Ip)
     iterates = _Iterates() if iterates is None else iterates
     iterates.start_run(problem, T, mp, Ip, it0)
+    progress = _Progress(opt.progress, problem, opt.max_iterations, final_level)
     history: list[IterationRecord] = []
-    status, message, groups = "max_iterations", f"stopped after {opt.max_iterations} iterations without meeting eqs. 35-37", []
+    status, message, groups = "max_iterations", f"stopped after {opt.max_iterations} iterations without meeting {_STOPPING_TESTS}", []
     t_start = time.perf_counter()
     k = 0
     widen = 0  # trust-region widenings forced by infeasible LPs since the last accepted step
@@ -846,7 +1085,7 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
                         # merit, so the ILP goes on towards the least-violating trajectory.
                         settings.elastic = True
                         elastic_from = (k, message, list(groups))
-                        status, message = "max_iterations", f"stopped after {opt.max_iterations} iterations without meeting eqs. 35-37"
+                        status, message = "max_iterations", f"stopped after {opt.max_iterations} iterations without meeting {_STOPPING_TESTS}"
                         continue
                     status = "lp_infeasible"
                 else:
@@ -856,7 +1095,7 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
                         # ("excessive dual values"); the elastic LP is always feasible.
                         settings.elastic = True
                         elastic_from = (k, message + " (a nearly infeasible LP)", [])
-                        status, message = "max_iterations", f"stopped after {opt.max_iterations} iterations without meeting eqs. 35-37"
+                        status, message = "max_iterations", f"stopped after {opt.max_iterations} iterations without meeting {_STOPPING_TESTS}"
                         continue
                     if settings.elastic and failed < 6:
                         # Still failing: a smaller step is a better scaled LP.
@@ -864,7 +1103,7 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
                         dT_vec *= 0.25
                         dm *= 0.25
                         dI *= 0.25
-                        status, message = "max_iterations", f"stopped after {opt.max_iterations} iterations without meeting eqs. 35-37"
+                        status, message = "max_iterations", f"stopped after {opt.max_iterations} iterations without meeting {_STOPPING_TESTS}"
                         continue
                 break
             failed = 0
@@ -943,7 +1182,7 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
                     groups = elastic_from[2]
                     break
                 if converged:
-                    status, message = "converged", f"eqs. 35-37 met after {k} iterations"
+                    status, message = "converged", f"{_STOPPING_TESTS} were met after {k} iterations"
                     if elastic_from is not None:
                         message += f" (elastic mode after the infeasible LP of iteration {elastic_from[0]})"
                     break
@@ -965,8 +1204,10 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
             message += f" (elastic mode after the infeasible LP of iteration {elastic_from[0]})"
     if status == "interrupted":
         final_level = False  # verified by solve() on the user's problem
-    return _finish(problem, opt, status, message, T, mp, Ip, X, history, groups, t_start,
-                   final_level, iterates.runs[-1][4], iterates.feasible if final_level else [])
+    result = _finish(problem, opt, status, message, T, mp, Ip, X, history, groups, t_start,
+                     final_level, iterates.runs[-1][4], iterates.feasible if final_level else [])
+    progress.close(result)
+    return result
 
 
 def _finish(problem: Problem, opt: SolverOptions, status: str, message: str, T: np.ndarray, mp: float,

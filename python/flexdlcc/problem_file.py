@@ -24,7 +24,7 @@ Layout (SI units; every key optional unless marked *):
 
     [motors]                       # one table for all joints, or [[motors]] one per joint
     stall_torque* = 0.63           # [N m]
-    no_load_speed* = 3.5           # [rad/s]
+    no_load_speed* = 3.5           # [rad/s]; inf: no speed term (K2 = 0)
 
     [start]*                       # q = [...] joint angles [rad], or tip = [x, y] [m] with
     q = [0.0, 1.5708]              #   elbow = "nearest" | "up" | "down"
@@ -45,15 +45,19 @@ Layout (SI units; every key optional unless marked *):
     payload_inertia = 0.0          # [kg m^2] (fixed), or
     inertia_weight = 1.0           # maximise m_p + w I_p
 
-    [solver]                       # flexdlcc.SolverOptions fields (form, max_iterations, ...)
+    [solver]                       # flexdlcc.SolverOptions fields (form, max_iterations, ...),
+                                   #   all but callback and progress
 """
 from __future__ import annotations
 
+import difflib
 import math
 import os
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
+
+from .ilp import SolverOptions
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -78,12 +82,22 @@ CONSTRAINT_KEYS = ("torque", "d_max", "polygon_sides", "joint_lower", "joint_upp
                    "deflection_max", "final_tolerance")
 TOL_KEYS = ("joint_position", "joint_velocity", "deflection", "deflection_rate")
 OBJECTIVE_KEYS = ("inertia_weight", "payload_inertia", "payload_max")
-SOLVER_KEYS = ("form", "max_iterations", "slack_tol", "state_tol", "payload_tol", "rho", "slack_scale",
-               "initial_torque", "initial_payload", "torque_move_limit", "payload_move_limit",
-               "min_move_limit", "step_smoothing", "second_order_correction", "probe_iterations",
-               "lp_tolerance_fraction", "mesh", "verify", "verify_rtol", "lp_method", "threads",
-               "substep_points", "tip_substep_points", "elastic", "penalty_continuation")
+#: SolverOptions fields a problem file cannot set: a function, and the progress lines (the
+#: command line's --quiet/--verbose).
+SOLVER_EXCLUDED = ("callback", "progress")
+#: The [solver] keys: the SolverOptions fields themselves, so that the two cannot drift apart
+#: (each is checked with its range in _solver below; tests/python/test_api_details.py holds
+#: that every one is).
+SOLVER_KEYS = tuple(f.name for f in fields(SolverOptions) if f.name not in SOLVER_EXCLUDED)
 INITIAL_TORQUES = ("auto", "zero", "smooth", "rigid", "best")
+# Where each key belongs (key path prefix, the table as written in TOML), for the hint on a
+# key given in the wrong table.
+_SECTIONS = (("", "the top level", TOP_KEYS), ("arm", "[arm]", ARM_KEYS),
+             ("arm.links[i]", "[[arm.links]]", LINK_KEYS), ("motors", "[motors]", MOTOR_KEYS),
+             ("start", "[start]", END_KEYS), ("goal", "[goal]", END_KEYS),
+             ("constraints", "[constraints]", CONSTRAINT_KEYS),
+             ("constraints.final_tolerance", "[constraints.final_tolerance]", TOL_KEYS),
+             ("objective", "[objective]", OBJECTIVE_KEYS), ("solver", "[solver]", SOLVER_KEYS))
 MAX_MODES = 4
 
 
@@ -111,21 +125,23 @@ class _Checker:
             self.fail(key, d, "expected a table" + (f" with keys {', '.join(allowed)}" if allowed else ""))
         for k in d:
             if k not in allowed:
-                raise ProblemFileError(f"{self.source}: {_join(key, k)}: unknown key {k!r}; allowed keys"
-                                       f"{' in ' + key if key else ''}: {', '.join(allowed)}")
+                raise ProblemFileError(f"{self.source}: {_join(key, k)}: unknown key {k!r}{_hint(k, key, allowed)}; "
+                                       f"allowed keys{' in ' + key if key else ''}: {', '.join(allowed)}")
         for k in required:
             if k not in d:
                 raise ProblemFileError(f"{self.source}: {_join(key, k)} is missing (required)")
         return d
 
     def real(self, v: Any, key: str, lo: float | None = None, lo_open: bool = False, hi: float | None = None,
-             unit: str = "") -> float:
+             unit: str = "", allow_inf: bool = False) -> float:
         u = f" [{unit}]" if unit else ""
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             self.fail(key, v, f"expected a real number{u}")
         f = float(v)
+        if allow_inf and f == math.inf:
+            return f
         if not math.isfinite(f):
-            self.fail(key, v, f"expected a finite real number{u}")
+            self.fail(key, v, f"expected a finite real number{u}" + (" or inf" if allow_inf else ""))
         if lo is not None and (f < lo or (lo_open and f == lo)):
             self.fail(key, v, f"must be {'>' if lo_open else '>='} {lo:g}{u}")
         if hi is not None and f > hi:
@@ -164,6 +180,22 @@ class _Checker:
                 self.fail(key, v, f"expected a number or {n} values (one per {what}), got {len(v)}")
             return self.reals(v, key, n, lo, lo_open, unit)
         return self.real(v, key, lo, lo_open, unit=unit)
+
+
+def _hint(k: Any, key: str, allowed: tuple) -> str:
+    """What an unknown key k in table `key` was probably meant to be: a close spelling of an
+    allowed key, or the same key in the table where it belongs."""
+    close = difflib.get_close_matches(str(k), allowed, n=1, cutoff=0.6)
+    if close:
+        return f" (did you mean {close[0]!r}?)"
+    if key == "solver" and k in SOLVER_EXCLUDED:
+        return (" (not a problem-file setting: progress lines are the command line's --quiet/--verbose, "
+                "a callback is set in Python)")
+    homes = [(prefix, where) for prefix, where, keys in _SECTIONS if k in keys]
+    if homes:
+        paths = " or ".join(_join(p, k) for p, _ in homes)
+        return f" (did you mean {paths}? {k!r} is a key of {' and '.join(w for _, w in homes)})"
+    return ""
 
 
 def _join(key: str, k: Any) -> str:
@@ -263,7 +295,8 @@ def parse_problem(data: dict, source: str = "<problem>") -> ProblemFile:
         key = "motors" if one else f"motors[{i}]"
         c.table(m, key, MOTOR_KEYS, MOTOR_KEYS)
         motors.append(Motor(c.real(m["stall_torque"], f"{key}.stall_torque", 0.0, True, unit="N m"),
-                            c.real(m["no_load_speed"], f"{key}.no_load_speed", 0.0, True, unit="rad/s")))
+                            c.real(m["no_load_speed"], f"{key}.no_load_speed", 0.0, True, unit="rad/s",
+                                   allow_inf=True)))  # inf: K2 = 0, a pure stall-torque bound
     if len(motors) == 1:
         motors = motors * n
 
@@ -368,6 +401,8 @@ def _solver(c: _Checker, sd: Any) -> dict:
         elif k in ("slack_tol", "state_tol", "payload_tol", "rho", "min_move_limit", "verify_rtol",
                    "torque_move_limit", "payload_move_limit", "step_smoothing"):
             out[k] = c.real(v, key, 0.0, True)
+        elif k == "max_lp_seconds":
+            out[k] = c.real(v, key, 0.0, True, unit="s", allow_inf=True)
         elif k == "initial_payload":
             out[k] = c.real(v, key, 0.0, unit="kg")
         elif k == "lp_tolerance_fraction":
@@ -386,6 +421,22 @@ def _solver(c: _Checker, sd: Any) -> dict:
             if not isinstance(v, list):
                 c.fail(key, v, "expected an array of penalties > 0 (smallest first)")
             out[k] = [c.real(x, f"{key}[{i}]", 0.0, True) for i, x in enumerate(v)]
+        elif k == "path_continuation":
+            if not isinstance(v, list):
+                c.fail(key, v, "expected an array of path tolerances > 0 [rad] (loosest first)")
+            out[k] = [c.real(x, f"{key}[{i}]", 0.0, True, unit="rad") for i, x in enumerate(v)]
+        elif k == "tolerance_continuation":
+            if not isinstance(v, list):
+                c.fail(key, v, "expected an array of factors >= 1 on the final-state tolerances (loosest first)")
+            out[k] = [c.real(x, f"{key}[{i}]", 1.0) for i, x in enumerate(v)]
+        elif k == "expand_ratio":
+            out[k] = c.real(v, key, 0.0, True)
+        else:  # a SolverOptions field without a check here: SolverOptions' own below
+            out[k] = v
     if out.get("verify_rtol") is not None and not 1e-14 <= out["verify_rtol"] < 1:
         c.fail("solver.verify_rtol", out["verify_rtol"], "must be in [1e-14, 1)")
+    try:
+        SolverOptions(**out)  # its own checks (and those between fields)
+    except (TypeError, ValueError) as exc:
+        raise ProblemFileError(f"{c.source}: solver: {exc}") from None
     return out

@@ -65,7 +65,7 @@ def test_ctrl_c_saves_best_iterate_flagged_interrupted(tmp_path):
             if not line:
                 break
             lines.append(line)
-            if sum(1 for l in lines if l.split() and l.split()[0].isdigit()) >= 30:
+            if sum(1 for l in lines if l.startswith("flexdlcc DEBUG: ") and " iteration=" in l) >= 30:
                 break
         assert proc.poll() is None, "".join(lines)
         proc.send_signal(signal.SIGINT)

@@ -127,8 +127,9 @@ def test_solve_json_with_verbose_progress_keeps_stdout_json(tmp_path):
     assert p.returncode in (0, 1), p.stderr
     s = json.loads(p.stdout)
     assert s["problem"]["set_points"] == 4
-    assert "iter" in p.stderr and "payload kg" in p.stderr  # one progress line per iteration on stderr
-    assert len([l for l in p.stderr.splitlines() if l.strip()[:1].isdigit()]) == s["iterations"]
+    # --verbose: one DEBUG log line per iteration on stderr, with the history record's fields
+    its = [l for l in p.stderr.splitlines() if l.startswith("flexdlcc DEBUG: ") and " iteration=" in l]
+    assert len(its) == s["iterations"] and all("payload_mass=" in l for l in its)
 
 
 def test_solve_quiet_prints_nothing(tmp_path):
