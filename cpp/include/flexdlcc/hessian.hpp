@@ -1,4 +1,4 @@
-// Second-order information for the SQP step (docs/method.md, "The SQP step"): the Hessian of
+// Second-order information for a step with curvature (an SQP step): the Hessian of
 // the constraint part of the Lagrangian, sum_j W_j . G_j(X(j), p_j), where G_j stacks the
 // interval map F_j (2n1 values) and the [z, thetadot] values at its interior sub-steps
 // (w (n_sub - 1) values, w = n1 + n), and W_j are the multiplier-weighted directions that
