@@ -96,6 +96,16 @@ CArray stack_blocks(const Mat& blocks, int rows, int cols, int m) {
 
 Payload payload(double m, double I) { return Payload{m, I}; }
 
+// An iterate from Python: states (m+1, 2n1) and torques (K, n), held as C-contiguous arrays
+// and viewed as Eigen matrices (2n1 x (m+1), n x K).
+struct Trajectory {
+  CArray X, T;
+  ConstMap Xv, Tv;
+  Trajectory(const ArmModel& a, const py::object& X_, const py::object& T_)
+      : X(as_carray(X_, "Xs")), T(as_carray(T_, "T")), Xv(series_view(X, a.n_state(), "states")),
+        Tv(series_view(T, a.n_links(), "T")) {}
+};
+
 DiscreteMap make_map(const std::string& scheme, int n_sub, double Omega) {
   DiscreteMap dm;
   dm.scheme = scheme_from_string(scheme);
@@ -377,26 +387,22 @@ PYBIND11_MODULE(_core, mod) {
       .def("linearise",
            [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const py::object& Xs_,
               const py::object& T_, double mp, double Ip, int threads) {
-             const CArray Xs = as_carray(Xs_, "Xs"); const CArray T = as_carray(T_, "T");
+             const Trajectory it(a, Xs_, T_);
              DiscreteMap dm = make_map(scheme, n_sub, Omega);
-             auto Xv = series_view(Xs, a.n_state(), "states");
-             auto Tv = series_view(T, a.n_links(), "T");
              py::gil_scoped_release release;
-             return linearise(a, dm, Xv, Tv, payload(mp, Ip), threads);
+             return linearise(a, dm, it.Xv, it.Tv, payload(mp, Ip), threads);
            },
            py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("states"), py::arg("T"),
            py::arg("payload_mass"), py::arg("payload_inertia"), py::arg("threads") = 0)
       .def("shoot",
            [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const py::object& Xs_,
               const py::object& T_, double mp, double Ip, int threads) {
-             const CArray Xs = as_carray(Xs_, "Xs"); const CArray T = as_carray(T_, "T");
+             const Trajectory it(a, Xs_, T_);
              DiscreteMap dm = make_map(scheme, n_sub, Omega);
-             auto Xv = series_view(Xs, a.n_state(), "states");
-             auto Tv = series_view(T, a.n_links(), "T");
              Shooting sh;
              {
                py::gil_scoped_release release;
-               sh = shoot(a, dm, Xv, Tv, payload(mp, Ip), threads);
+               sh = shoot(a, dm, it.Xv, it.Tv, payload(mp, Ip), threads);
              }
              CArray F = new_series(sh.F.cols(), sh.F.rows());
              series_out(F) = sh.F;
@@ -411,17 +417,15 @@ PYBIND11_MODULE(_core, mod) {
       .def("lagrangian_hessian",
            [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const py::object& Xs_,
               const py::object& T_, double mp, double Ip, const py::object& W_, const py::object& step_, int threads) {
-             const CArray Xs = as_carray(Xs_, "Xs"); const CArray T = as_carray(T_, "T");
+             const Trajectory it(a, Xs_, T_);
              const CArray W = as_carray(W_, "weights");
              const Vec step = as_vec(step_, "step");
              DiscreteMap dm = make_map(scheme, n_sub, Omega);
-             auto Xv = series_view(Xs, a.n_state(), "states");
-             auto Tv = series_view(T, a.n_links(), "T");
              auto Wv = series_view(W, W.ndim() == 2 ? W.shape(1) : 0, "weights");
              Mat H;
              {
                py::gil_scoped_release release;
-               H = lagrangian_hessian(a, dm, Xv, Tv, payload(mp, Ip), Wv, step, threads);
+               H = lagrangian_hessian(a, dm, it.Xv, it.Tv, payload(mp, Ip), Wv, step, threads);
              }
              return stack_blocks(H, static_cast<int>(H.rows()), static_cast<int>(H.rows()),
                                  static_cast<int>(H.cols() / std::max<Eigen::Index>(1, H.rows())));

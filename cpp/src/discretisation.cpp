@@ -6,9 +6,9 @@
 #include <cmath>
 #include <exception>
 #include <limits>
-#include <mutex>
 #include <stdexcept>
-#include <thread>
+
+#include "flexdlcc/parallel.hpp"
 
 namespace flexdlcc {
 
@@ -329,41 +329,23 @@ Linearisation linearise(const ArmModel& model, const DiscreteMap& map,
   lin.sub_Jx.resize(ni, ns * m);
   lin.sub_Jp.resize(ni, np * m);
 
-  if (threads <= 0) threads = std::max(1u, std::thread::hardware_concurrency());
-  threads = std::min(threads, m);
-  std::exception_ptr error;
-  std::mutex error_mutex;
-  auto work = [&](int begin, int end) {
-    try {
-      DynamicsData data(model);
-      IntervalJacobian J;
-      Vec next(ns);
-      for (int j = begin; j < end; ++j) {
-        interval_map(model, data, map, Xs.col(j), T.col(j), linear ? Vec(T.col(j + 1)) : Vec(T.col(j)),
-                     pl, next, &J);
-        lin.F.col(j) = next;
-        lin.Psi_x.block(0, ns * j, ns, ns) = J.Px;
-        lin.Psi_p.block(0, np * j, ns, np) = J.Pp;
-        if (ni > 0) {
-          lin.sub_x.col(j) = Eigen::Map<const Vec>(J.sub_x.data(), ni);
-          lin.sub_Jx.block(0, ns * j, ni, ns) = J.sub_Jx;
-          lin.sub_Jp.block(0, np * j, ni, np) = J.sub_Jp;
-        }
+  parallel_ranges(m, threads, 8, [&](int begin, int end) {
+    DynamicsData data(model);
+    IntervalJacobian J;
+    Vec next(ns);
+    for (int j = begin; j < end; ++j) {
+      interval_map(model, data, map, Xs.col(j), T.col(j), linear ? Vec(T.col(j + 1)) : Vec(T.col(j)),
+                   pl, next, &J);
+      lin.F.col(j) = next;
+      lin.Psi_x.block(0, ns * j, ns, ns) = J.Px;
+      lin.Psi_p.block(0, np * j, ns, np) = J.Pp;
+      if (ni > 0) {
+        lin.sub_x.col(j) = Eigen::Map<const Vec>(J.sub_x.data(), ni);
+        lin.sub_Jx.block(0, ns * j, ni, ns) = J.sub_Jx;
+        lin.sub_Jp.block(0, np * j, ni, np) = J.sub_Jp;
       }
-    } catch (...) {
-      std::lock_guard<std::mutex> lock(error_mutex);
-      if (!error) error = std::current_exception();
     }
-  };
-  if (threads <= 1 || m < 8) {
-    work(0, m);
-  } else {
-    std::vector<std::thread> pool;
-    for (int t = 0; t < threads; ++t)
-      pool.emplace_back(work, m * t / threads, m * (t + 1) / threads);
-    for (auto& th : pool) th.join();
-  }
-  if (error) std::rethrow_exception(error);
+  });
   return lin;
 }
 
@@ -384,40 +366,23 @@ Shooting shoot(const ArmModel& model, const DiscreteMap& map, const Eigen::Ref<c
   DiscreteMap step = map;  // one sub-step of the interval map
   step.n_sub = 1;
   step.Omega = map.Omega / map.n_sub;
-  if (threads <= 0) threads = std::max(1u, std::thread::hardware_concurrency());
-  threads = std::min(threads, m);
-  std::exception_ptr error;
-  std::mutex error_mutex;
-  auto work = [&](int begin, int end) {
-    try {
-      DynamicsData data(model);
-      Vec Y(ns), next(ns);
-      for (int j = begin; j < end; ++j) {
-        Y = Xs.col(j);
-        const Vec Ta = T.col(j), Tb = linear ? Vec(T.col(j + 1)) : Ta;
-        for (int sub = 0; sub < map.n_sub; ++sub) {
-          const double la = double(sub) / map.n_sub, lb = double(sub + 1) / map.n_sub;
-          const Vec Tsa = linear ? Vec((1 - la) * Ta + la * Tb) : Ta;
-          const Vec Tsb = linear ? Vec((1 - lb) * Ta + lb * Tb) : Ta;
-          interval_map(model, data, step, Y, Tsa, Tsb, pl, next, nullptr);
-          Y = next;
-          if (sub < S) out.sub_x.block(w * sub, j, w, 1) = Y.head(w);
-        }
-        out.F.col(j) = Y;
+  parallel_ranges(m, threads, 8, [&](int begin, int end) {
+    DynamicsData data(model);
+    Vec Y(ns), next(ns);
+    for (int j = begin; j < end; ++j) {
+      Y = Xs.col(j);
+      const Vec Ta = T.col(j), Tb = linear ? Vec(T.col(j + 1)) : Ta;
+      for (int sub = 0; sub < map.n_sub; ++sub) {
+        const double la = double(sub) / map.n_sub, lb = double(sub + 1) / map.n_sub;
+        const Vec Tsa = linear ? Vec((1 - la) * Ta + la * Tb) : Ta;
+        const Vec Tsb = linear ? Vec((1 - lb) * Ta + lb * Tb) : Ta;
+        interval_map(model, data, step, Y, Tsa, Tsb, pl, next, nullptr);
+        Y = next;
+        if (sub < S) out.sub_x.block(w * sub, j, w, 1) = Y.head(w);
       }
-    } catch (...) {
-      std::lock_guard<std::mutex> lock(error_mutex);
-      if (!error) error = std::current_exception();
+      out.F.col(j) = Y;
     }
-  };
-  if (threads <= 1 || m < 8) {
-    work(0, m);
-  } else {
-    std::vector<std::thread> pool;
-    for (int t = 0; t < threads; ++t) pool.emplace_back(work, m * t / threads, m * (t + 1) / threads);
-    for (auto& th : pool) th.join();
-  }
-  if (error) std::rethrow_exception(error);
+  });
   return out;
 }
 

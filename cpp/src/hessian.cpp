@@ -1,11 +1,9 @@
 #include "flexdlcc/hessian.hpp"
 
-#include <algorithm>
-#include <exception>
-#include <mutex>
 #include <stdexcept>
-#include <thread>
-#include <vector>
+#include <string>
+
+#include "flexdlcc/parallel.hpp"
 
 namespace flexdlcc {
 
@@ -46,63 +44,46 @@ Mat lagrangian_hessian(const ArmModel& model, const DiscreteMap& map, const Eige
     }
   };
 
-  if (threads <= 0) threads = std::max(1u, std::thread::hardware_concurrency());
-  threads = std::min(threads, m);
-  std::exception_ptr error;
-  std::mutex error_mutex;
-  auto work = [&](int begin, int end) {
-    try {
-      DynamicsData data(model);
-      IntervalJacobian J;
-      Vec v(size), gp(size), gm(size), g0(size);
-      for (int j = begin; j < end; ++j) {
-        v.head(ns) = Xs.col(j);
-        v.segment(ns, n) = T.col(j);
-        if (linear) v.segment(ns + n, n) = T.col(j + 1);
-        v[ns + nT] = pl.mass;
-        v[ns + nT + 1] = pl.inertia;
-        auto Hj = H.block(0, size * j, size, size);
-        bool have_g0 = false;
-        for (int k = 0; k < size; ++k) {
-          const double vk = v[k];
-          if (k >= ns + nT && vk - step[k] < 0) {
-            // m_p, I_p near 0 (no negative payload): the one-sided second-order formula
-            // (-3 g(v) + 4 g(v + s) - g(v + 2 s)) / (2 s), also O(s^2).
-            if (!have_g0) {
-              contracted(data, J, v, W.col(j), g0);
-              have_g0 = true;
-            }
-            v[k] = vk + step[k];
-            contracted(data, J, v, W.col(j), gp);
-            v[k] = vk + 2 * step[k];
-            contracted(data, J, v, W.col(j), gm);
-            v[k] = vk;
-            Hj.col(k) = (-3 * g0 + 4 * gp - gm) / (2 * step[k]);
-            continue;
+  parallel_ranges(m, threads, 2, [&](int begin, int end) {
+    DynamicsData data(model);
+    IntervalJacobian J;
+    Vec v(size), gp(size), gm(size), g0(size);
+    for (int j = begin; j < end; ++j) {
+      v.head(ns) = Xs.col(j);
+      v.segment(ns, n) = T.col(j);
+      if (linear) v.segment(ns + n, n) = T.col(j + 1);
+      v[ns + nT] = pl.mass;
+      v[ns + nT + 1] = pl.inertia;
+      auto Hj = H.block(0, size * j, size, size);
+      bool have_g0 = false;
+      for (int k = 0; k < size; ++k) {
+        const double vk = v[k];
+        if (k >= ns + nT && vk - step[k] < 0) {
+          // m_p, I_p near 0 (no negative payload): the one-sided second-order formula
+          // (-3 g(v) + 4 g(v + s) - g(v + 2 s)) / (2 s), also O(s^2).
+          if (!have_g0) {
+            contracted(data, J, v, W.col(j), g0);
+            have_g0 = true;
           }
           v[k] = vk + step[k];
           contracted(data, J, v, W.col(j), gp);
-          v[k] = vk - step[k];
+          v[k] = vk + 2 * step[k];
           contracted(data, J, v, W.col(j), gm);
           v[k] = vk;
-          Hj.col(k) = (gp - gm) / (2 * step[k]);
+          Hj.col(k) = (-3 * g0 + 4 * gp - gm) / (2 * step[k]);
+          continue;
         }
-        const Mat sym = 0.5 * (Hj + Hj.transpose());
-        Hj = sym;
+        v[k] = vk + step[k];
+        contracted(data, J, v, W.col(j), gp);
+        v[k] = vk - step[k];
+        contracted(data, J, v, W.col(j), gm);
+        v[k] = vk;
+        Hj.col(k) = (gp - gm) / (2 * step[k]);
       }
-    } catch (...) {
-      std::lock_guard<std::mutex> lock(error_mutex);
-      if (!error) error = std::current_exception();
+      const Mat sym = 0.5 * (Hj + Hj.transpose());
+      Hj = sym;
     }
-  };
-  if (threads <= 1) {
-    work(0, m);
-  } else {
-    std::vector<std::thread> pool;
-    for (int t = 0; t < threads; ++t) pool.emplace_back(work, m * t / threads, m * (t + 1) / threads);
-    for (auto& th : pool) th.join();
-  }
-  if (error) std::rethrow_exception(error);
+  });
   return H;
 }
 
