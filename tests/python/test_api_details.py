@@ -18,30 +18,14 @@ from flexdlcc.problem_file import SOLVER_KEYS, ProblemFileError, load_problem_fi
 from flexdlcc.result import IterationRecord, Result, Verification
 from flexdlcc.verify import verify
 
+from _problems import RIGID
+
 try:
     import tomllib
 except ImportError:  # pragma: no cover - Python < 3.11
     import tomli as tomllib
 
-# A rigid one-link arm (cheap to simulate and to solve).
-RIGID = """
-t_final = 1.0
-set_points = 10
-[arm]
-[[arm.links]]
-length = 1.0
-mass_per_length = 1.0
-EI = 300.0
-modes = 0
-hub_inertia = 0.1
-[motors]
-stall_torque = 4.0
-no_load_speed = 20.0
-[start]
-q = [0.0]
-[goal]
-q = [1.0]
-"""
+
 
 
 def rigid(**motor):

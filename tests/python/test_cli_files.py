@@ -7,31 +7,14 @@ import subprocess
 import sys
 
 import pytest
+from _problems import RIGID
 
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 EXAMPLES = sorted((ROOT / "examples").glob("*.toml"))
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 FIGS = ("joints", "torques", "tip_path", "payload", "deflection")
 
-# A rigid one-link arm: converges and verifies in a few iterations (exit code 0).
-RIGID = """
-t_final = 1.0
-set_points = 10
-[arm]
-[[arm.links]]
-length = 1.0
-mass_per_length = 1.0
-EI = 300.0
-modes = 0
-hub_inertia = 0.1
-[motors]
-stall_torque = 4.0
-no_load_speed = 20.0
-[start]
-q = [0.0]
-[goal]
-q = [1.0]
-"""
+
 
 # A two-link flexible arm, small enough for a quick solve.
 TWO_LINK = """

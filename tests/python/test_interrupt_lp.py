@@ -26,24 +26,24 @@ def _sigint_after(seconds: float):
     return timer, before
 
 
-def _long_lp():
-    """The paper case's cold LP at m = 300: the dual simplex takes 20-35 s on it here."""
+def _lp(set_points: int, payload_move: float, elastic: bool = False):
+    """The paper case's first LP from the smooth start on set_points intervals (cold)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        p = cases.paper_two_link(set_points=300)
+        p = cases.paper_two_link(set_points=set_points)
     core = p.arm.core
     T = initial_torques(p, "smooth")
     X = core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.0, 0.0)
     lin = core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, 0.0, 0.0)
     s = _lp_settings(p, SolverOptions())
     s.Delta_T = p.K1.copy()
-    s.Delta_m = 1.0
-    s.Delta_I = 1.0
+    s.Delta_m = s.Delta_I = payload_move
+    s.elastic = elastic
     return _core.assemble_lp(core, lin, s, None)
 
 
 def test_ctrl_c_stops_a_long_highs_lp_within_a_second():
-    lp = _long_lp()
+    lp = _lp(300, 1.0)  # the dual simplex takes 20-35 s on it here
     solver = LpSolver("simplex")
     timer, before = _sigint_after(0.5)
     t0 = time.perf_counter()
@@ -57,23 +57,7 @@ def test_ctrl_c_stops_a_long_highs_lp_within_a_second():
     assert time.perf_counter() - t0 < 3.0
     # the solver is usable afterwards (a small LP solves)
     small = LpSolver("simplex")
-    assert small.solve(_tiny_lp()).status == "optimal"
-
-
-def _tiny_lp():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        p = cases.paper_two_link(set_points=4)
-    core = p.arm.core
-    T = np.zeros((p.torque_nodes, 2))
-    X = core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.0, 0.0)
-    lin = core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, 0.0, 0.0)
-    s = _lp_settings(p, SolverOptions())
-    s.Delta_T = p.K1.copy()
-    s.Delta_m = 0.1
-    s.Delta_I = 0.1
-    s.elastic = True
-    return _core.assemble_lp(core, lin, s, None)
+    assert small.solve(_lp(4, 0.1, elastic=True)).status == "optimal"
 
 
 def test_ctrl_c_during_the_first_lp_of_a_solve_returns_an_interrupted_result():

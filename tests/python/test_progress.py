@@ -11,28 +11,12 @@ import flexdlcc
 import flexdlcc.ilp as ilp
 from flexdlcc.result import IterationRecord
 
+from _problems import RIGID
+
 FIELDS = [f.name for f in dataclasses.fields(IterationRecord)]
 
-RIGID_TOML = """
-t_final = 1.0
-set_points = 8
-[arm]
-[[arm.links]]
-length = 1.0
-mass_per_length = 1.0
-EI = 300.0
-modes = 0
-hub_inertia = 0.1
-[motors]
-stall_torque = 4.0
-no_load_speed = 20.0
-[start]
-q = [0.0]
-[goal]
-q = [1.0]
-[solver]
-max_iterations = 20
-"""
+# The shared rigid one-link arm on 8 set points, at most 20 iterations per stage.
+RIGID_TOML = RIGID.replace("set_points = 10", "set_points = 8") + "[solver]\nmax_iterations = 20\n"
 
 
 def rigid_problem(set_points=8):
