@@ -144,7 +144,8 @@ def test_example_loads_and_runs(example, tmp_path):
 def test_examples_describe_what_they_say():
     from flexdlcc.problem_file import load_problem_file
     paper = load_problem_file(ROOT / "examples" / "paper_two_link.toml").problem
-    assert paper.arm.n_links == 2 and paper.d_max == 0.01 and paper.set_points == 30
+    assert paper.arm.n_links == 2 and paper.d_max == 0.05 and paper.set_points == 30
+    assert [l.hub_inertia for l in paper.arm.links] == [0.01, 0.01]  # motor rotor inertia (the paper: none)
     assert paper.motors[0].K1 == 0.63 and abs(paper.motors[0].K2 - 0.18) < 1e-12
     three = load_problem_file(ROOT / "examples" / "three_link_two_modes.toml").problem
     assert three.arm.n_links == 3 and [l.modes for l in three.arm.links] == [2, 2, 2]
