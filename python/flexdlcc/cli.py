@@ -252,14 +252,14 @@ def _solve(args: argparse.Namespace) -> int:
     _check_out(args.out)
     plots = bool(args.out) and not args.no_plots
     fmts = _formats(args.format)
-    if plots:
-        _need_matplotlib()
-    pf = _load(args, over)
+    pf = _load(args, over)  # the problem file first: its errors are the ones to report
     try:
         options = SolverOptions(**{**pf.solver, **({"max_lp_seconds": math.inf} if args.accept_long else {})},
                                 progress=_progress(args))
     except ValueError as exc:
         raise _BadInput(f"{pf.path}: solver: {exc}") from None
+    if plots:
+        _need_matplotlib()
     result = _run_solve(pf.problem, options)
     if args.min_t_final and result.status != "interrupted" and _goal_missed(result, options):
         from .minimum_time import minimum_t_final

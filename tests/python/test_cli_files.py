@@ -219,6 +219,19 @@ def test_missing_matplotlib_is_a_clear_error(rigid_result, monkeypatch, capsys):
     assert "matplotlib" in capsys.readouterr().err
 
 
+def test_bad_problem_file_reported_before_the_figures(tmp_path, monkeypatch, capsys):
+    # with --out the figures are on by default; a bad value in the file is the error to report,
+    # whether or not matplotlib can be imported
+    from flexdlcc import cli
+    prob = write(tmp_path, BAD[0][1](TWO_LINK), "bad.toml")  # EI = -1.0 on the second link
+    monkeypatch.setitem(sys.modules, "matplotlib", None)  # import matplotlib -> ImportError
+    assert cli.main(["solve", str(prob), "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert "arm.links[1].EI" in err and "-1.0" in err, err
+    assert "matplotlib" not in err, err
+    assert not (tmp_path / "out").exists()
+
+
 # ---- bad problem files -------------------------------------------------------------------------
 def _mutate(text, old, new):
     assert old in text, old
