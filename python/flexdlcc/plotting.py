@@ -1,4 +1,4 @@
-"""Figures of a saved result folder (matplotlib, optional: `pip install flexdlcc[plot]`).
+"""Figures of a saved result folder (matplotlib, a dependency of the package).
 
 plot_result(folder) writes, for every format asked:
   joints        joint angles [rad] and velocities [rad/s] against time (paper Fig. 4): the
@@ -43,8 +43,8 @@ def require_matplotlib() -> Any:
     try:
         import matplotlib
     except ImportError:
-        raise PlottingUnavailable("figures need matplotlib, which is not installed: "
-                                  "pip install 'flexdlcc[plot]' (or pip install matplotlib), "
+        raise PlottingUnavailable("figures need matplotlib, which is not installed (a dependency of "
+                                  "flexdlcc: the installation is incomplete): pip install matplotlib, "
                                   "or pass --no-plots") from None
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
