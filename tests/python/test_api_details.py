@@ -131,7 +131,7 @@ def test_solve_with_infinite_no_load_speed_matches_a_huge_one():
 def test_solver_keys_are_the_serialisable_solver_options_fields():
     names = {f.name for f in fields(SolverOptions)}
     assert set(SOLVER_KEYS) == names - {"callback", "progress"}
-    # the ones the README promises and the old list had left out
+    # the ones docs/design.md and docs/usage.md name and the old list had left out
     assert {"expand_ratio", "tolerance_continuation", "path_continuation"} <= set(SOLVER_KEYS)
 
 
