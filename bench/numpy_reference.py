@@ -1,6 +1,6 @@
 """Pure-numpy reference of the flexible-arm state derivative X' = f(X, tau, m_p, I_p).
 
-SPEC section 1: planar arm, n links, N_i clamped-free assumed modes per link (N_i = 0: rigid),
+docs/method.md §1: planar arm, n links, N_i clamped-free assumed modes per link (N_i = 0: rigid),
 coordinates z = [theta_1..theta_n, delta_11..delta_nNn], state X = [z, z'].
 
 Only the dynamics is re-implemented here; the modal integrals of each link (mass, S_k, Sx_k,

@@ -1,4 +1,4 @@
-"""The paper's two-link case (SPEC 6) as measured: optimal and given-path payloads for
+"""The paper's two-link case (docs/method.md §6) as measured: optimal and given-path payloads for
 d_max in {none, 0.05, 0.02, 0.01} m, plus the rigid counterpart and a paper-faithful run
 (explicit Euler, n_sub = 1). Writes bench/PAPER_CASE.md.
 

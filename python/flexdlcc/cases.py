@@ -1,4 +1,4 @@
-"""Built-in reference cases (SPEC section 6)."""
+"""Built-in reference cases (docs/method.md §6)."""
 from __future__ import annotations
 
 from .model import Arm, Link, Motor
@@ -40,7 +40,7 @@ def paper_tip_path(t, a: float = 1.0, b: float = 1.0, L: float = PAPER_L):
 
 def paper_two_link(d_max: float | None = None, set_points: int = PAPER_SET_POINTS, hub_inertia: float = 0.0,
                    **kwargs):
-    """SPEC 6, optimal trajectory: the paper's arm from joint angles (0, 90 deg) (tip at
+    """docs/method.md §6, optimal trajectory: the paper's arm from joint angles (0, 90 deg) (tip at
     (L, L)) to the tip point (L - 1/6, L - 1/12) m in 1 s, m = 30 set points, with the
     end-effector deflection bound d_max [m] (None: actuator constraints only). hub_inertia
     [kg m^2]: a variant with motor rotor inertia (the paper's hubs are massless). Further
@@ -57,7 +57,7 @@ def paper_two_link(d_max: float | None = None, set_points: int = PAPER_SET_POINT
 
 def paper_two_link_path(d_max: float | None = None, set_points: int = PAPER_SET_POINTS, hub_inertia: float = 0.0,
                         **kwargs):
-    """SPEC 6, given path: the same task with the tip on the paper's path (eq. 41); the
+    """docs/method.md §6, given path: the same task with the tip on the paper's path (eq. 41); the
     payload is the DLCC along that path (paper: 1.2 kg)."""
     kwargs.setdefault("name", "paper-two-link-path")
     return paper_two_link(d_max, set_points, hub_inertia, path=paper_tip_path, **kwargs)

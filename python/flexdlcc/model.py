@@ -1,4 +1,4 @@
-"""Robot description: flexible links, the arm, DC motors (SPEC section 1).
+"""Robot description: flexible links, the arm, DC motors (docs/method.md §1).
 
 Units are SI throughout: metres, kilograms, seconds, radians, newton-metres.
 Coordinates z = [theta_1..theta_n, delta_11..delta_1N1, ..., delta_n1..delta_nNn]: joint
@@ -343,7 +343,7 @@ class Arm:
         return w / (2 * np.pi), w
 
     def max_natural_frequency(self, z: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0) -> float:
-        """Highest natural frequency with free joints [rad/s] (SPEC 2, step-size choice)."""
+        """Highest natural frequency with free joints [rad/s] (docs/method.md §2.3, step-size choice)."""
         return self._core.max_natural_frequency(self._z(z), *self._payload(payload_mass, payload_inertia))
 
     # ---- time integration --------------------------------------------------------------
@@ -393,7 +393,7 @@ class Arm:
         tip, rigid = self._core.tip_paths(X)
         return Simulation(ts, X, tip, rigid, stats)
 
-    # ---- discrete maps (SPEC 2) ----------------------------------------------------------
+    # ---- discrete maps (docs/method.md §2) ------------------------------------------------
     def discrete_map(self, X: Any, Ta: Any, Tb: Any = None, *, scheme: str = "rk4", n_sub: int = 1,
                      interval: float, payload_mass: float = 0.0, payload_inertia: float = 0.0,
                      jacobians: bool = True):

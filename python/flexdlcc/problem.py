@@ -1,4 +1,4 @@
-"""The maximum-payload problem (SPEC 4): arm, motors, end points, time, set points, constraints."""
+"""The maximum-payload problem (docs/method.md §4): arm, motors, end points, time, set points, constraints."""
 from __future__ import annotations
 
 import math
@@ -15,7 +15,7 @@ from .model import Arm, Motor
 __all__ = ["Problem", "FinalTolerance", "static_load_capacity", "holding_torque", "unheld_joints", "choose_sub_steps"]
 
 SCHEMES = ("euler", "trapezoid", "rk4")
-#: h * w_max bounds of SPEC 2: accurate (rk4, trapezoid) and stable (rk4) step sizes.
+#: h * w_max bounds of docs/method.md §2.3: accurate (rk4, trapezoid) and stable (rk4) step sizes.
 ACCURATE_H_OMEGA = 0.5
 RK4_STABLE_H_OMEGA = 2.8
 #: Accumulated phase error [rad] of the fastest mode allowed by the default n_sub.
@@ -134,7 +134,7 @@ def _phase_error(scheme: str, hw: float, steps: int) -> float:
 
 def choose_sub_steps(scheme: str, interval: float, w_max: float, n_sub: int | None,
                      intervals: int = 1, phase_tol: float = PHASE_TOL) -> tuple[int, str | None]:
-    """n_sub for a scheme at the model's highest frequency w_max [rad/s] (SPEC 2), and a
+    """n_sub for a scheme at the model's highest frequency w_max [rad/s] (docs/method.md §2.3), and a
     warning text when an explicit n_sub is unstable or inaccurate.
 
     Default: the smallest n_sub with h w_max <= 0.5 whose accumulated phase error of the
@@ -174,7 +174,7 @@ class Problem:
       (len(t), 2) [m], or an (m+1, 2) array): the joint angles then follow its inverse
       kinematics within eps_path [rad] at every grid point (given-path DLCC). path_end:
       'report' (default): the final joint speeds, deflections and deflection rates, which
-      the path and the held torques fix (SPEC 4), are not imposed but reported by the
+      the path and the held torques fix (docs/method.md §4.6), are not imposed but reported by the
       verification; 'impose': the final-state rows with their slacks as on a free path (the
       ILP then trades payload for a smaller end-state error: 0 kg on the paper case).
     scheme: 'euler', 'trapezoid' or 'rk4' (None: rk4); n_sub: sub-steps per interval (None:

@@ -1,4 +1,4 @@
-// Discretisation tests (SPEC 2): the three interval maps, their Jacobians, rollout,
+// Discretisation tests (docs/method.md §2): the three interval maps, their Jacobians, rollout,
 // linearise (threaded), the continuous simulator's energy conservation and accuracy.
 #include <cmath>
 #include <stdexcept>
@@ -138,7 +138,7 @@ INSTANTIATE_TEST_SUITE_P(
     });
 
 // ---------------------------------------------------------------------------------------
-// Each scheme is the formula the SPEC names (not merely self-consistent).
+// Each scheme is the formula docs/method.md §2.1 names (not merely self-consistent).
 
 TEST(IntervalMap, EulerIsExplicitEulerSubSteps) {
   ArmModel model(two_link_params());
@@ -397,7 +397,7 @@ TEST(IntervalMap, RejectsBadInputs) {
 }
 
 // ---------------------------------------------------------------------------------------
-// Continuous simulation (SPEC 1 check (b), SPEC 5).
+// Continuous simulation (docs/method.md §1.5 check (b), §5.6).
 
 TEST(Simulate, ConservesEnergyInFreeSwing) {
   // tau = 0, no damping: T + V constant to 1e-8 relative over 10 s, without and with gravity.

@@ -1,6 +1,6 @@
-// Dynamics tests (SPEC 1): mass matrix, inverse dynamics, state derivative and its Jacobians,
+// Dynamics tests (docs/method.md §1): mass matrix, inverse dynamics, state derivative and its Jacobians,
 // energies, kinematics, tip deviation, input validation. The reference energies are computed
-// here from the SPEC's definitions (positions of mass elements by quadrature, velocities by
+// here from the definitions of docs/method.md §1 (positions of mass elements by quadrature, velocities by
 // finite differences along z'), independently of the modal integrals used by the library.
 #include <Eigen/Eigenvalues>
 #include <cmath>
@@ -15,7 +15,7 @@ using namespace flexdlcc_test;
 namespace {
 
 // ---------------------------------------------------------------------------------------
-// Independent reference from the SPEC's kinematics and energies.
+// Independent reference from the kinematics and energies of docs/method.md §1.2-1.3.
 
 constexpr int kPanels = 24, kNodes = 5, kQ = kPanels * kNodes;
 const double kXg[5] = {-0.9061798459386640, -0.5384693101056831, 0.0, 0.5384693101056831, 0.9061798459386640};
@@ -121,7 +121,7 @@ Vec f_of(const ArmModel& m, const Vec& X, const Vec& tau, const Payload& pl) {
   return Xd;
 }
 
-// Diagonal modal damping matrix from the SPEC: 2 z_i w_ik M_kk on delta_ik.
+// Diagonal modal damping matrix of docs/method.md §1.3: 2 z_i w_ik M_kk on delta_ik.
 Mat damping_matrix(const ArmModel& m) {
   Mat D = Mat::Zero(m.n_coordinates(), m.n_coordinates());
   for (const LinkModel& lm : m.links())
@@ -373,7 +373,7 @@ TEST(StaticStiffness, MatchesFiniteDifferenceOfStaticForces) {
 }
 
 // ---------------------------------------------------------------------------------------
-// Rigid links against closed forms (SPEC check (a)).
+// Rigid links against closed forms (docs/method.md §1.5, check (a)).
 
 TEST(RigidLink, MatchesClosedFormPendulum) {
   // One rigid rod (length L, mass m = mu L) pivoting at its hub, with hub inertia J_h,
@@ -461,7 +461,7 @@ TEST(RigidTwoLink, MatchesClosedFormDynamics) {
 }
 
 // ---------------------------------------------------------------------------------------
-// Linearised frequencies (SPEC check (c)): hub locked = the modal sub-block at z = 0.
+// Linearised frequencies (docs/method.md §1.5, check (c)): hub locked = the modal sub-block at z = 0.
 
 namespace {
 Eigen::VectorXd locked_frequencies(const ArmModel& m, const Payload& pl) {
@@ -530,7 +530,7 @@ TEST(LinearisedFrequencies, TipMassConvergesToClampedMassRoot) {
 }
 
 // ---------------------------------------------------------------------------------------
-// Kinematics and tip deviation (SPEC 1, 4).
+// Kinematics and tip deviation (docs/method.md §1.2, §4.3).
 
 TEST(Kinematics, MatchReferenceAndJacobian) {
   std::mt19937 rng(22);

@@ -1,4 +1,4 @@
-// Model tests (SPEC 1): clamped-free roots, mode shapes, per-link modal integrals, parameter
+// Model tests (docs/method.md §1): clamped-free roots, mode shapes, per-link modal integrals, parameter
 // validation. References are computed independently here (long-double closed forms,
 // bisection, own quadrature), never with the code under test.
 #include <cmath>
@@ -34,7 +34,7 @@ long double bisect_root(int k) {
   return 0.5L * (a + b);
 }
 
-// Closed form of SPEC 1 in long double: phi(x) = cosh bx - cos bx - s (sinh bx - sin bx),
+// Closed form of docs/method.md §1.1 in long double: phi(x) = cosh bx - cos bx - s (sinh bx - sin bx),
 // normalised to phi(L) = 1. Good to ~1e-12 for bL up to ~18 (k <= 6).
 struct RefShape {
   long double b, L, s, norm;
@@ -91,7 +91,7 @@ TEST(ClampedFreeRoots, SatisfyFrequencyEquation) {
 
 TEST(ClampedFreeRoots, MatchSpecValuesAndAsymptotics) {
   for (int k = 1; k <= 4; ++k) EXPECT_NEAR(clamped_free_root(k), kSpecRoots[k - 1], 6e-9) << "k = " << k;
-  // Beyond the fourth root, x_k = (2k-1) pi/2 + O(2 e^{-x_k}) (SPEC: "to double precision").
+  // Beyond the fourth root, x_k = (2k-1) pi/2 + O(2 e^{-x_k}) (docs/method.md §1.1: "to double precision").
   for (int k = 5; k <= kMaxModesPerLink; ++k) {
     const double c = (2 * k - 1) * kPi / 2;
     EXPECT_LE(std::abs(clamped_free_root(k) - c), 2.2 * std::exp(-c) + 4e-16 * c) << "k = " << k;

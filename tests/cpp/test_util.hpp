@@ -66,7 +66,7 @@ inline ArmParams three_link_params(bool gravity = true) {
   return a;
 }
 
-// The paper's arm (SPEC 6): very light links, badly conditioned mass matrix, g = 0.
+// The paper's arm (docs/method.md §6): very light links, badly conditioned mass matrix, g = 0.
 inline ArmParams paper_params() {
   ArmParams a;
   a.links.push_back(link(1.05, 4.05e-3, 2.0394, 1));

@@ -1,4 +1,4 @@
-"""Discrete maps (SPEC 2): convergence to the continuous solution at each scheme's order,
+"""Discrete maps (docs/method.md §2): convergence to the continuous solution at each scheme's order,
 rollout = repeated discrete_map, linear torque (trapezoid) = simulate(torque='linear').
 
 The reference is `arm.simulate` (order-14 extrapolation) at rtol 1e-12; its own error is
@@ -163,7 +163,7 @@ def test_simulate_outputs_are_consistent():
 
 
 def test_rk4_default_substep_rule_on_paper_arm():
-    """SPEC 2 default: rk4 with n_sub so that h w_max <= 0.5 on the stiff paper arm
+    """docs/method.md §2.3 default: rk4 with n_sub so that h w_max <= 0.5 on the stiff paper arm
     (Omega = 1/30 s, 30 intervals, torque steps at every node, payload 1 kg): stable and
     already in the 4th-order regime. Measured relative errors (per component, max over the
     nodes): n_sub = 20 -> up to 0.12 (the torque steps excite the ~300 rad/s mode, whose
@@ -213,7 +213,7 @@ def test_trapezoid_newton_converges_on_ill_conditioned_arm():
 
 
 def test_trapezoid_paper_faithful_step_converges():
-    """SPEC 2: paper-faithful runs (trapezoid, n_sub = 1, m = 30) must stay possible. From
+    """docs/method.md §2.3: paper-faithful runs (trapezoid, n_sub = 1, m = 30) must stay possible. From
     the paper's start (rest, q = (0, 90 deg)) under moderate torques the implicit step must be
     solved (the trapezoid rule is A-stable; the physical root is near X(j))."""
     arm, _ = flexdlcc.cases.paper_two_link_arm()

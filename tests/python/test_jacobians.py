@@ -285,7 +285,7 @@ def test_discrete_map_jacobians_paper_arm(scheme, n_sub):
     Pp_fd = np.hstack(cols)
     ex, ep = rel_col_err(Px, Px_fd), rel_col_err(Pp, Pp_fd)
     print(f"paper arm {scheme} n_sub={n_sub}: FD errors Psi_x {ex:.2e}, Psi_p {ep:.2e}")
-    # FD noise of the map: the trapezoid's Newton stops at 1e-12 (1 + |X|) (SPEC 2), the
+    # FD noise of the map: the trapezoid's Newton stops at 1e-12 (1 + |X|) (docs/method.md §2.1), the
     # explicit schemes carry the round-off of f (eps cond(M) |f|) times the interval
     noise = 1e-12 * (1 + np.abs(Xn).max()) if lin else fd_noise(arm, X, mp, Ip) * Omega
     hp = np.concatenate([np.full(n * (2 if lin else 1), 1e-3), [H_M, H_I]])

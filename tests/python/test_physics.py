@@ -1,4 +1,4 @@
-"""Physics validation of the flexible-arm model: the four checks of SPEC 1.
+"""Physics validation of the flexible-arm model: the four checks of docs/method.md §1.5.
 
 (a) rigid limit, (b) energy conservation / dissipation, (c) natural frequencies and mode
 shapes, (d) an independent symbolic (sympy) derivation of T and V for n = 2 links with
@@ -506,7 +506,7 @@ def _rot(a):
 
 
 def derive_energies(links, tip_mass, tip_inertia, gravity):
-    """T and V of SPEC 1 for the arm `links` (dicts L, mu, EI, N, mh, Jh, zeta), symbolic in
+    """T and V of docs/method.md §1.3 for the arm `links` (dicts L, mu, EI, N, mh, Jh, zeta), symbolic in
     z, zdot and the payload (mp, Ip). The link integrals int mu |r_i'|^2 dx are built from
     the exact representation r_i'(x) = sum_a g_a(x) V_a with g = (1, x, phi_1..phi_N):
     int mu |r'|^2 = sum_ab (int mu g_a g_b) V_a . V_b, the Gram matrix by Gauss-Legendre."""

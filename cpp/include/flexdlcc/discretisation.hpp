@@ -1,5 +1,5 @@
 // Discrete maps X(j+1) = F_j(X(j), T, m_p, I_p) over one interval of length Omega with n_sub
-// equal sub-steps, and their exact Jacobians (the Psi matrices of paper eq. 6). SPEC 2.
+// equal sub-steps, and their exact Jacobians (the Psi matrices of paper eq. 6). docs/method.md §2.
 #pragma once
 
 #include <string>

@@ -1,4 +1,4 @@
-// Equations of motion of the flexible arm (SPEC 1): M(z) z'' = B tau - b(z, z'),
+// Equations of motion of the flexible arm (docs/method.md §1): M(z) z'' = B tau - b(z, z'),
 // b = c(z, z') + K z + dV_g/dz + D z'. Exact Jacobians by forward-mode AutoDiff of the
 // inverse dynamics ID(z, z', z'') = M z'' + b, so that
 //   df/dX = -M^-1 dID/dX (at z'' = f),  df/dtau = M^-1 B,  df/dm_p = -M^-1 dID/dm_p.
@@ -14,7 +14,7 @@ using RefVec = Eigen::Ref<Vec>;
 using CRefVec = Eigen::Ref<const Vec>;
 using RefMat = Eigen::Ref<Mat>;
 
-// Payload carried at the tip (SPEC 1): mass m_p [kg], inertia I_p [kg m^2].
+// Payload carried at the tip (docs/method.md §1.3): mass m_p [kg], inertia I_p [kg m^2].
 struct Payload {
   double mass = 0.0;
   double inertia = 0.0;
@@ -66,7 +66,7 @@ Mat tip_jacobian(const ArmModel& model, const CRefVec& z);
 double tip_angle(const ArmModel& model, const CRefVec& z);
 
 // Tip deviation from the rigid pose d(z) = p_tip(z) - p_tip(theta, delta = 0) and its
-// Jacobian dd/dz (2 x n1), SPEC 4.
+// Jacobian dd/dz (2 x n1), docs/method.md §1.2 and §4.3.
 Vec2 tip_deviation(const ArmModel& model, const CRefVec& z, Eigen::Ref<Eigen::Matrix<double, 2, Eigen::Dynamic>> J);
 
 // Points along every link (for plots): (2 x n (samples)) at abscissae 0..L_i.

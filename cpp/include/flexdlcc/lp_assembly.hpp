@@ -1,4 +1,4 @@
-// The LP of one ILP iteration (paper eqs. 14-34, SPEC 4), assembled as a column-wise sparse
+// The LP of one ILP iteration (paper eqs. 14-34, docs/method.md §4), assembled as a column-wise sparse
 // matrix ready for HiGHS, in either form:
 //  - condensed: only m_p, I_p, torques and slacks are variables; every state is expanded by
 //    the transition recursion X(j) = X0(j) + gamma m_p + sum alpha T (dense rows, O(m^2));

@@ -1,4 +1,4 @@
-// Robot description (immutable once built): links, modes, modal integrals. SPEC section 1.
+// Robot description (immutable once built): links, modes, modal integrals. docs/method.md §1.
 #pragma once
 
 #include <Eigen/Dense>

@@ -1,4 +1,4 @@
-// Condensed state-transition form of the linearised dynamics (paper eqs. 7-13, SPEC 3):
+// Condensed state-transition form of the linearised dynamics (paper eqs. 7-13, docs/method.md §3):
 //   X(j+1) = X0(j+1) + gamma_j m_p + gamma^I_j I_p + sum_i alpha_{j,i} T(i),
 //   X0(1) = X(1), X0(j+1) = Psi_x,j X0(j) + Psi_j,
 //   gamma_j = Psi_x,j gamma_{j-1} + Psi_m,j, alpha_{j,j} = Psi_T,j, alpha_{j,i} = Psi_x,j alpha_{j-1,i}.
