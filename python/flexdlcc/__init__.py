@@ -24,7 +24,8 @@ from .problem import FinalTolerance, Problem, static_load_capacity
 from .ilp import SolverOptions, solve
 from .result import IterationRecord, Result, Verification
 from .minimum_time import MinimumTime, minimum_t_final
+from .sweep import SweepResult, sweep
 
 __all__ += ["TipPoint", "inverse_kinematics", "FinalTolerance", "Problem", "static_load_capacity",
             "SolverOptions", "solve", "IterationRecord", "Result", "Verification", "MinimumTime",
-            "minimum_t_final"]
+            "minimum_t_final", "sweep", "SweepResult"]
