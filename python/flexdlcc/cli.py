@@ -5,11 +5,15 @@
     flexdlcc simulate PROBLEM.toml --torques FILE
                                   re-simulate given torques with the continuous model
     flexdlcc plot RESULT_DIR      figures of a saved result
+    flexdlcc sweep PROBLEM.toml --goal-grid X0:X1:NX,Y0:Y1:NY --out DIR
+                                  a payload map: one solve per grid point (flexdlcc.sweep)
 
 Exit codes: 0 converged and verified (simulate: the re-simulation meets every tolerance;
 plot: figures written), 1 the solver stopped without a verified optimum (simulate: a tolerance
-is broken), 2 bad input (nothing is written then), 130 interrupted by Ctrl-C (case/solve: after
-the current LP; the best iterate so far is saved to --out, status 'interrupted')."""
+is broken; sweep: some point's task failed with an exception, status 'error'), 2 bad input
+(nothing is written then; sweep: also an --out holding another sweep), 130 interrupted by
+Ctrl-C (case/solve: after the current LP; the best iterate so far is saved to --out, status
+'interrupted'; sweep: the finished points are kept, a rerun solves the others)."""
 from __future__ import annotations
 
 import argparse
@@ -114,13 +118,56 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="folder for the figures (default: the result folder)")
     p.add_argument("--format", default="png,pdf", help="figure formats, comma separated (default png,pdf)")
     _add_output(p)
+
+    w = sub.add_parser("sweep", help="a payload map: one solve per point of a grid (goal tip points, t_final, "
+                                     "any problem-file key), resumable")
+    w.add_argument("problem", help="problem file (TOML)")
+    w.add_argument("--goal-grid", default=None, metavar="X0:X1:NX,Y0:Y1:NY",
+                   help="goal tip points [m]: NX x values from X0 to X1 by NY y values from Y0 to Y1")
+    w.add_argument("--t-final", default=None, metavar="T1,T2,...",
+                   help="motion times [s], comma separated or START:STOP:COUNT")
+    w.add_argument("--set", action="append", default=[], metavar="KEY=V1,V2,...",
+                   help="an axis on a problem-file key by its dotted path, e.g. arm.links[0].EI=1,2,4, "
+                        "arm.links[*].EI=1:4:4, constraints.d_max=0.02,0.05, solver.max_iterations=100 "
+                        "(repeatable)")
+    w.add_argument("--out", required=True, help="folder of the sweep (points/, summary.csv/.parquet, figures); "
+                                                "a rerun with the same folder resumes it")
+    g = w.add_mutually_exclusive_group()
+    g.add_argument("--workers", type=int, default=None, help="local worker processes (default: the number of cores)")
+    g.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="run the points on this Dask cluster (needs dask.distributed: pip install flexdlcc[sweep]; "
+                        "the workers must see --out at the same path)")
+    w.add_argument("--no-plots", action="store_true", help="do not write the figures into --out")
+    w.add_argument("--format", default="png", help="figure formats, comma separated (default png)")
+    _add_output(w)
     return ap
 
 
+#: Options whose value may start with a minus (a negative coordinate), which argparse would
+#: take for an option: glued to their option ("--goal-grid=-1:1:5,...") before parsing.
+_SIGNED_VALUES = ("--goal-grid", "--t-final", "--set")
+
+
+def _glue_signed(argv: list[str]) -> list[str]:
+    out, i = [], 0
+    while i < len(argv):
+        a = argv[i]
+        if a == "--":
+            return out + argv[i:]
+        if a in _SIGNED_VALUES and i + 1 < len(argv) and argv[i + 1].startswith("-") and argv[i + 1] != "--":
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = _parser().parse_args(argv)
+    args = _parser().parse_args(_glue_signed(sys.argv[1:] if argv is None else list(argv)))
     try:
-        return {"case": _case, "solve": _solve, "simulate": _simulate, "plot": _plot}[args.command](args)
+        return {"case": _case, "solve": _solve, "simulate": _simulate, "plot": _plot,
+                "sweep": _sweep}[args.command](args)
     except _BadInput as exc:
         print(f"flexdlcc: error: {exc}", file=sys.stderr)
         return 2
@@ -532,6 +579,70 @@ def _plot(args: argparse.Namespace) -> int:
         for f in files:
             print(f)
     return 0
+
+
+# ---- sweep ----------------------------------------------------------------------------------
+def _sweep(args: argparse.Namespace) -> int:
+    import importlib
+    S = importlib.import_module("flexdlcc.sweep")  # the module (the package's flexdlcc.sweep is the function)
+    from .problem_file import ProblemFileError
+    fmts = _formats(args.format)
+    _check_out(args.out)
+    if args.workers is not None and args.workers < 1:
+        raise _BadInput(f"--workers must be >= 1, got {args.workers}")
+    try:
+        grid = S.parse_goal_grid(args.goal_grid) if args.goal_grid is not None else {}
+        if args.t_final is not None:
+            grid["t_final"] = S.parse_values(args.t_final, "--t-final")
+        for text in args.set:
+            key, values = S.parse_set(text)
+            if key in grid:
+                raise S.SweepError(f"--set {key}: the axis {key} is given twice")
+            grid[key] = values
+    except S.SweepError as exc:
+        raise _BadInput(str(exc)) from None
+    if not grid:
+        raise _BadInput("sweep needs at least one axis: --goal-grid X0:X1:NX,Y0:Y1:NY, --t-final T1,T2,... or "
+                        "--set KEY=V1,V2,...")
+    if not args.no_plots:
+        _need_matplotlib()
+    client = None
+    if args.scheduler:
+        try:
+            from distributed import Client
+        except ImportError:
+            raise _BadInput(f"--scheduler needs dask.distributed, which is not installed: {S.INSTALL_HINT}") from None
+        try:
+            client = Client(args.scheduler, timeout="20s")
+        except (OSError, TimeoutError, ValueError) as exc:
+            raise _BadInput(f"--scheduler {args.scheduler}: cannot connect: {exc}") from None
+    progress = _progress(args)
+    try:
+        res = S.sweep(args.problem, grid, args.out, workers=args.workers, client=client, progress=progress)
+        if not args.no_plots:
+            res.files += S.plot_sweep(res, formats=fmts)
+    except (S.SweepError, ProblemFileError) as exc:
+        raise _BadInput(str(exc)) from None
+    finally:
+        if client is not None:
+            client.close()
+    counts = res.counts
+    errors = counts.get("error", 0)
+    if args.json:
+        print(json.dumps({"out": res.out, "points": len(res.rows), "counts": counts, "computed": res.computed,
+                          "skipped": res.skipped, "files": res.files}, indent=2))
+    elif not args.quiet:
+        ok = [r for r in res.rows if r["status"] == "converged" and r["verified"]]
+        pay = [r["payload_mass"] for r in ok]
+        rows = [("problem", args.problem), ("grid", " x ".join(f"{k} ({len(v)})" for k, v in res.axes)
+                                            + f" = {len(res.rows)} points"),
+                ("solved", f"{res.computed} now, {res.skipped} finished before"),
+                ("outcomes", ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))]
+        if pay:
+            rows.append(("payload", f"{min(pay):.6g} to {max(pay):.6g} kg over {len(ok)} converged and verified points"))
+        rows.append(("saved", f"{res.out} ({len(res.files)} files: summary.csv, summary.parquet, figures)"))
+        _table(rows)
+    return 1 if errors else 0
 
 
 if __name__ == "__main__":
