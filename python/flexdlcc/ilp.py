@@ -1,4 +1,4 @@
-"""Iterative Linear Programming (paper Figure 1, SPEC 5).
+"""Iterative Linear Programming (paper Figure 1, docs/method.md §5).
 
 Each iteration: linearise the discrete dynamics about the current trajectory (C++), assemble
 the LP (C++), solve it (HiGHS), roll out the nonlinear discrete dynamics with the new torques
