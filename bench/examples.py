@@ -30,7 +30,7 @@ EXAMPLES = ROOT / "examples"
 #: tolerance rel, and the wall time measured here [s] (reported, not checked). Measured with
 #: the defaults of the code at the time (shared 2-core machine, other jobs running).
 EXPECTED = {
-    # measured: 0.05967 kg, 514 iterations, 9 to 15 s (13 s with the figures); README table: 7.2 s
+    # measured: 0.05967 kg, 514 iterations, 9 to 15 s (13 s with the figures); docs/validation.md table: 7.2 s
     "paper_two_link": dict(status="converged", verified=True, payload=0.0597, rel=0.10, seconds=12),
     # measured three times: 0.10164 kg, 294 iterations, 241 to 258 s
     "three_link_two_modes": dict(status="converged", verified=True, payload=0.102, rel=0.10, seconds=250),
