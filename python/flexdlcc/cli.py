@@ -628,6 +628,9 @@ def _sweep(args: argparse.Namespace) -> int:
             client.close()
     counts = res.counts
     errors = counts.get("error", 0)
+    if not args.quiet and not any(f.endswith("summary.parquet") for f in res.files):
+        print(f"flexdlcc: warning: summary.parquet not written: it needs pyarrow ({S.INSTALL_HINT}); "
+              "summary.csv has the same table", file=sys.stderr)
     if args.json:
         print(json.dumps({"out": res.out, "points": len(res.rows), "counts": counts, "computed": res.computed,
                           "skipped": res.skipped, "files": res.files}, indent=2))
@@ -640,7 +643,9 @@ def _sweep(args: argparse.Namespace) -> int:
                 ("outcomes", ", ".join(f"{k} {v}" for k, v in sorted(counts.items())))]
         if pay:
             rows.append(("payload", f"{min(pay):.6g} to {max(pay):.6g} kg over {len(ok)} converged and verified points"))
-        rows.append(("saved", f"{res.out} ({len(res.files)} files: summary.csv, summary.parquet, figures)"))
+        summ = [os.path.basename(f) for f in res.files if os.path.basename(f).startswith("summary.")]
+        figs = len(res.files) - len(summ)
+        rows.append(("saved", f"{res.out}: points/, {', '.join(summ)}" + (f", {figs} figure files" if figs else "")))
         _table(rows)
     return 1 if errors else 0
 
