@@ -885,7 +885,7 @@ def sweep(problem: Any, grid: Mapping[str, Sequence[Any]], out: str, *, solver: 
             todo.append((key, (data, point, key, out, solver, source)))
     skipped = len(rows)
     workers = workers or os.cpu_count() or 1
-    bar = _SweepProgress(progress, len(points), list(rows.values()), _slots(client, workers))
+    bar = _SweepProgress(progress, len(points), list(rows.values()), min(_slots(client, workers), max(1, len(todo))))
     computed = 0
 
     def on_row(row: dict) -> None:
