@@ -681,8 +681,8 @@ class _SweepProgress:
     def _state(self) -> str:
         return f"{self.ok} ok, {self.failed} failed, {self._running()} running"
 
-    def _postfix(self) -> None:
-        self.bar.set_postfix_str(self._state(), refresh=True)
+    def _postfix(self, refresh: bool = True) -> None:
+        self.bar.set_postfix_str(self._state(), refresh=refresh)
 
     def _line(self, text: str) -> None:
         print(f"flexdlcc: sweep: {text}", file=sys.stderr, flush=True)
@@ -698,8 +698,8 @@ class _SweepProgress:
                   row["status"], "-" if row.get("payload_mass") is None else f"{row['payload_mass']:.6g}",
                   self.n, self.total)
         if self.bar is not None:
+            self._postfix(refresh=False)
             self.bar.update(1)
-            self._postfix()
         elif self.mode == "lines":
             now = time.perf_counter()
             if now - self.last >= PROGRESS_INTERVAL:
