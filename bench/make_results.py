@@ -89,7 +89,8 @@ def main() -> str:
     parts = [header()]
     for name in sections():
         with open(os.path.join(RESULTS, name)) as f:
-            text = f.read().rstrip() + "\n"
+            # links relative to bench/results/ ("../x.png") are relative to bench/ here
+            text = f.read().rstrip().replace("](../", "](") + "\n"
         parts.append(text)
         if name == "scaling.md" and os.path.exists(os.path.join(HERE, PLOT)):
             parts.append(f"![Scaling with the number of set points (log-log)]({PLOT})\n")
