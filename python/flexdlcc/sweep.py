@@ -758,9 +758,12 @@ def _run_local(tasks: list, workers: int, on_row: Callable, mp_context: Any) -> 
                 del pending[key]
                 on_row(row)
         except BaseException:
-            ex.shutdown(wait=False, cancel_futures=True)
-            for p in list((getattr(ex, "_processes", None) or {}).values()):
+            procs = list((getattr(ex, "_processes", None) or {}).values())  # shutdown() forgets them
+            for p in procs:
                 p.terminate()  # a point cut short leaves no trace (written into a temporary folder)
+            ex.shutdown(wait=False, cancel_futures=True)
+            for p in procs:
+                p.join(5)
             raise
         ex.shutdown(wait=True)
         if broken and pending:
