@@ -613,7 +613,7 @@ def _sweep(args: argparse.Namespace) -> int:
         except ImportError:
             raise _BadInput(f"--scheduler needs dask.distributed, which is not installed: {S.INSTALL_HINT}") from None
         try:
-            client = Client(args.scheduler, timeout="20s")
+            client = Client(args.scheduler)  # waits up to Dask's distributed.comm.timeouts.connect (30 s)
         except (OSError, TimeoutError, ValueError) as exc:
             raise _BadInput(f"--scheduler {args.scheduler}: cannot connect: {exc}") from None
     progress = _progress(args)
