@@ -191,12 +191,18 @@ def test_local_pool_equals_serial_and_a_rerun_recomputes_nothing_finished(tmp_pa
 
 
 # ---- Dask ------------------------------------------------------------------------------------
-def test_dask_worker_killed_mid_run_every_point_exactly_once(tmp_path, serial):
+@pytest.fixture(scope="module")
+def cluster():
     distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None) as c:
+        yield c
+
+
+def test_dask_worker_killed_mid_run_every_point_exactly_once(tmp_path, serial, cluster):
+    import distributed
     out = str(tmp_path / "map")
     grid = dict(GRID)
-    with distributed.LocalCluster(n_workers=2, processes=True, threads_per_worker=1, dashboard_address=None) as cluster, \
-            distributed.Client(cluster) as client:
+    with distributed.Client(cluster) as client:
         killed = {}
 
         def kill_one_worker():
@@ -225,6 +231,21 @@ def test_dask_worker_killed_mid_run_every_point_exactly_once(tmp_path, serial):
 def _cli(*args, **kw):
     return subprocess.run([sys.executable, "-m", "flexdlcc", "sweep", *args], capture_output=True, text=True,
                           timeout=300, **kw)
+
+
+def test_cli_sweep_on_a_dask_scheduler(tmp_path, serial, cluster):
+    prob = tmp_path / "arm.toml"
+    prob.write_text(ARM2)
+    out = tmp_path / "map"
+    p = _cli(str(prob), "--goal-grid", "-0.2:0.8:3,0:1:3", "--t-final", "0.8,1.2", "--out", str(out),
+             "--scheduler", cluster.scheduler_address, "--no-plots", "--json")
+    assert p.returncode == 0, p.stderr
+    assert json.loads(p.stdout)["computed"] == 18
+    _same_as_serial(load_sweep(str(out)).rows, serial)
+    env = {**os.environ, "DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "1s"}
+    p = _cli(str(prob), "--t-final", "1", "--out", str(tmp_path / "x"), "--scheduler", "tcp://127.0.0.1:9",
+             "--no-plots", env=env)
+    assert p.returncode == 2 and "--scheduler tcp://127.0.0.1:9: cannot connect" in p.stderr
 
 
 def test_cli_sweep_writes_the_map_and_refuses_bad_input(tmp_path, serial):
