@@ -733,7 +733,10 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _run_local(tasks: list, workers: int, on_row: Callable, mp_context: Any) -> None:
+def _run_local(tasks: list, workers: int, on_row: Callable, mp_context: Any, started: Callable) -> None:
+    """Run the tasks on a process pool; started() once its processes exist (with the fork
+    start method they are forked at the first submit: before the progress display starts
+    tqdm's monitor thread, so that no process forks with other threads running)."""
     import concurrent.futures as cf
     from concurrent.futures.process import BrokenProcessPool
     import multiprocessing
@@ -746,6 +749,7 @@ def _run_local(tasks: list, workers: int, on_row: Callable, mp_context: Any) -> 
         broken = False
         try:
             futs = {ex.submit(solve_point, *args): key for key, args in pending.items()}
+            started()
             for f in cf.as_completed(futs):
                 key = futs[f]
                 try:
@@ -888,26 +892,34 @@ def sweep(problem: Any, grid: Mapping[str, Sequence[Any]], out: str, *, solver: 
             todo.append((key, (data, point, key, out, solver, source)))
     skipped = len(rows)
     workers = workers or os.cpu_count() or 1
-    bar = _SweepProgress(progress, len(points), list(rows.values()), min(_slots(client, workers), max(1, len(todo))))
     computed = 0
+    bar: list = []  # the progress display, made once the pool has started (see _run_local)
+
+    def start() -> None:
+        if not bar:
+            bar.append(_SweepProgress(progress, len(points), list(rows.values()),
+                                      min(_slots(client, workers), max(1, len(todo)))))
 
     def on_row(row: dict) -> None:
         nonlocal computed
         rows[row["key"]] = row
         computed += 1
-        bar.update(row)
+        start()
+        bar[0].update(row)
 
     stopped = True
     try:
-        if todo:
-            if client is not None:
-                tag = hashlib.sha1(json.dumps(definition, sort_keys=True).encode()).hexdigest()[:10]
-                _run_dask(client, todo, on_row, tag)
-            else:
-                _run_local(todo, workers, on_row, mp_context)
+        if todo and client is not None:
+            start()
+            tag = hashlib.sha1(json.dumps(definition, sort_keys=True).encode()).hexdigest()[:10]
+            _run_dask(client, todo, on_row, tag)
+        elif todo:
+            _run_local(todo, workers, on_row, mp_context, start)
+        start()
         stopped = False
     finally:
-        bar.close(stopped)
+        start()
+        bar[0].close(stopped)
         ordered = [rows.get(key) or _pending(key, point) for key, point in points]
         res = SweepResult(out, axes, ordered, computed=computed, skipped=skipped)
         res.files = write_summary(out, axes, [{k: v for k, v in r.items() if k != "saved"} for r in ordered])
