@@ -932,15 +932,23 @@ def sweep(problem: Any, grid: Mapping[str, Sequence[Any]], out: str, *, solver: 
 #: How failed points are marked on the figures: (category, marker, colour, label).
 _FAIL_STYLE = (("unreachable", ".", "0.55", "out of reach"),
                ("infeasible", "x", "k", "LP infeasible"),
-               ("not_verified", "^", "tab:red", "not converged / not verified"),
+               ("not_verified", "^", "tab:red", "not verified"),
                ("error", "s", "tab:purple", "refused / error"),
                ("pending", "o", "0.8", "not solved yet"))
+
+
+def _shown(row: dict) -> bool:
+    """A payload the figures draw: a verified point's (converged, or a verified iterate of a
+    run that stopped early: a lower bound on the capacity)."""
+    return bool(row.get("verified")) and row.get("payload_mass") is not None
 
 
 def _category(row: dict) -> str:
     s = row.get("status")
     if _ok(row):
         return "ok"
+    if _shown(row):
+        return "lower_bound"
     if s == "unreachable":
         return "unreachable"
     if s == "lp_infeasible":
@@ -998,10 +1006,11 @@ def plot_sweep(sweep_result: SweepResult | str, out: str | None = None, formats:
     sweep's folder) in each format; returns the files written.
 
     payload_map[_<other axes>]: with goal axes, for each combination of the other axes (at most
-      12): the payload [kg] of the converged and verified points as a heat map over the goal
-      tip points [m] (left), the binding constraint family of each of them (right); failed
-      points marked by their kind (out of reach, LP infeasible, not converged or not verified,
-      refused or error), the reach of the arm and its start tip drawn.
+      12): the payload [kg] of the verified points as a heat map over the goal tip points [m]
+      (left; hatched: verified but not converged, a lower bound on the capacity), the binding
+      constraint family of each of them (right); the other points marked by their kind (out of
+      reach, LP infeasible, not verified, refused or error), the reach of the arm and its
+      start tip drawn.
     payload_vs_<axis>: for each other axis of two or more values: the payload [kg] against the
       axis value; one line per combination of the remaining axes (up to 10), else their median
       and range; failed points as markers at 0."""
@@ -1009,7 +1018,7 @@ def plot_sweep(sweep_result: SweepResult | str, out: str | None = None, formats:
     plt = require_matplotlib()
     from matplotlib.colors import ListedColormap
     from matplotlib.lines import Line2D
-    from matplotlib.patches import Patch
+    from matplotlib.patches import Patch, Rectangle
     import numpy as np
     res = load_sweep(sweep_result) if isinstance(sweep_result, str) else sweep_result
     out = res.out if out is None else out
@@ -1033,7 +1042,7 @@ def plot_sweep(sweep_result: SweepResult | str, out: str | None = None, formats:
         plt.close(fig)
 
     def pay(r: dict) -> float:
-        return float(r["payload_mass"]) if _ok(r) and r.get("payload_mass") is not None else math.nan
+        return float(r["payload_mass"]) if _shown(r) else math.nan
 
     if GOAL_AXES[0] in axes:
         xs, ys = axes["goal_x"], axes["goal_y"]
@@ -1043,12 +1052,12 @@ def plot_sweep(sweep_result: SweepResult | str, out: str | None = None, formats:
             sel = [r for r in res.rows if all(json.dumps(r.get(k)) == json.dumps(v) for k, v in fixed.items())]
             P = np.full((len(ys), len(xs)), np.nan)
             B = np.full((len(ys), len(xs)), np.nan)
-            families = sorted({r.get("binding") or "none" for r in sel if _ok(r)})
+            families = sorted({r.get("binding") or "none" for r in sel if _shown(r)})
             cat = {}
             for r in sel:
                 i, j = ys.index(r["goal_y"]), xs.index(r["goal_x"])
                 P[i, j] = pay(r)
-                if _ok(r):
+                if _shown(r):
                     B[i, j] = families.index(r.get("binding") or "none")
                 cat.setdefault(_category(r), []).append((r["goal_x"], r["goal_y"]))
             fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 5.2), constrained_layout=True)
@@ -1062,7 +1071,12 @@ def plot_sweep(sweep_result: SweepResult | str, out: str | None = None, formats:
             handles = [Patch(color=plt.get_cmap("tab10")(k % 10), label=f.replace("+", " + "))
                        for k, f in enumerate(families)]
             reach, start = _reach(data), _start_tip(data)
+            ex_, ey_ = np.asarray(ex), np.asarray(ey)
             for ax in (a1, a2):
+                for x, y in cat.get("lower_bound", []):  # hatched: verified, not converged
+                    j, i = xs.index(x), ys.index(y)
+                    ax.add_patch(Rectangle((ex_[j], ey_[i]), ex_[j + 1] - ex_[j], ey_[i + 1] - ey_[i], fill=False,
+                                           hatch="///", edgecolor="w", lw=0, zorder=2))
                 for c, mk, col, label in _FAIL_STYLE:
                     if cat.get(c):
                         p = np.array(cat[c])
@@ -1081,15 +1095,20 @@ def plot_sweep(sweep_result: SweepResult | str, out: str | None = None, formats:
                 ax.set_aspect("equal")
                 ax.set_xlabel("goal tip x [m]")
                 ax.set_ylabel("goal tip y [m]")
-            a1.set_title("payload (converged and verified points)")
+            a1.set_title("payload of the verified points")
             a2.set_title("binding constraint family")
             marks = [Line2D([], [], marker=mk, color=col, ls="none", mfc="none" if mk in ("^", "s", "o") else col,
                             label=label) for c, mk, col, label in _FAIL_STYLE if cat.get(c)]
+            if cat.get("lower_bound"):
+                marks.insert(0, Patch(facecolor="0.6", hatch="///", edgecolor="w",
+                                      label="verified, not converged:\na lower bound"))
             if start is not None:
                 marks.append(Line2D([], [], marker="*", color="tab:orange", mec="k", ms=10, ls="none", label="start tip"))
             a2.legend(handles=handles + marks, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8)
             ok = sum(_ok(r) for r in sel)
             title = f"{name}: {ok}/{len(sel)} points converged and verified"
+            if cat.get("lower_bound"):
+                title += f", {len(cat['lower_bound'])} verified lower bounds"
             if fixed:
                 title += " at " + ", ".join(f"{k} = {_fmt(v)}" for k, v in fixed.items())
             fig.suptitle(title)
@@ -1130,7 +1149,11 @@ def plot_sweep(sweep_result: SweepResult | str, out: str | None = None, formats:
         if not numeric:
             ax.set_xticks(xpos, [_fmt(v) for v in vals])
         ax.set_xlabel(key + (" [s]" if key == "t_final" else ""))
-        ax.set_ylabel("payload [kg] (converged and verified)")
+        lb = [(xpos[vals.index(r[key])], pay(r)) for r in res.rows if _category(r) == "lower_bound" and r.get(key) in vals]
+        if lb:
+            ax.scatter(*zip(*lb), marker="o", s=60, facecolors="none", edgecolors="k", zorder=3,
+                       label=f"verified, not converged: a lower bound ({len(lb)})")
+        ax.set_ylabel("payload [kg] (verified points)")
         ax.set_title(f"{name}: payload against {key}")
         ax.grid(alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
