@@ -42,6 +42,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--work", default=os.path.join(ROOT, "build", "bench_sweep"), help="folder of the sweep runs")
     ap.add_argument("--problem", default=PROBLEM, help="problem file (default: examples/paper_two_link.toml)")
     ap.add_argument("--note", default="", help="a sentence for the report (why this map size)")
+    ap.add_argument("--report-only", action="store_true",
+                    help="write the report and the figure again from the runs saved in --work (no solving)")
     args = ap.parse_args(argv)
     import flexdlcc
     from flexdlcc.sweep import goal_grid, load_sweep, plot_sweep, sweep
@@ -53,6 +55,14 @@ def main(argv: list[str] | None = None) -> int:
     started = time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime())
     load0 = os.getloadavg()
     runs = []
+    if args.report_only:
+        with open(os.path.join(args.work, "runs.json")) as f:
+            saved = json.load(f)
+        runs = saved["runs"]
+        started, load0 = saved["started"], saved["load0"]
+        for r in runs:
+            r["rows"] = load_sweep(r["out"]).rows
+        counts = []
     for w in counts:
         out = os.path.join(args.work, f"workers{w}")
         shutil.rmtree(out, ignore_errors=True)
@@ -64,6 +74,10 @@ def main(argv: list[str] | None = None) -> int:
                      "cpu_seconds": sum(r["seconds"] or 0.0 for r in res.rows), "rows": res.rows,
                      "load": os.getloadavg(), "out": out, "counts": res.counts})
         print(f"{w} workers: {n} points in {wall:.1f} s = {60 * n / wall:.2f} points/min; {res.counts}", flush=True)
+    if not args.report_only:
+        with open(os.path.join(args.work, "runs.json"), "w") as f:
+            json.dump({"started": started, "load0": load0,
+                       "runs": [{k: v for k, v in r.items() if k != "rows"} for r in runs]}, f, indent=2)
     ref = runs[0]["rows"]
     mismatch = []
     for run in runs[1:]:
@@ -105,8 +119,10 @@ def main(argv: list[str] | None = None) -> int:
     ok = [r for r in rows if r["status"] == "converged" and r["verified"]]
     secs = sorted(r["seconds"] for r in rows)
     lines.append(f"Point times: median {secs[len(secs) // 2]:.1f} s, from {secs[0]:.1f} to {secs[-1]:.1f} s.")
-    lines += ["", "Payload [kg] of the converged and verified points (rows: goal y, top down; columns: goal x; "
-              "`-` failed: status in the summary table):", ""]
+    lines += ["", "Payload [kg] (rows: goal y, top down; columns: goal x): converged and verified; `>= p`: "
+              "verified but not converged (the run stopped at max_iterations or a collapsed trust region with a "
+              "verified iterate: a lower bound); `-` no verified payload (status and message in the summary table):",
+              ""]
     lines.append("| y \\ x | " + " | ".join(f"{x:.3g}" for x in xs) + " |")
     lines.append("|---|" + "---|" * len(xs))
     by = {(r["goal_x"], r["goal_y"]): r for r in rows}
@@ -114,7 +130,8 @@ def main(argv: list[str] | None = None) -> int:
         cells = []
         for x in xs:
             r = by[(x, y)]
-            cells.append(f"{r['payload_mass']:.4f}" if r in ok else "-")
+            lower = r["verified"] and r["payload_mass"] is not None
+            cells.append(f"{r['payload_mass']:.4f}" if r in ok else f">= {r['payload_mass']:.4f}" if lower else "-")
         lines.append(f"| {y:.3g} | " + " | ".join(cells) + " |")
     fam: dict = {}
     for r in ok:
@@ -124,8 +141,6 @@ def main(argv: list[str] | None = None) -> int:
     path = os.path.join(HERE, "results", "sweep.md")
     with open(path, "w") as f:
         f.write("\n".join(lines))
-    with open(os.path.join(args.work, "runs.json"), "w") as f:
-        json.dump([{k: v for k, v in r.items() if k != "rows"} for r in runs], f, indent=2)
     print(f"wrote {path} and {os.path.join(HERE, 'sweep_map.png')}")
     return 1 if mismatch else 0
 
