@@ -556,10 +556,12 @@ PYBIND11_MODULE(_core, mod) {
   vec_field(settings, "final_tol", &LpSettings::final_tol);
   vec_field(settings, "Delta_T", &LpSettings::Delta_T);
   vec_field(settings, "Delta_jump", &LpSettings::Delta_jump);
+  vec_field(settings, "step_cost", &LpSettings::step_cost);
 
   std::vector<std::string> groups;
   for (int g = 0; g < static_cast<int>(RowGroup::Count); ++g) groups.push_back(row_group_name(static_cast<RowGroup>(g)));
   mod.attr("ROW_GROUPS") = groups;
+  mod.attr("ELASTIC_COLUMNS") = kElasticColumns;
 
   mod.def("assemble_lp",
           [](const ArmModel& a, const Linearisation& lin, const LpSettings& s, const Transition* tr) {
@@ -592,6 +594,7 @@ PYBIND11_MODULE(_core, mod) {
             d["col_zeta"] = lp.col_zeta;
             d["col_X"] = lp.col_X;
             d["col_elastic"] = lp.col_elastic;
+            d["col_step"] = lp.col_step;
             d["torque_nodes"] = lp.torque_nodes;
             {
               const auto& C = lp.curvature;

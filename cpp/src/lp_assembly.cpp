@@ -43,6 +43,7 @@ void LpSettings::validate(int n, int n1, int m) const {
   need(final_tol, 2 * n1, "final_tol");
   need(Delta_T, n, "Delta_T");
   if (Delta_jump.size() != 0) need(Delta_jump, n, "Delta_jump");
+  if (step_cost.size() != 0) need(step_cost, n, "step_cost");
   if (!X_final.allFinite()) throw std::invalid_argument("X_final must be finite");
   auto no_nan = [](const auto& v, const char* name) {
     if (v.array().isNaN().any()) throw std::invalid_argument(std::string(name) + " must not hold NaN");
@@ -54,6 +55,8 @@ void LpSettings::validate(int n, int n1, int m) const {
   if (!((qd_max.array() > 0).all())) throw std::invalid_argument("qd_max must be > 0 (+inf: none)");
   if (!((delta_max.array() > 0).all())) throw std::invalid_argument("delta_max must be > 0 (+inf: none)");
   if (!((Delta_jump.array() >= 0).all())) throw std::invalid_argument("Delta_jump must be >= 0 (+inf: off)");
+  if (!((step_cost.array() >= 0).all() && step_cost.allFinite()))
+    throw std::invalid_argument("step_cost must be finite and >= 0 (0: off)");
   if (!(w_I >= 0 && std::isfinite(w_I))) throw std::invalid_argument("w_I must be finite and >= 0");
   if (!q_path.allFinite()) throw std::invalid_argument("q_path must be finite");
   if (!((final_tol.array() >= 0).all()))
@@ -220,7 +223,11 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
   lp.n_col = lp.col_zeta + 4 + (s.form == LpForm::Sparse ? ns * m : 0);
   if (s.elastic) {
     lp.col_elastic = lp.n_col;
-    lp.n_col += static_cast<int>(RowGroup::TipDeflection) + 2;  // TorqueSpeed..TipDeflection, Path
+    lp.n_col += kElasticColumns;
+  }
+  if (s.step_cost.size() == n && (s.step_cost.array() > 0).any()) {
+    lp.col_step = lp.n_col;
+    lp.n_col += n * K;
   }
 
   // Columns: bounds from the move limits, cost of "maximise m_p + w_I I_p - rho sum zeta".
@@ -249,8 +256,12 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
     lp.cost[lp.col_zeta + g] = s.rho;
     lp.col_lower[lp.col_zeta + g] = 0.0;
   }
-  for (int c = lp.col_elastic; c >= 0 && c < lp.n_col; ++c) {
+  for (int c = lp.col_elastic; c >= 0 && c < lp.col_elastic + kElasticColumns; ++c) {
     lp.cost[c] = s.rho_elastic > 0 ? s.rho_elastic : s.rho;
+    lp.col_lower[c] = 0.0;
+  }
+  for (int c = lp.col_step; c >= 0 && c < lp.col_step + n * K; ++c) {
+    lp.cost[c] = s.step_cost[(c - lp.col_step) % n];
     lp.col_lower[c] = 0.0;
   }
 
@@ -309,6 +320,16 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
                  base - s.Delta_jump[a], base + s.Delta_jump[a], RowGroup::MoveLimit);
       }
     }
+
+  // Step magnitudes: s >= T - T^k and s >= T^k - T, so that the cost step_cost s is the l1
+  // length of the torque step.
+  if (lp.col_step >= 0)
+    for (int i = 0; i < K; ++i)
+      for (int a = 0; a < n; ++a) {
+        const int c = lp.col_T + n * i + a, d = lp.col_step + n * i + a;
+        rows.add(0, {}, {{c, 1.0}, {d, -1.0}}, -kInf, lin.T(a, i), RowGroup::MoveLimit);
+        rows.add(0, {}, {{c, 1.0}, {d, 1.0}}, lin.T(a, i), kInf, RowGroup::MoveLimit);
+      }
 
   // Motor bounds and the tip polygon at the interior sub-steps too, linearised:
   // x_s = x_s^k + Jx_s (X(j) - X^k(j)) + Jp_s (p - p^k), x = [z, thetadot].

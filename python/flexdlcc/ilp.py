@@ -62,6 +62,16 @@ class SolverOptions:
     min_move_limit: relative size at which the trust region counts as collapsed.
     step_smoothing: if given, each LP step's jump between consecutive torque nodes is bounded
       by this fraction of the torque move limit (a trust-region shape; None: off).
+    step_cost: the LP pays step_cost x the rough capacity [kg] (`_payload_scale`) for the
+      mean torque step over the nodes, per stall torque (the l1 length of the step, scaled),
+      so that where the merit is flat it takes the shortest step, not a vertex of the optimal
+      face at the move limit; the payload an LP gives up for it is at most 2 n_joints
+      step_cost x the rough capacity. Those vertex steps move the states by more than
+      state_tol without changing the payload, and the trust region cycles around them
+      (accept, double, reject, quarter). Measured: the two-link vertical_gravity arm
+      (max_iterations 60 a stage, 300 iterations) reaches 0.0150 kg with 0, 0.0912 kg with
+      1e-3, verified; but the paper case ends max_iterations, 0.327 kg, not verified (goal
+      missed by 0.012 rad; with 0: converged, verified 0.1928 kg), so it is off by default.
     lp_tolerance_fraction: the LP aims at this fraction of the final-state tolerances, leaving
       the rest for the discretisation error that the verification measures.
     mesh: grid sizes to solve on first, coarse to fine (the problem's own set_points last);
@@ -125,6 +135,7 @@ class SolverOptions:
     payload_move_limit: float | None = None
     min_move_limit: float = 1e-7
     step_smoothing: float | None = None
+    step_cost: float = 0.0
     second_order_correction: bool = True
     probe_iterations: int = 20
     expand_ratio: float = 0.75
@@ -152,6 +163,7 @@ class SolverOptions:
             raise ValueError(f"lp_tolerance_fraction must be in (0, 1], got {self.lp_tolerance_fraction}")
         for k in ("slack_tol", "state_tol", "payload_tol", "rho", "min_move_limit", "verify_rtol"):
             setattr(self, k, V.positive(getattr(self, k), k))
+        self.step_cost = V.non_negative(self.step_cost, "step_cost")
         self.slack_scale = tuple(V.array(self.slack_scale, "slack_scale", (4,)).tolist())
         if min(self.slack_scale) <= 0:
             raise ValueError(f"slack_scale must be > 0, got {self.slack_scale}")
@@ -427,6 +439,9 @@ def _lp_settings(problem: Problem, opt: SolverOptions) -> Any:
         s.q_path = np.ascontiguousarray(problem.q_path.T)
         s.eps_path = problem.eps_path
     s.Delta_T = np.ones(n)
+    if opt.step_cost > 0:
+        torque_scale = np.where(np.isfinite(problem.K1) & (problem.K1 > 0), problem.K1, 1.0)
+        s.step_cost = opt.step_cost * _payload_scale(problem) / (torque_scale * problem.torque_nodes)
     every = problem.n_sub_used  # more than the interior sub-steps: all of them
     s.substep_points = every if opt.substep_points is None else opt.substep_points
     s.tip_substep_points = opt.tip_substep_points
@@ -961,6 +976,15 @@ def _lp_final_state(lp: dict, x: np.ndarray, tr: Any, n_state: int, m: int, n: i
     return tr.X0[m] + tr.gamma_m[m] * x[int(lp["col_mp"])] + tr.gamma_I[m] * x[int(lp["col_Ip"])] + a @ T
 
 
+def _step_cost_paid(lp: dict, x: np.ndarray) -> float:
+    """The part of the LP objective that is the cost of the torque step (SolverOptions.step_cost)."""
+    c = int(lp["col_step"])
+    if c < 0:
+        return 0.0
+    k = int(lp["n_col"]) - c
+    return float(lp["cost"][c:c + k] @ x[c:c + k])
+
+
 def _second_order_correction(problem, core, lin, tr, settings, lp, x, X_new, lp_solver, evaluator,
                              scheme, n_sub, Omega):
     n, ns, m = problem.arm.n_links, problem.arm.n_state, problem.set_points
@@ -1113,8 +1137,9 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
             mp_new = max(0.0, float(x[lp["col_mp"]]))
             Ip_new = max(0.0, float(x[lp["col_Ip"]]))
             zeta = x[lp["col_zeta"]:lp["col_zeta"] + 4]
-            elastic_max = float(x[lp["col_elastic"]:].max()) if lp["col_elastic"] >= 0 else 0.0
-            predicted = -sol.objective
+            ce = int(lp["col_elastic"])
+            elastic_max = float(x[ce:ce + _core.ELASTIC_COLUMNS].max()) if ce >= 0 else 0.0
+            predicted = -sol.objective + _step_cost_paid(lp, x)  # the merit has no step cost
             t_roll = time.perf_counter()
             try:
                 T_new, X_new = _step_rollout(problem, T_new, mp_new, Ip_new)

@@ -315,10 +315,11 @@ def test_elastic_lp_is_exact_penalty_when_feasible(form):
         assert sol.status == "optimal"
         out[elastic] = (sol.objective, lp, sol.x)
     (o_plain, lp_plain, _), (o_el, lp_el, x_el) = out[False], out[True]
-    assert lp_plain["col_elastic"] == -1 and lp_el["n_col"] == lp_plain["n_col"] + 6
+    assert lp_plain["col_elastic"] == -1 and lp_el["n_col"] == lp_plain["n_col"] + _core.ELASTIC_COLUMNS
     assert lp_el["n_row"] > lp_plain["n_row"]  # two-sided rows split in two
     assert abs(o_el - o_plain) <= 1e-8 * max(1.0, abs(o_plain))
-    assert np.abs(x_el[lp_el["col_elastic"]:]).max() <= 1e-9
+    ce = lp_el["col_elastic"]
+    assert np.abs(x_el[ce:ce + _core.ELASTIC_COLUMNS]).max() <= 1e-9
 
 
 def test_infeasible_constraints_go_elastic_and_end_named():
@@ -363,7 +364,8 @@ def test_elastic_slacks_cost_rho_elastic():
     for rho_elastic, expect in ((0.0, 0.1), (1e3, 1e3)):
         s.rho_elastic = rho_elastic
         lp = _core.assemble_lp(core, lin, s, None)
-        assert np.all(lp["cost"][lp["col_elastic"]:] == expect)
+        ce = lp["col_elastic"]
+        assert np.all(lp["cost"][ce:ce + _core.ELASTIC_COLUMNS] == expect)
         assert np.all(lp["cost"][lp["col_zeta"]:lp["col_zeta"] + 4] == 0.1)
     s.rho_elastic = -1.0
     with pytest.raises(ValueError, match="rho_elastic"):
@@ -619,3 +621,49 @@ def test_minimum_t_final_takes_a_feasible_iterate_as_proof_of_reach(monkeypatch)
     assert mt.t_final is not None and 0.8 <= mt.t_final <= 0.81
     assert mt.t_unreachable < 0.8
     assert all(status == "max_iterations" for _, _, status in mt.trials)
+
+
+def _lp_at(p, T, mp, step_cost, Delta_T=0.5, Delta_m=0.1):
+    core = p.arm.core
+    X = core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, mp, 0.0)
+    lin = core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, mp, 0.0, 1)
+    s = _lp_settings(p, SolverOptions(step_cost=step_cost))
+    s.Delta_T, s.Delta_m, s.Delta_I = np.full(p.arm.n_links, Delta_T), Delta_m, 1e-3
+    return _core.assemble_lp(core, lin, s, None)
+
+
+def test_step_cost_columns_are_the_l1_length_of_the_torque_step():
+    """With step_cost the LP has one column s >= |T - T^k| per torque node, after every other
+    column, costing step_cost x capacity estimate / (stall torque x nodes); at the optimum each
+    s is the step itself, and the predicted merit leaves that cost out."""
+    from flexdlcc.ilp import _payload_scale, _step_cost_paid
+    p = rigid_problem(4.0, 1e12, 20)
+    T = np.full((20, 1), 0.5)
+    plain, lp = _lp_at(p, T, 0.1, 0.0), _lp_at(p, T, 0.1, 1e-2)
+    assert plain["col_step"] == -1 and lp["col_step"] == plain["n_col"]
+    assert lp["n_col"] == plain["n_col"] + 20 and lp["n_row"] == plain["n_row"] + 40
+    c = lp["col_step"]
+    np.testing.assert_allclose(lp["cost"][c:], 1e-2 * _payload_scale(p) / (4.0 * 20), rtol=1e-12)
+    sol = LpSolver().solve(lp)
+    assert sol.status == "optimal"
+    step = np.abs(sol.x[lp["col_T"]:lp["col_T"] + 20] - T[:, 0])
+    np.testing.assert_allclose(sol.x[c:], step, atol=1e-9)
+    paid = _step_cost_paid(lp, sol.x)
+    assert paid == pytest.approx(float(lp["cost"][c:] @ step), rel=1e-6, abs=1e-12) and paid > 0
+    zeta = sol.x[lp["col_zeta"]:lp["col_zeta"] + 4]
+    merit_model = sol.x[lp["col_mp"]] - SolverOptions().rho * zeta.sum()
+    assert -sol.objective + paid == pytest.approx(merit_model, abs=1e-9)
+
+
+def test_step_cost_takes_no_step_where_the_merit_is_flat():
+    """At a converged trajectory whose payload sits at payload_max, every feasible torque step
+    has the same merit: with the step cost the LP takes none (without it, a vertex of that
+    flat optimal face: here 0.5 N m, the move limit)."""
+    p = rigid_problem(4.0, 1e12, 20, payload_max=0.2)
+    r = flexdlcc.solve(p, progress=False)
+    assert r.converged and r.payload_mass == pytest.approx(0.2)
+    lp = _lp_at(p, r.torques, r.payload_mass, 1e-3)
+    sol = LpSolver().solve(lp)
+    assert sol.status == "optimal"
+    assert sol.x[lp["col_mp"]] == pytest.approx(0.2, abs=1e-9)
+    assert np.abs(sol.x[lp["col_T"]:lp["col_T"] + 20] - r.torques[:, 0]).max() <= 1e-6

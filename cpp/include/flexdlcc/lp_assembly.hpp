@@ -36,6 +36,8 @@ enum class RowGroup : int {
 const char* row_group_name(RowGroup g);
 
 constexpr double kInf = std::numeric_limits<double>::infinity();
+// Elastic slack columns: one per path family TorqueSpeed .. TipDeflection, and Path.
+constexpr int kElasticColumns = static_cast<int>(RowGroup::TipDeflection) + 2;
 
 struct LpSettings {
   LpForm form = LpForm::Sparse;
@@ -72,6 +74,11 @@ struct LpSettings {
   // |(T - T^k)(j+1) - (T - T^k)(j)| <= Delta_jump: keeps each LP step smooth in time so that
   // it excites modes above the grid frequency less (empty or +inf: off).
   Vec Delta_jump;
+  // Cost of moving the torques, per joint [objective units per N m]: the LP pays
+  // step_cost[a] |T(a, i) - T^k(a, i)| at every torque node i (columns col_step). Among steps
+  // of (nearly) equal merit it then takes the shortest instead of a vertex of the optimal face
+  // at the move limit (empty or all 0: off).
+  Vec step_cost;
   double Delta_m = kInf, Delta_I = kInf;
   // Given path (empty = free path): joint angles n x (m+1), tolerance eps_path [rad].
   Mat q_path;
@@ -99,6 +106,9 @@ struct LpData {
   // Elastic slacks (elastic mode): one column per RowGroup from TorqueSpeed to Path, after
   // every other column (-1: none).
   int col_elastic = -1;
+  // Torque-step magnitudes s >= |T - T^k| (node-major like T) when LpSettings::step_cost is
+  // on, after the elastic slacks (-1: none).
+  int col_step = -1;
   int torque_nodes = 0;
   // Where each row depends nonlinearly on the discrete map (for the SQP's Hessian of the
   // Lagrangian): row r is c_r(x) = sum_i curvature(r, i) G_i + (terms linear in the columns),
