@@ -34,9 +34,8 @@ EXPECTED = {
     "paper_two_link": dict(status="converged", verified=True, payload=0.0597, rel=0.10, seconds=12),
     # measured three times: 0.10164 kg, 294 iterations, 241 to 258 s
     "three_link_two_modes": dict(status="converged", verified=True, payload=0.102, rel=0.10, seconds=250),
-    # measured twice: 0.01501 kg, 300 iterations, 84 and 104 s; does not converge (see its header)
-    "vertical_gravity": dict(status="max_iterations", verified=True, payload=0.0150, rel=0.10, seconds=105,
-                             known_issue="the ILP does not converge: trust-region cycle in the final stage"),
+    # measured: 0.96351 kg, 61 iterations, 5 to 7 s (step_cost 1e-3 in the file; 1263 iterations without)
+    "vertical_gravity": dict(status="converged", verified=True, payload=0.9635, rel=0.05, seconds=7),
 }
 
 

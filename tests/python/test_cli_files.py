@@ -150,7 +150,7 @@ def test_examples_describe_what_they_say():
     three = load_problem_file(ROOT / "examples" / "three_link_two_modes.toml").problem
     assert three.arm.n_links == 3 and [l.modes for l in three.arm.links] == [2, 2, 2]
     vert = load_problem_file(ROOT / "examples" / "vertical_gravity.toml").problem
-    assert vert.arm.gravity[1] < 0
+    assert vert.arm.gravity[1] < 0 and vert.arm.n_links == 1 and vert.arm.n_coordinates == 2
     # gravity: the static load capacity bounds the payload below payload_max
     assert 0 < vert.slcc < vert.payload_max and vert.payload_bound == vert.slcc
 
