@@ -123,7 +123,7 @@ TEST(ModeShape, BoundaryConditionsAllModes) {
       // Free tip: no moment phi''(L) = 0 and no shear phi'''(L) = 0 (phi''' by central FD).
       EXPECT_NEAR(m.curvature(L), 0.0, 1e-10 * beta * beta);
       const double h = 1e-4 / beta;
-      const double third = (m.curvature(L + h) - m.curvature(L - h)) / (2 * h);
+      const double third = fd_derivative([&](double t) { return m.curvature(t); }, L, h);
       EXPECT_NEAR(third, 0.0, 1e-8 * beta * beta * beta);
       // Bounded: the normalised shape never exceeds the tip value by much (|phi| <= ~1.4).
       for (int q = 0; q <= 50; ++q) EXPECT_LE(std::abs(m.value(L * q / 50)), 1.5);
@@ -158,16 +158,11 @@ TEST(ModeShape, DerivativesAndBeamEquation) {
     for (int q = 1; q < 20; ++q) {
       const double x = L * q / 20;
       SCOPED_TRACE("k = " + std::to_string(k) + ", x = " + std::to_string(x));
-      auto d4 = [&](auto f) {  // fourth-order central difference
-        return (8 * (f(x + h) - f(x - h)) - (f(x + 2 * h) - f(x - 2 * h))) / (12 * h);
-      };
-      EXPECT_NEAR(d4([&](double t) { return m.value(t); }), m.slope(x), 1e-8 * b);
-      EXPECT_NEAR(d4([&](double t) { return m.slope(t); }), m.curvature(x), 1e-8 * b * b);
+      EXPECT_NEAR(fd_derivative([&](double t) { return m.value(t); }, x, h), m.slope(x), 1e-8 * b);
+      EXPECT_NEAR(fd_derivative([&](double t) { return m.slope(t); }, x, h), m.curvature(x), 1e-8 * b * b);
       // Euler-Bernoulli: phi'''' = beta^4 phi (second difference of phi'').
       const double hh = 1e-2 / b;
-      auto c = [&](double t) { return m.curvature(t); };
-      const double d4phi =
-          (-c(x + 2 * hh) + 16 * c(x + hh) - 30 * c(x) + 16 * c(x - hh) - c(x - 2 * hh)) / (12 * hh * hh);
+      const double d4phi = fd_second_derivative([&](double t) { return m.curvature(t); }, x, hh);
       EXPECT_NEAR(d4phi, std::pow(b, 4) * m.value(x), 1e-7 * std::pow(b, 4));
     }
   }

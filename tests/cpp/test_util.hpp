@@ -10,6 +10,7 @@
 #include <random>
 #include <sstream>
 #include <string>
+#include <type_traits>
 
 #include "flexdlcc/discretisation.hpp"
 #include "flexdlcc/dynamics.hpp"
@@ -99,10 +100,24 @@ inline Vec random_state(const ArmModel& m, std::mt19937& rng, double defl_scale,
   return X;
 }
 
-// Fourth-order central difference of a vector function along direction dir: d/de f(x + e dir).
+// The one finite-difference stencil of the C++ tests: fourth-order central differences
+// (points -2, -1, 1, 2; truncation error O(h^4)) of f: double -> double or -> Vec, at t.
+template <class F>
+auto fd_derivative(const F& f, double t, double h) {
+  using R = std::decay_t<decltype(f(t))>;  // evaluated: no Eigen expression of temporaries
+  const R f1 = f(t + h), f_1 = f(t - h), f2 = f(t + 2 * h), f_2 = f(t - 2 * h);
+  return R((8 * (f1 - f_1) - (f2 - f_2)) / (12 * h));
+}
+
+// Second derivative of f: double -> double by the fourth-order five-point stencil.
+template <class F>
+double fd_second_derivative(const F& f, double t, double h) {
+  return (-f(t + 2 * h) + 16 * f(t + h) - 30 * f(t) + 16 * f(t - h) - f(t - 2 * h)) / (12 * h * h);
+}
+
+// Directional derivative of a vector function: d/de f(x + e dir) at e = 0.
 inline Vec fd_dir(const std::function<Vec(const Vec&)>& f, const Vec& x, const Vec& dir, double h) {
-  Vec f1 = f(x + h * dir), f_1 = f(x - h * dir), f2 = f(x + 2 * h * dir), f_2 = f(x - 2 * h * dir);
-  return (8 * (f1 - f_1) - (f2 - f_2)) / (12 * h);
+  return fd_derivative([&](double e) -> Vec { return f(x + e * dir); }, 0.0, h);
 }
 
 // Jacobian by fourth-order central differences, column j with step h[j].
