@@ -165,4 +165,46 @@ inline ::testing::AssertionResult vec_close(const Vec& a, const Vec& b, double r
                                        << a.transpose() << "\n  b = " << b.transpose();
 }
 
+// An ILP iterate on a reference arm for the LP tests: m intervals from a random start X(1)
+// under random torques (n x m held, n x (m+1) linear), the states the nonlinear rollout, then
+// (off_trajectory > 0) moved off it by that relative amount, as the LP's affine terms must
+// handle an iterate whose states are not the map of each other; linearised there.
+inline flexdlcc::Linearisation linearised_iterate(const ArmModel& model, const flexdlcc::DiscreteMap& map,
+                                                  int m, unsigned seed, double off_trajectory = 0) {
+  std::mt19937 rng(seed);
+  const int n = model.n_links();
+  const Vec X1 = random_state(model, rng, 0.01, 1.0);
+  Mat T(n, flexdlcc::torque_is_linear(map.scheme) ? m + 1 : m);
+  for (int i = 0; i < T.cols(); ++i) T.col(i) = random_vec(n, rng, 0.5);
+  const Payload pl{0.3, 0.004};
+  Mat Xs = flexdlcc::rollout(model, map, X1, T, pl, m);
+  for (int j = 1; j <= m; ++j)
+    Xs.col(j).array() *= 1.0 + off_trajectory * random_vec(model.n_state(), rng, 1.0).array();
+  return flexdlcc::linearise(model, map, Xs, T, pl, 1);
+}
+
+// Parameters [T(j) (, T(j+1)), m_p, I_p] of interval j under torques T (the order of Psi_p).
+inline Vec interval_params(const flexdlcc::Linearisation& lin, const Mat& T, int j, double mp, double Ip) {
+  const int n = lin.n, nT = lin.map.torque_params(n);
+  Vec p(nT + 2);
+  p.head(n) = T.col(j);
+  if (nT == 2 * n) p.segment(n, n) = T.col(j + 1);
+  p[nT] = mp;
+  p[nT + 1] = Ip;
+  return p;
+}
+
+// States 2n1 x (m+1) predicted by the linearised map from the given X(1) under (T, m_p, I_p):
+// X(j+1) = F_j + Psi_x (X(j) - X^k(j)) + Psi_p (p_j - p_j^k).
+inline Mat linearised_states(const flexdlcc::Linearisation& lin, const Mat& T, double mp, double Ip) {
+  Mat X(lin.Xs.rows(), lin.m + 1);
+  X.col(0) = lin.Xs.col(0);
+  for (int j = 0; j < lin.m; ++j) {
+    const Vec dp = interval_params(lin, T, j, mp, Ip) -
+                   interval_params(lin, lin.T, j, lin.payload.mass, lin.payload.inertia);
+    X.col(j + 1) = lin.F.col(j) + lin.psi_x(j) * (X.col(j) - lin.Xs.col(j)) + lin.psi_p(j) * dp;
+  }
+  return X;
+}
+
 }  // namespace flexdlcc_test
