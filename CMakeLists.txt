@@ -63,6 +63,7 @@ if(FLEXDLCC_BUILD_TESTS)
     tests/cpp/test_dynamics.cpp
     tests/cpp/test_discretisation.cpp
     tests/cpp/test_lp_assembly.cpp
+    tests/cpp/test_transition.cpp
   )
   target_link_libraries(flexdlcc_tests PRIVATE flexdlcc_core GTest::gtest GTest::gtest_main)
   if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
