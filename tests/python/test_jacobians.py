@@ -11,22 +11,7 @@ import pytest
 import flexdlcc
 from flexdlcc import Arm, Link
 
-ST = ((-2, 1 / 12), (-1, -8 / 12), (1, 8 / 12), (2, -1 / 12))
-
-
-def fd(fun, x, h):
-    """4th-order central differences of fun at x; h: step per component. -> (len(f), len(x))."""
-    x = np.asarray(x, float)
-    cols = []
-    for j in range(x.size):
-        e = np.zeros_like(x)
-        e[j] = h[j]
-        cols.append(sum(w * np.asarray(fun(x + k * e)) for k, w in ST) / h[j])
-    return np.array(cols).T
-
-
-def fd_scalar(fun, v, h):
-    return sum(w * np.asarray(fun(v + k * h)) for k, w in ST) / h
+from _numdiff import derivative, jacobian
 
 
 def rel_col_err(A, B):
@@ -95,10 +80,10 @@ def check_state_jacobians(arm, X, tau, mp, Ip):
     assert J.fX.shape == (ns, ns) and J.fT.shape == (ns, n) and J.fm.shape == (ns,) and J.fI.shape == (ns,)
     hX = state_steps(arm, X)
     noise = fd_noise(arm, X, mp, Ip)
-    fX = fd(lambda x: arm.state_derivative(x, tau, mp, Ip), X, hX)
-    fT = fd(lambda t: arm.state_derivative(X, t, mp, Ip), tau, np.full(n, 1e-2))
-    fm = fd_scalar(lambda m: arm.state_derivative(X, tau, m, Ip), mp, H_M)[:, None]
-    fI = fd_scalar(lambda i: arm.state_derivative(X, tau, mp, i), Ip, H_I)[:, None]
+    fX = jacobian(lambda x: arm.state_derivative(x, tau, mp, Ip), X, hX)
+    fT = jacobian(lambda t: arm.state_derivative(X, t, mp, Ip), tau, np.full(n, 1e-2))
+    fm = derivative(lambda m: arm.state_derivative(X, tau, m, Ip), mp, H_M)[:, None]
+    fI = derivative(lambda i: arm.state_derivative(X, tau, mp, i), Ip, H_I)[:, None]
     ex = {"X": jac_excess(J.fX, fX, hX, noise), "T": jac_excess(J.fT, fT, 1e-2, noise),
           "m": jac_excess(J.fm[:, None], fm, H_M, noise), "I": jac_excess(J.fI[:, None], fI, H_I, noise)}
     for k, v in ex.items():
@@ -109,7 +94,7 @@ def check_state_jacobians(arm, X, tau, mp, Ip):
     z, zdd = X[:n1], J.f[n1:]
     M = arm.mass_matrix(z, mp, Ip)
     ID = lambda x, m=mp, i=Ip: arm.inverse_dynamics(x[:n1], x[n1:], zdd, m, i)
-    dID = fd(ID, X, hX)
+    dID = jacobian(ID, X, hX)
     res = M @ J.fX[n1:] + dID
     errs["ID_X"] = float(np.abs(res).max() / np.abs(dID).max())
     dIDm = (ID(X, mp + 0.1) - ID(X, mp)) / 0.1  # affine: one-sided differences are exact
@@ -158,8 +143,8 @@ def test_state_derivative_jacobians_autodiff_storage_boundary(modes):
     print(f"n1 = {n1} ({2 * n1 + 2} AutoDiff directions): max column-relative errors {errs}")
     # static stiffness goes through the same dispatch
     K = arm.static_stiffness(X[:n1], 0.2, 0.001)
-    Kfd = fd(lambda z: arm.inverse_dynamics(z, np.zeros(n1), np.zeros(n1), 0.2, 0.001), X[:n1],
-             state_steps(arm, X)[:n1])
+    Kfd = jacobian(lambda z: arm.inverse_dynamics(z, np.zeros(n1), np.zeros(n1), 0.2, 0.001), X[:n1],
+                   state_steps(arm, X)[:n1])
     assert rel_col_err(K, Kfd) < 1e-7
 
 
@@ -171,8 +156,8 @@ def test_static_stiffness_vs_fd(name):
     z = random_state(arm, rng)[:n1]
     for mp, Ip in [(0.0, 0.0), (0.7, 0.004)]:
         K = arm.static_stiffness(z, mp, Ip)
-        Kfd = fd(lambda zz: arm.inverse_dynamics(zz, np.zeros(n1), np.zeros(n1), mp, Ip), z,
-                 state_steps(arm, np.zeros(2 * n1))[:n1])
+        Kfd = jacobian(lambda zz: arm.inverse_dynamics(zz, np.zeros(n1), np.zeros(n1), mp, Ip), z,
+                       state_steps(arm, np.zeros(2 * n1))[:n1])
         err = rel_col_err(K, Kfd)
         assert err < 1e-7, err
     # without gravity the static stiffness is the modal stiffness, block diagonal, constant
@@ -212,13 +197,13 @@ def test_discrete_map_jacobians_vs_fd(scheme, n_sub):
     npar = (2 * n if lin else n) + 2
     assert Px.shape == (ns, ns) and Pp.shape == (ns, npar)
     hX = state_steps(arm, X)
-    Px_fd = fd(lambda x: F(x=x), X, hX)
-    PTa_fd = fd(lambda t: F(ta=t), Ta, np.full(n, 1e-2))
+    Px_fd = jacobian(lambda x: F(x=x), X, hX)
+    PTa_fd = jacobian(lambda t: F(ta=t), Ta, np.full(n, 1e-2))
     cols = [PTa_fd]
     if lin:
-        cols.append(fd(lambda t: F(tb=t), Tb, np.full(n, 1e-2)))
-    cols.append(fd_scalar(lambda m: F(m=m), mp, H_M)[:, None])
-    cols.append(fd_scalar(lambda i: F(i=i), Ip, H_I)[:, None])
+        cols.append(jacobian(lambda t: F(tb=t), Tb, np.full(n, 1e-2)))
+    cols.append(derivative(lambda m: F(m=m), mp, H_M)[:, None])
+    cols.append(derivative(lambda i: F(i=i), Ip, H_I)[:, None])
     Pp_fd = np.hstack(cols)
     ex, ep = rel_col_err(Px, Px_fd), rel_col_err(Pp, Pp_fd)
     print(f"{scheme} n_sub={n_sub}: FD errors Psi_x {ex:.2e}, Psi_p {ep:.2e}")
@@ -277,11 +262,11 @@ def test_discrete_map_jacobians_paper_arm(scheme, n_sub):
     Xn, Px, Pp = arm.discrete_map(X, Ta, Tb if lin else None, scheme=scheme, n_sub=n_sub, interval=Omega,
                                   payload_mass=mp, payload_inertia=Ip)
     hX = state_steps(arm, X)
-    Px_fd = fd(lambda x: F(x=x), X, hX)
-    cols = [fd(lambda t: F(ta=t), Ta, np.full(n, 1e-3))]
+    Px_fd = jacobian(lambda x: F(x=x), X, hX)
+    cols = [jacobian(lambda t: F(ta=t), Ta, np.full(n, 1e-3))]
     if lin:
-        cols.append(fd(lambda t: F(tb=t), Tb, np.full(n, 1e-3)))
-    cols += [fd_scalar(lambda m: F(m=m), mp, H_M)[:, None], fd_scalar(lambda i: F(i=i), Ip, H_I)[:, None]]
+        cols.append(jacobian(lambda t: F(tb=t), Tb, np.full(n, 1e-3)))
+    cols += [derivative(lambda m: F(m=m), mp, H_M)[:, None], derivative(lambda i: F(i=i), Ip, H_I)[:, None]]
     Pp_fd = np.hstack(cols)
     ex, ep = rel_col_err(Px, Px_fd), rel_col_err(Pp, Pp_fd)
     print(f"paper arm {scheme} n_sub={n_sub}: FD errors Psi_x {ex:.2e}, Psi_p {ep:.2e}")

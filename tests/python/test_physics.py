@@ -24,6 +24,8 @@ from flexdlcc import Arm, Link
 from flexdlcc import _core
 from flexdlcc.cases import PAPER_E, PAPER_I, PAPER_L, PAPER_MU, PAPER_TIP_MASS
 
+from _numdiff import directional, jacobian
+
 PAPER_EI = PAPER_E * PAPER_I
 
 
@@ -367,9 +369,8 @@ def test_power_balance_at_random_states(which):
         # by a 4th-order central difference (T and V vary on the scale of z, not of the
         # stiff accelerations, so this is accurate to ~1e-12)
         h = 1e-3 / np.abs(zdot).max()
-        st = [(-2, 1 / 12), (-1, -8 / 12), (1, 8 / 12), (2, -1 / 12)]
-        dT = sum(w * arm.kinetic_energy(np.concatenate([z + k * h * zdot, zdot]), mp, Ip) for k, w in st) / h
-        dV = sum(w * arm.potential_energy(z + k * h * zdot, mp, Ip) for k, w in st) / h
+        dT = directional(lambda zz: arm.kinetic_energy(np.concatenate([zz, zdot]), mp, Ip), z, zdot, h)
+        dV = directional(lambda zz: arm.potential_energy(zz, mp, Ip), z, zdot, h)
         dE = dT + zdot @ arm.mass_matrix(z, mp, Ip) @ zdd + dV
         power = tau @ zdot[:n] - zdot @ (Dd * zdot)
         # natural scale: |zdot| . (|M zddot| + |bias|), the terms that cancel in dE/dt
@@ -646,9 +647,6 @@ def test_symbolic_static_stiffness(symbolic):
         grad = lambda zz: (np.asarray(ref["Kz"](*zz, *np.zeros(n1), mp, Ip), float).ravel()
                            + np.asarray(ref["G"](*zz, *np.zeros(n1), mp, Ip), float).ravel())
         Kc = arm.static_stiffness(z, mp, Ip)
+        Kfd = jacobian(grad, z, 1e-5)
         for j in range(n1):
-            h = 1e-5
-            e = np.zeros(n1)
-            e[j] = h
-            col = (grad(z + e) - grad(z - e)) / (2 * h)
-            assert np.max(np.abs(Kc[:, j] - col)) <= 1e-7 * np.abs(Kc).max()
+            assert np.max(np.abs(Kc[:, j] - Kfd[:, j])) <= 1e-7 * np.abs(Kc).max()
