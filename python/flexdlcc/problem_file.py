@@ -64,7 +64,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.9/3.10
     import tomli as tomllib
 
-__all__ = ["ProblemFileError", "ProblemFile", "load_problem_file", "parse_problem"]
+__all__ = ["ProblemFileError", "ProblemFile", "load_problem_file", "read_problem_data", "parse_problem"]
 
 
 class ProblemFileError(ValueError):
@@ -212,13 +212,13 @@ def _show(v: Any) -> str:
     return f"value {v!r}"
 
 
-def load_problem_file(path: str, overrides: dict | None = None) -> ProblemFile:
-    """Read, validate and build a problem file. overrides: top-level keys (set_points, ...)
-    and 'solver.<key>' entries applied before validation. Raises ProblemFileError."""
+def read_problem_data(path: str) -> dict:
+    """The parsed TOML of a problem file, not yet validated. Raises ProblemFileError naming
+    the file (missing, a folder, not TOML, not UTF-8)."""
     src = str(path)
     try:
         with open(src, "rb") as f:
-            data = tomllib.load(f)
+            return tomllib.load(f)
     except FileNotFoundError:
         raise ProblemFileError(f"{src}: no such file") from None
     except IsADirectoryError:
@@ -227,6 +227,13 @@ def load_problem_file(path: str, overrides: dict | None = None) -> ProblemFile:
         raise ProblemFileError(f"{src}: not valid TOML: {exc}") from None
     except UnicodeDecodeError as exc:
         raise ProblemFileError(f"{src}: not valid UTF-8 text: {exc}") from None
+
+
+def load_problem_file(path: str, overrides: dict | None = None) -> ProblemFile:
+    """Read, validate and build a problem file. overrides: top-level keys (set_points, ...)
+    and 'solver.<key>' entries applied before validation. Raises ProblemFileError."""
+    src = str(path)
+    data = read_problem_data(src)
     for k, v in (overrides or {}).items():
         if v is None:
             continue

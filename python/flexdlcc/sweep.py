@@ -502,24 +502,14 @@ def solve_point(data: dict, point: Mapping[str, Any], key: str, out: str, solver
 # ---- definition, summary -----------------------------------------------------------------------
 def _load_data(problem: Any) -> tuple:
     """(data, source) from a problem file path, its parsed data (dict) or a ProblemFile."""
-    from .problem_file import ProblemFile, ProblemFileError, tomllib
+    from .problem_file import ProblemFile, read_problem_data
     if isinstance(problem, ProblemFile):
         return copy.deepcopy(problem.data), problem.path
     if isinstance(problem, Mapping):
         return copy.deepcopy(dict(problem)), "<problem>"
     if isinstance(problem, (str, os.PathLike)):
         src = os.fspath(problem)
-        try:
-            with open(src, "rb") as f:
-                return tomllib.load(f), src
-        except FileNotFoundError:
-            raise ProblemFileError(f"{src}: no such file") from None
-        except IsADirectoryError:
-            raise ProblemFileError(f"{src}: is a directory, expected a TOML problem file") from None
-        except tomllib.TOMLDecodeError as exc:
-            raise ProblemFileError(f"{src}: not valid TOML: {exc}") from None
-        except UnicodeDecodeError as exc:
-            raise ProblemFileError(f"{src}: not valid UTF-8 text: {exc}") from None
+        return read_problem_data(src), src
     raise SweepError(f"problem: expected a problem file path, its data (a dict of the parsed TOML) or a "
                      f"ProblemFile, got {type(problem).__name__} (a flexdlcc.Problem cannot be sent to worker "
                      "processes; describe it in a problem file)")
