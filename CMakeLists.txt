@@ -50,7 +50,14 @@ endif()
 if(FLEXDLCC_BUILD_PYTHON)
   find_package(Python COMPONENTS Interpreter Development.Module REQUIRED)
   find_package(pybind11 CONFIG REQUIRED)
-  pybind11_add_module(_core MODULE cpp/bindings/bindings.cpp)
+  pybind11_add_module(_core MODULE
+    cpp/bindings/module.cpp
+    cpp/bindings/expose_model.cpp
+    cpp/bindings/expose_dynamics.cpp
+    cpp/bindings/expose_discretisation.cpp
+    cpp/bindings/expose_lp.cpp
+    cpp/bindings/expose_simulation.cpp
+  )
   target_link_libraries(_core PRIVATE flexdlcc_core)
   install(TARGETS _core DESTINATION flexdlcc)
 endif()

@@ -1,0 +1,152 @@
+// The discrete map (scheme, n_sub, Omega) as ArmModel methods: one interval, rollouts, path
+// tracking, linearisation, multiple shooting and the Hessian of the Lagrangian; and the
+// Linearisation and Transition results.
+#include "common.hpp"
+
+#include "flexdlcc/hessian.hpp"
+#include "flexdlcc/transition.hpp"
+
+namespace flexdlcc::bindings {
+
+void expose_discretisation_methods(py::class_<ArmModel>& arm) {
+  arm.def("max_natural_frequency",
+          convert_call(+[](const ArmModel& a, const Vec& z, double mp, double Ip) {
+            return max_natural_frequency(a, z, payload(mp, Ip)); }, "z"),
+          py::arg("z"), py::arg("payload_mass"), py::arg("payload_inertia"))
+      .def("interval_map",
+           convert_call(+[](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const Vec& X,
+                            const Vec& Ta, const Vec& Tb, double mp, double Ip, bool jacobians) -> py::object {
+             DiscreteMap dm = make_map(scheme, n_sub, Omega);
+             DynamicsData d(a);
+             Vec next(a.n_state());
+             if (!jacobians) {
+               interval_map(a, d, dm, X, Ta, Tb, payload(mp, Ip), next, nullptr);
+               return py::cast(next);
+             }
+             IntervalJacobian J;
+             interval_map(a, d, dm, X, Ta, Tb, payload(mp, Ip), next, &J);
+             return py::make_tuple(next, J.Px, J.Pp);
+           }, "X", "Ta", "Tb"),
+           py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("X"), py::arg("Ta"),
+           py::arg("Tb"), py::arg("payload_mass"), py::arg("payload_inertia"), py::arg("jacobians") = true,
+           "One interval of the discrete map; with jacobians, (X_next, Psi_x, Psi_p) where the "
+           "columns of Psi_p are [T(j) (, T(j+1)), m_p, I_p].")
+      .def("rollout",
+           convert_call(+[](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const Vec& X1,
+                            const py::object& T_, double mp, double Ip) {
+             const CArray T = as_carray(T_, "T");
+             DiscreteMap dm = make_map(scheme, n_sub, Omega);
+             auto Tv = series_view(T, a.n_links(), "T");
+             const bool linear = torque_is_linear(dm.scheme);
+             const int m = static_cast<int>(Tv.cols()) - (linear ? 1 : 0);
+             CArray out = new_series(m + 1, a.n_state());
+             auto O = series_out(out);
+             {
+               py::gil_scoped_release release;
+               O = rollout(a, dm, X1, Tv, payload(mp, Ip), m);
+             }
+             return out;
+           }, "X1"),
+           py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("X1"), py::arg("T"),
+           py::arg("payload_mass"), py::arg("payload_inertia"),
+           "Nonlinear discrete rollout: T (m or m+1, n) -> states (m+1, 2 n1).")
+      .def("track_joint_path",
+           convert_call(+[](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const Vec& X1,
+                            const py::object& q_path_, const py::object& T_, double mp, double Ip) {
+             const CArray qp = as_carray(q_path_, "q_path"); const CArray T = as_carray(T_, "T");
+             DiscreteMap dm = make_map(scheme, n_sub, Omega);
+             auto Qv = series_view(qp, a.n_links(), "q_path");
+             auto Tv = series_view(T, a.n_links(), "T");
+             PathTracking tr;
+             {
+               py::gil_scoped_release release;
+               tr = track_joint_path(a, dm, X1, Qv, Tv, payload(mp, Ip));
+             }
+             return py::make_tuple(to_series(tr.T), to_series(tr.Xs), tr.max_residual, tr.failed_interval);
+           }, "X1"),
+           py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("X1"), py::arg("q_path"), py::arg("T"),
+           py::arg("payload_mass"), py::arg("payload_inertia"),
+           "Discrete inverse dynamics along a joint path: q_path (m+1, n) [rad], torque guess T "
+           "(m or m+1, n) [N m] -> (T, states (m+1, 2 n1), max joint residual [rad], index of the "
+           "interval where Newton failed or -1).")
+      .def("linearise",
+           [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const py::object& Xs_,
+              const py::object& T_, double mp, double Ip, int threads) {
+             const Trajectory it(a, Xs_, T_);
+             DiscreteMap dm = make_map(scheme, n_sub, Omega);
+             py::gil_scoped_release release;
+             return linearise(a, dm, it.Xv, it.Tv, payload(mp, Ip), threads);
+           },
+           py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("states"), py::arg("T"),
+           py::arg("payload_mass"), py::arg("payload_inertia"), py::arg("threads") = 0)
+      .def("shoot",
+            [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const py::object& Xs_,
+               const py::object& T_, double mp, double Ip, int threads) {
+              const Trajectory it(a, Xs_, T_);
+              DiscreteMap dm = make_map(scheme, n_sub, Omega);
+              Shooting sh;
+              {
+                py::gil_scoped_release release;
+                sh = shoot(a, dm, it.Xv, it.Tv, payload(mp, Ip), threads);
+              }
+              return py::make_tuple(to_series(sh.F), to_series(sh.sub_x));
+            },
+            py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("states"), py::arg("T"),
+            py::arg("payload_mass"), py::arg("payload_inertia"), py::arg("threads") = 0,
+            "Multiple shooting from every node state: (F_j (m, 2n1), interior sub-step [z, thetadot] "
+            "(m, (n1 + n)(n_sub - 1))).")
+      .def("lagrangian_hessian",
+            [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const py::object& Xs_,
+               const py::object& T_, double mp, double Ip, const py::object& W_, const py::object& step_, int threads) {
+              const Trajectory it(a, Xs_, T_);
+              const CArray W = as_carray(W_, "weights");
+              const Vec step = as_vec(step_, "step");
+              DiscreteMap dm = make_map(scheme, n_sub, Omega);
+              auto Wv = series_view(W, W.ndim() == 2 ? W.shape(1) : 0, "weights");
+              Mat H;
+              {
+                py::gil_scoped_release release;
+                H = lagrangian_hessian(a, dm, it.Xv, it.Tv, payload(mp, Ip), Wv, step, threads);
+              }
+              return stack_blocks(H, static_cast<int>(H.rows()), static_cast<int>(H.rows()),
+                                  static_cast<int>(H.cols() / std::max<Eigen::Index>(1, H.rows())));
+            },
+            py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("states"), py::arg("T"),
+            py::arg("payload_mass"), py::arg("payload_inertia"), py::arg("weights"), py::arg("step"),
+            py::arg("threads") = 0,
+            "Hessian blocks (m, 2n1 + np, 2n1 + np) over [X(j), T-part, m_p, I_p] of sum_j W_j . G_j, "
+            "G_j = [F_j, sub-step [z, thetadot]]; weights (m, 2n1 + (n1 + n)(n_sub - 1)), step "
+            "(2n1 + np) central-difference steps.");
+}
+
+void expose_discretisation_types(py::module_& mod) {
+  py::class_<Linearisation>(mod, "Linearisation")
+      .def_readonly("m", &Linearisation::m)
+      .def("transition",
+           [](const Linearisation& l) {
+             py::gil_scoped_release release;
+             return transition_recursion(l);
+           },
+           "The condensed state-transition recursion (X0, gamma, alpha) of this linearisation.")
+      .def_property_readonly("affine_terms", [](const Linearisation& l) { return to_series(affine_terms(l)); },
+                             "Psi_j = F_j - Psi_x X^k(j) - Psi_p p^k (m, 2n1).")
+      .def_property_readonly("psi_x", [](const Linearisation& l) { return stack_blocks(l.Psi_x, 2 * l.n1, 2 * l.n1, l.m); },
+                             "Psi_x,j stacked (m, 2n1, 2n1) (a copy).")
+      .def_property_readonly("psi_p", [](const Linearisation& l) { return stack_blocks(l.Psi_p, 2 * l.n1, l.np(), l.m); },
+                             "Psi_p,j stacked (m, 2n1, np) (a copy): columns [T(j) (, T(j+1)), m_p, I_p].")
+      .def_property_readonly("next_states", [](const Linearisation& l) { return to_series(l.F); }, "F_j(X(j)) (m, 2n1).");
+
+  py::class_<Transition>(mod, "Transition")
+      .def_readonly("m", &Transition::m)
+      .def_property_readonly("X0", [](const Transition& t) { return to_series(t.X0); }, "X0(j) (m+1, 2n1).")
+      .def_property_readonly("gamma_m", [](const Transition& t) { return to_series(t.gamma_m); },
+                             "gamma_j (m+1, 2n1); row 0 is gamma_0 = 0.")
+      .def_property_readonly("gamma_I", [](const Transition& t) { return to_series(t.gamma_I); })
+      .def("alpha", [](const Transition& t, int j) {
+        if (j < 0 || j > t.m) throw std::invalid_argument("alpha: state index must be in [0, m]");
+        return t.alpha[j];
+      }, py::arg("j"), "d X(j+1) / d[T(1), ..., T(c_j)] (2n1 x n c_j), 0-based state index j.")
+      .def_property_readonly("nbytes", &Transition::bytes);
+}
+
+}  // namespace flexdlcc::bindings
