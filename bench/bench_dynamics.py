@@ -139,7 +139,7 @@ def bench_arm(name: str, arm: Arm, rng, repeats: int, quick: bool) -> dict:
         fc = arm.state_derivative(X[k], tau[k], mp, Ip)
         fn = ref.state_derivative(X[k], tau[k], mp, Ip)
         rel = max(rel, np.abs(fn - fc).max() / np.abs(fc).max())
-    fb = core.state_derivative_batch(X[:n_chk], tau[:n_chk], mp, Ip, False)
+    fb = flexdlcc._core.bench.state_derivative_batch(core, X[:n_chk], tau[:n_chk], mp, Ip, False)
     fs = np.array([arm.state_derivative(X[k], tau[k], mp, Ip) for k in range(n_chk)])
     assert np.abs(fb - fs).max() <= 1e-12 * np.abs(fs).max(), "state_derivative_batch differs from state_derivative"
     conds = [np.linalg.cond(arm.mass_matrix(X[k, :n1], mp, Ip)) for k in range(20)]
@@ -181,9 +181,9 @@ def bench_arm(name: str, arm: Arm, rng, repeats: int, quick: bool) -> dict:
     row("jac_single_core", "C++ f + exact Jacobians, single call (core)",
         median_time(single(core.state_derivative_jacobians), repeats, 1) / n_single)
     row("f_batch", f"C++ f, batched ({K_BATCH} states)",
-        median_time(lambda: core.state_derivative_batch(X, tau, mp, Ip, False), repeats, 1) / K_BATCH)
+        median_time(lambda: flexdlcc._core.bench.state_derivative_batch(core, X, tau, mp, Ip, False), repeats, 1) / K_BATCH)
     row("jac_batch", f"C++ f + exact Jacobians, batched ({K_BATCH})",
-        median_time(lambda: core.state_derivative_batch(X, tau, mp, Ip, True), repeats, 1) / K_BATCH)
+        median_time(lambda: flexdlcc._core.bench.state_derivative_batch(core, X, tau, mp, Ip, True), repeats, 1) / K_BATCH)
 
     m = M_INTERVALS
     Xs, Ts = X[:m + 1], tau[:m + 1]

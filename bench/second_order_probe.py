@@ -84,8 +84,8 @@ def main() -> None:
     W = np.random.default_rng(0).standard_normal((p.set_points, C.shape[1] // p.set_points))
     step = 1e-5 * np.concatenate([SCALE, [0.63, 0.63], [max(mp, 0.1), 1.0]])
     t_lin = best(lambda: core.linearise(*args, Xs, T, mp, 0.0))
-    t_shoot = best(lambda: core.shoot(*args, Xs, T, mp, 0.0))
-    t_hess = best(lambda: core.lagrangian_hessian(*args, Xs, T, mp, 0.0, W, step), 2)
+    t_shoot = best(lambda: _core.bench.shoot(core, *args, Xs, T, mp, 0.0))
+    t_hess = best(lambda: _core.bench.lagrangian_hessian(core, *args, Xs, T, mp, 0.0, W, step), 2)
     out += ["## Cost per call (2 cores)", "", "| linearise | shoot | lagrangian_hessian |", "|---|---|---|",
             f"| {t_lin:.3f} s | {t_shoot:.3f} s | {t_hess:.3f} s |", ""]
 
@@ -94,7 +94,7 @@ def main() -> None:
     g = lp["cost"] + A.T @ sol.y
     free = (sol.x > lp["col_lower"] + 1e-7) & (sol.x < lp["col_upper"] - 1e-7)
     Wy = (C.T @ sol.y).reshape(p.set_points, -1)
-    H = core.lagrangian_hessian(*args, Xs, T, mp, 0.0, Wy, step)
+    H = _core.bench.lagrangian_hessian(core, *args, Xs, T, mp, 0.0, Wy, step)
     ev = np.linalg.eigvalsh(H)
     neg = (ev < -1e-9 * np.abs(ev).max()).sum(axis=1)
     n_col, ns = int(lp["n_col"]), 8
@@ -140,7 +140,7 @@ def main() -> None:
         _, lpm = lp_at(p, X0, T0, 0.0, move)
         s = PiqpEngine().solve(lpm)
         Xn, Tn, mpn = unpack(p, lpm, s.x)
-        F, _ = core.shoot(*args, Xn, Tn, max(mpn, 0.0), 0.0)
+        F, _ = _core.bench.shoot(core, *args, Xn, Tn, max(mpn, 0.0), 0.0)
         defect = float((np.abs(F - Xn[1:]) / SCALE).sum())
         dX = np.abs(Xn - X0).max(axis=0)
         out.append(f"| {move:g} | {mpn:.3g} | {dX[0]:.2g}, {dX[1]:.2g} | {dX[4]:.2g}, {dX[5]:.2g} | "

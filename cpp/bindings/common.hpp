@@ -26,8 +26,8 @@ namespace flexdlcc::bindings {
 namespace py = pybind11;
 
 void expose_model(py::module_& mod, py::class_<ArmModel>& arm);
-void expose_dynamics(py::class_<ArmModel>& arm);
-void expose_discretisation_methods(py::class_<ArmModel>& arm);
+void expose_dynamics(py::class_<ArmModel>& arm, py::module_& bench);
+void expose_discretisation_methods(py::class_<ArmModel>& arm, py::module_& bench);
 void expose_discretisation_types(py::module_& mod);
 void expose_simulation(py::class_<ArmModel>& arm);
 void expose_lp(py::module_& mod);

@@ -1,6 +1,6 @@
 // The discrete map (scheme, n_sub, Omega) as ArmModel methods: one interval, rollouts, path
-// tracking, linearisation, multiple shooting and the Hessian of the Lagrangian; and the
-// Linearisation and Transition results.
+// tracking, linearisation; the Linearisation and Transition results; and the second-order
+// building blocks measured by bench/second_order_probe.py (in _core.bench).
 #include "common.hpp"
 
 #include "flexdlcc/hessian.hpp"
@@ -8,7 +8,7 @@
 
 namespace flexdlcc::bindings {
 
-void expose_discretisation_methods(py::class_<ArmModel>& arm) {
+void expose_discretisation_methods(py::class_<ArmModel>& arm, py::module_& bench) {
   arm.def("max_natural_frequency",
           convert_call(+[](const ArmModel& a, const Vec& z, double mp, double Ip) {
             return max_natural_frequency(a, z, payload(mp, Ip)); }, "z"),
@@ -78,8 +78,9 @@ void expose_discretisation_methods(py::class_<ArmModel>& arm) {
              return linearise(a, dm, it.Xv, it.Tv, payload(mp, Ip), threads);
            },
            py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("states"), py::arg("T"),
-           py::arg("payload_mass"), py::arg("payload_inertia"), py::arg("threads") = 0)
-      .def("shoot",
+           py::arg("payload_mass"), py::arg("payload_inertia"), py::arg("threads") = 0);
+
+  bench.def("shoot",
             [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const py::object& Xs_,
                const py::object& T_, double mp, double Ip, int threads) {
               const Trajectory it(a, Xs_, T_);
@@ -91,11 +92,11 @@ void expose_discretisation_methods(py::class_<ArmModel>& arm) {
               }
               return py::make_tuple(to_series(sh.F), to_series(sh.sub_x));
             },
-            py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("states"), py::arg("T"),
+            py::arg("arm"), py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("states"), py::arg("T"),
             py::arg("payload_mass"), py::arg("payload_inertia"), py::arg("threads") = 0,
-            "Multiple shooting from every node state: (F_j (m, 2n1), interior sub-step [z, thetadot] "
-            "(m, (n1 + n)(n_sub - 1))).")
-      .def("lagrangian_hessian",
+            "Multiple shooting of arm from every node state: (F_j (m, 2n1), interior sub-step "
+            "[z, thetadot] (m, (n1 + n)(n_sub - 1))).");
+  bench.def("lagrangian_hessian",
             [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const py::object& Xs_,
                const py::object& T_, double mp, double Ip, const py::object& W_, const py::object& step_, int threads) {
               const Trajectory it(a, Xs_, T_);
@@ -111,11 +112,11 @@ void expose_discretisation_methods(py::class_<ArmModel>& arm) {
               return stack_blocks(H, static_cast<int>(H.rows()), static_cast<int>(H.rows()),
                                   static_cast<int>(H.cols() / std::max<Eigen::Index>(1, H.rows())));
             },
-            py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("states"), py::arg("T"),
+            py::arg("arm"), py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("states"), py::arg("T"),
             py::arg("payload_mass"), py::arg("payload_inertia"), py::arg("weights"), py::arg("step"),
             py::arg("threads") = 0,
             "Hessian blocks (m, 2n1 + np, 2n1 + np) over [X(j), T-part, m_p, I_p] of sum_j W_j . G_j, "
-            "G_j = [F_j, sub-step [z, thetadot]]; weights (m, 2n1 + (n1 + n)(n_sub - 1)), step "
+            "G_j = [F_j, sub-step [z, thetadot]] of arm; weights (m, 2n1 + (n1 + n)(n_sub - 1)), step "
             "(2n1 + np) central-difference steps.");
 }
 

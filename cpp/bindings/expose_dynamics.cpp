@@ -1,10 +1,10 @@
 // ArmModel methods over one configuration or state: mass matrix, inverse dynamics, f = X',
-// its Jacobians (one state or a batch), energies and kinematics.
+// its Jacobians, energies and kinematics; and the batched f for timing (in _core.bench).
 #include "common.hpp"
 
 namespace flexdlcc::bindings {
 
-void expose_dynamics(py::class_<ArmModel>& arm) {
+void expose_dynamics(py::class_<ArmModel>& arm, py::module_& bench) {
   arm.def("mass_matrix",
           convert_call(+[](const ArmModel& a, const Vec& z, double mp, double Ip) {
             Mat M(a.n_coordinates(), a.n_coordinates());
@@ -88,8 +88,9 @@ void expose_dynamics(py::class_<ArmModel>& arm) {
       .def("link_shape",
            convert_call(+[](const ArmModel& a, const Vec& z, int samples) {
              return Mat(link_shape(a, z, samples).transpose()); }, "z"),
-           py::arg("z"), py::arg("samples_per_link"))
-      .def("state_derivative_batch",
+           py::arg("z"), py::arg("samples_per_link"));
+
+  bench.def("state_derivative_batch",
             [](const ArmModel& a, const py::object& X_, const py::object& tau_, double mp, double Ip, bool jacobians) {
               const CArray X = as_carray(X_, "X"); const CArray tau = as_carray(tau_, "tau");
               auto Xv = series_view(X, a.n_state(), "X");
@@ -114,9 +115,9 @@ void expose_dynamics(py::class_<ArmModel>& arm) {
               }
               return out;
             },
-            py::arg("X"), py::arg("tau"), py::arg("payload_mass"), py::arg("payload_inertia"),
+            py::arg("arm"), py::arg("X"), py::arg("tau"), py::arg("payload_mass"), py::arg("payload_inertia"),
             py::arg("jacobians") = false,
-            "f at K states (rows of X, tau); with jacobians=True also evaluates (and discards) "
+            "f of arm at K states (rows of X, tau); with jacobians=True also evaluates (and discards) "
             "the exact Jacobians, for timing.");
 }
 

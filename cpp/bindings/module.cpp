@@ -1,5 +1,5 @@
 // flexdlcc._core: the pybind11 module. Each expose_*.cpp binds one part of the core; this file
-// only creates the module and the ArmModel class, and calls them.
+// only creates the module, the ArmModel class and the _core.bench submodule, and calls them.
 // The order matters for the signatures in docstrings: a type appears by its Python name only
 // in functions bound after it.
 #include "common.hpp"
@@ -9,11 +9,13 @@ using namespace flexdlcc::bindings;
 
 PYBIND11_MODULE(_core, mod) {
   mod.doc() = "flexdlcc C++ core: flexible-arm dynamics, discrete maps, ILP assembly";
+  py::module_ bench = mod.def_submodule(
+      "bench", "Entry points used only by the benchmarks and probes in bench/ (and their tests).");
 
   py::class_<flexdlcc::ArmModel> arm(mod, "ArmModel");
   expose_model(mod, arm);
-  expose_dynamics(arm);
-  expose_discretisation_methods(arm);
+  expose_dynamics(arm, bench);
+  expose_discretisation_methods(arm, bench);
   expose_simulation(arm);
   expose_discretisation_types(mod);
   expose_lp(mod);

@@ -120,9 +120,9 @@ def _calls(ctx):
         return [d["cost"], d["a_value"], d["a_index"], d["a_start"]] + bounds
 
     return {
-        "state_derivative_batch": (lambda X, tau: c.state_derivative_batch(X, tau, 0.1, 0.0),
+        "state_derivative_batch": (lambda X, tau: core.bench.state_derivative_batch(c, X, tau, 0.1, 0.0),
                                    dict(X=ctx["X"], tau=ctx["T"])),
-        "state_derivative_batch_jac": (lambda X, tau: c.state_derivative_batch(X, tau, 0.1, 0.0, True),
+        "state_derivative_batch_jac": (lambda X, tau: core.bench.state_derivative_batch(c, X, tau, 0.1, 0.0, True),
                                        dict(X=ctx["X"], tau=ctx["T"])),
         "tip_paths": (lambda X: c.tip_paths(X), dict(X=ctx["X"])),
         "rollout": (lambda X1, T: c.rollout("rk4", 40, 0.05, X1, T, 0.1, 0.0),
@@ -168,16 +168,16 @@ def _shape_cases(ctx):
     X, T, Tm, Xs, t = ctx["X"], ctx["T"], ctx["Tm"], ctx["Xs"], ctx["t"]
     core = ctx["core"]
     return {
-        "batch_wrong_width": lambda: c.state_derivative_batch(X[:, :-1], T, 0.0, 0.0),
-        "batch_3d": lambda: c.state_derivative_batch(X[None], T, 0.0, 0.0),
-        "batch_1d": lambda: c.state_derivative_batch(X[0], T[0], 0.0, 0.0),
-        "batch_scalar": lambda: c.state_derivative_batch(1.0, T, 0.0, 0.0),
-        "batch_rows_mismatch": lambda: c.state_derivative_batch(X, T[:3], 0.0, 0.0),
-        "batch_none": lambda: c.state_derivative_batch(None, T, 0.0, 0.0),
-        "batch_ragged": lambda: c.state_derivative_batch([[0.0] * ns, [0.0]], T[:2], 0.0, 0.0),
-        "batch_nan_payload": lambda: c.state_derivative_batch(X, T, float("nan"), 0.0),
-        "batch_negative_payload": lambda: c.state_derivative_batch(X, T, -1.0, 0.0),
-        "batch_inf_inertia": lambda: c.state_derivative_batch(X, T, 0.0, float("inf")),
+        "batch_wrong_width": lambda: core.bench.state_derivative_batch(c, X[:, :-1], T, 0.0, 0.0),
+        "batch_3d": lambda: core.bench.state_derivative_batch(c, X[None], T, 0.0, 0.0),
+        "batch_1d": lambda: core.bench.state_derivative_batch(c, X[0], T[0], 0.0, 0.0),
+        "batch_scalar": lambda: core.bench.state_derivative_batch(c, 1.0, T, 0.0, 0.0),
+        "batch_rows_mismatch": lambda: core.bench.state_derivative_batch(c, X, T[:3], 0.0, 0.0),
+        "batch_none": lambda: core.bench.state_derivative_batch(c, None, T, 0.0, 0.0),
+        "batch_ragged": lambda: core.bench.state_derivative_batch(c, [[0.0] * ns, [0.0]], T[:2], 0.0, 0.0),
+        "batch_nan_payload": lambda: core.bench.state_derivative_batch(c, X, T, float("nan"), 0.0),
+        "batch_negative_payload": lambda: core.bench.state_derivative_batch(c, X, T, -1.0, 0.0),
+        "batch_inf_inertia": lambda: core.bench.state_derivative_batch(c, X, T, 0.0, float("inf")),
         "tip_paths_wrong_width": lambda: c.tip_paths(X[:, :3]),
         "tip_paths_1d": lambda: c.tip_paths(X[0]),
         "rollout_empty_T": lambda: c.rollout("rk4", 4, 0.05, X[0], np.zeros((0, n)), 0.0, 0.0),
@@ -335,10 +335,10 @@ def _all_cases(ctx):
                                                    None, "raise")
     for sname, fn in _shape_cases(ctx).items():
         cases[f"shape:{sname}"] = (fn, None, "raise")
-    c, ns, n = ctx["c"], ctx["ns"], ctx["n"]
+    c, ns, n, core = ctx["c"], ctx["ns"], ctx["n"], ctx["core"]
     # Empty batches are valid: empty results of the right shape.
     cases["empty:state_derivative_batch"] = (
-        lambda: _expect_shape(c.state_derivative_batch(np.zeros((0, ns)), np.zeros((0, n)), 0.0, 0.0), (0, ns)), None, "same")
+        lambda: _expect_shape(core.bench.state_derivative_batch(c, np.zeros((0, ns)), np.zeros((0, n)), 0.0, 0.0), (0, ns)), None, "same")
     cases["empty:tip_paths"] = (lambda: [_expect_shape(p, (0, 2)) for p in c.tip_paths(np.zeros((0, ns)))], None, "same")
     cases["empty:mode_shape"] = (lambda: _expect_shape(c.mode_shape(0, 0, np.zeros(0)), (0, 3)), None, "same")
     # Thread counts do not change the linearisation (bit for bit), including 0 (auto) and < 0.

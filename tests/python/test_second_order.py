@@ -46,7 +46,7 @@ def _iterate(p, seed: int = 0, noise: float = 1.0):
 
 def _values(p, Xs, T, mp):
     """G_j = [F_j, interior sub-step [z, thetadot]] per interval, (m, 2n1 + w S)."""
-    F, sub = p.arm.core.shoot(p.scheme_used, p.n_sub_used, p.interval, Xs, T, mp, 0.0)
+    F, sub = _core.bench.shoot(p.arm.core, p.scheme_used, p.n_sub_used, p.interval, Xs, T, mp, 0.0)
     return np.hstack([F, sub])
 
 
@@ -56,7 +56,7 @@ def test_shoot_from_a_rollout_ends_on_its_next_nodes(scheme, n_sub):
     core = p.arm.core
     T = initial_torques(p, "smooth")
     Xs = core.rollout(p.scheme_used, n_sub, p.interval, p.X_initial, T, 0.1, 0.0)
-    F, sub = core.shoot(p.scheme_used, n_sub, p.interval, Xs, T, 0.1, 0.0)
+    F, sub = _core.bench.shoot(core, p.scheme_used, n_sub, p.interval, Xs, T, 0.1, 0.0)
     assert np.abs(F - Xs[1:]).max() <= 1e-12 * max(1.0, np.abs(Xs).max())
     # The interior sub-steps are those of a rollout with one sub-step per interval of Omega/n_sub.
     if p.linear_torque:
@@ -90,7 +90,7 @@ def test_lagrangian_hessian_matches_second_differences_of_the_values(scheme, n_s
     rng = np.random.default_rng(1)
     Xs, T, mp = _iterate(p)
     W = _random_weights(p, rng)
-    H = core.lagrangian_hessian(p.scheme_used, n_sub, p.interval, Xs, T, mp, 0.0, W, _steps(p, mp))
+    H = _core.bench.lagrangian_hessian(core, p.scheme_used, n_sub, p.interval, Xs, T, mp, 0.0, W, _steps(p, mp))
     ns, n = p.arm.n_state, p.arm.n_links
     nT = H.shape[1] - ns - 2
     assert H.shape == (p.set_points, ns + nT + 2, ns + nT + 2)
@@ -126,7 +126,7 @@ def test_second_order_model_error_is_third_order_in_the_step():
     ns = p.arm.n_state
     W = np.zeros((p.set_points, ns + (p.arm.n_coordinates + p.arm.n_links) * (p.n_sub_used - 1)))
     W[:, :ns] = rng.standard_normal((p.set_points, ns))  # the map part: its Jacobian is exposed
-    H = core.lagrangian_hessian(p.scheme_used, p.n_sub_used, p.interval, Xs, T, mp, 0.0, W, _steps(p, mp))
+    H = _core.bench.lagrangian_hessian(core, p.scheme_used, p.n_sub_used, p.interval, Xs, T, mp, 0.0, W, _steps(p, mp))
     lin = core.linearise(p.scheme_used, p.n_sub_used, p.interval, Xs, T, mp, 0.0)
     dX = rng.standard_normal(Xs.shape) * np.array([1, 1, 1e-3, 1e-3, 1, 1, 1e-2, 1e-2])
     dT = rng.standard_normal(T.shape) * 0.1
