@@ -121,7 +121,8 @@ class Result:
     minimum_t_final [s]: the shortest t_final that reaches the goal without payload, when it
     was asked for (flexdlcc.minimum_t_final; CLI --min-t-final); flexdlcc_version: the
     version of flexdlcc that solved it (None for a result saved by a version that did not
-    record it)."""
+    record it); starts: with SolverOptions.starts, one dict per start (start, status,
+    verified, payload_mass [kg], iterations, solve_seconds [s], returned, message)."""
 
     status: str
     message: str
@@ -143,6 +144,7 @@ class Result:
     returned_iteration: int | None = None
     minimum_t_final: float | None = None
     flexdlcc_version: str | None = field(default_factory=_package_version)
+    starts: list = field(default_factory=list)
 
     def __repr__(self) -> str:
         # The scalars that say what the result is and the arrays' shapes, not the arrays and
@@ -170,7 +172,7 @@ class Result:
             "solve_seconds": self.solve_seconds, "verified": self.verified,
             "verification": None if self.verification is None else asdict(self.verification),
             "infeasible_groups": self.infeasible_groups, "returned_iteration": self.returned_iteration,
-            "minimum_t_final": self.minimum_t_final,
+            "minimum_t_final": self.minimum_t_final, "starts": self.starts,
             "history": [asdict(h) for h in self.history], "problem": self.problem, "settings": self.settings,
         }
         return _plain(d)
@@ -254,4 +256,4 @@ class Result:
             problem=d["problem"], solve_seconds=d["solve_seconds"],
             infeasible_groups=d.get("infeasible_groups", []), settings=d.get("settings", {}),
             returned_iteration=d.get("returned_iteration"), minimum_t_final=d.get("minimum_t_final"),
-            flexdlcc_version=d.get("flexdlcc_version"))
+            flexdlcc_version=d.get("flexdlcc_version"), starts=d.get("starts", []))
