@@ -90,6 +90,9 @@ def _parser() -> argparse.ArgumentParser:
                         "(default an hour; refused otherwise)")
     s.add_argument("--initial-torque", choices=("auto", "zero", "smooth", "rigid", "best"), default=None,
                    help="initial guess (default: the file's, else auto)")
+    s.add_argument("--starts", default=None, metavar="START,...",
+                   help="solve from each of these initial guesses (zero, smooth, rigid, best, random, "
+                        "random:SEED) in parallel processes and keep the best result")
     s.add_argument("--min-t-final", action="store_true",
                    help="if the goal is not reached, find the shortest t_final that reaches it without payload "
                         "(bisection, one ILP per trial) and report it")
@@ -292,7 +295,8 @@ def _case(args: argparse.Namespace) -> int:
 
 # ---- solve ----------------------------------------------------------------------------------
 def _solve(args: argparse.Namespace) -> int:
-    over = {"form": args.form, "max_iterations": args.max_iterations, "initial_torque": args.initial_torque}
+    over = {"form": args.form, "max_iterations": args.max_iterations, "initial_torque": args.initial_torque,
+            "starts": None if args.starts is None else [x.strip() for x in args.starts.split(",")]}
     for k in ("max_iterations",):
         if over[k] is not None and over[k] < 1:
             raise _BadInput(f"--max-iterations must be >= 1, got {over[k]}")

@@ -11,6 +11,8 @@ from __future__ import annotations
 import contextlib
 import logging
 import math
+import os
+import re
 import sys
 import time
 import warnings
@@ -37,6 +39,10 @@ _STOPPING_TESTS = "the stopping tests (final-state slack, state change, payload 
 
 class RolloutError(RuntimeError):
     """The nonlinear discrete rollout left the model's domain (diverged)."""
+
+
+#: The named initial guesses (SolverOptions.initial_torque, .starts).
+START_NAMES = ("auto", "zero", "smooth", "path", "rigid", "best", "random")
 
 
 @dataclass
@@ -120,6 +126,13 @@ class SolverOptions:
       as a dict in the record's attribute flexdlcc_iteration), INFO when a run starts and
       ends and for the retry, WARNING when the final run ends unconverged or unverified or
       an LP fails.
+    starts: several initial guesses (each an initial_torque value: 'zero', 'smooth',
+      'rigid', 'best', 'random', 'random:SEED', an array), solved independently; the best
+      result is returned (verified first, then converged, then the higher merit on the
+      problem) and `Result.starts` lists every start's outcome. The ILP's answer depends on
+      its start (paper case: 0.053 kg from zero torque, 0.193 kg from the default start).
+      start_workers: processes that solve them (None: one per start up to the number of
+      cores; 1: one after another in this process).
     """
 
     form: str = "sparse"
@@ -154,6 +167,8 @@ class SolverOptions:
     threads: int = 0
     callback: Callable[[IterationRecord], None] | None = None
     progress: bool | None = None
+    starts: Sequence[Any] | None = None
+    start_workers: int | None = None
 
     def __post_init__(self) -> None:
         if self.form not in ("sparse", "condensed"):
@@ -181,12 +196,25 @@ class SolverOptions:
         if self.substep_points is not None:
             self.substep_points = V.integer(self.substep_points, "substep_points", 0, 10**6)
         self.tip_substep_points = V.integer(self.tip_substep_points, "tip_substep_points", 0, 10**6)
+        if self.starts is not None:
+            if isinstance(self.starts, (str, np.ndarray)) or not isinstance(self.starts, Sequence) or not self.starts:
+                raise ValueError("starts must be a non-empty list of initial guesses (e.g. ['zero', 'smooth', "
+                                 f"'rigid', 'random']), got {self.starts!r}")
+            self.starts = list(self.starts)
+            for i, how in enumerate(self.starts):
+                if isinstance(how, str) and not (how in START_NAMES or re.fullmatch(r"random:\d+", how)):
+                    raise ValueError(f"starts[{i}] must be one of {', '.join(START_NAMES)}, 'random:SEED' or an "
+                                     f"array (K, n) [N m], got {how!r}")
+        if self.start_workers is not None:
+            self.start_workers = V.integer(self.start_workers, "start_workers", 1, 256)
 
     def describe(self) -> dict:
         d = asdict(self)
         d.pop("callback")
         if not isinstance(d["initial_torque"], str):
             d["initial_torque"] = "array"
+        if d["starts"] is not None:
+            d["starts"] = [_start_label(how) for how in d["starts"]]
         return d
 
 
@@ -202,6 +230,8 @@ def initial_torques(problem: Problem, how: Any, payload_mass: float = 0.0) -> np
             how = "path" if problem.q_path is not None else "zero"
         if how == "zero":
             return np.zeros((K, n))
+        if how == "random" or how.startswith("random:"):
+            return _random_torques(problem, how)
         t = problem.t
         tt = t if problem.linear_torque else 0.5 * (t[:-1] + t[1:])
         if how == "smooth":
@@ -222,7 +252,8 @@ def initial_torques(problem: Problem, how: Any, payload_mass: float = 0.0) -> np
             sp = CubicSpline(t, problem.q_path, axis=0, bc_type="clamped")
             q, qd, qdd = sp(tt), sp(tt, 1), sp(tt, 2)
         else:
-            raise ValueError(f"initial_torque must be 'auto', 'zero', 'smooth', 'path', 'rigid' or an array, got {how!r}")
+            raise ValueError(f"initial_torque must be 'auto', 'zero', 'smooth', 'path', 'rigid', 'best', "
+                             f"'random' ('random:SEED'), or an array (K, n) [N m], got {how!r}")
         out = np.empty((K, n))
         z, zd, zdd = (np.zeros(n1) for _ in range(3))
         for k in range(K):  # once per solve, not per iteration
@@ -232,6 +263,26 @@ def initial_torques(problem: Problem, how: Any, payload_mass: float = 0.0) -> np
             out = track_path(problem, out, payload_mass)
         return out
     return V.array(how, "initial_torque", (K, n))
+
+
+#: Spread of the 'random' initial torques: uniform within this fraction of each stall torque.
+RANDOM_TORQUE_FRACTION = 0.5
+
+
+def _random_torques(problem: Problem, how: str) -> np.ndarray:
+    """'random' or 'random:SEED' (default seed 0): torques uniform in +-RANDOM_TORQUE_FRACTION
+    x the stall torque (1 N m without torque limits), the same for the same seed."""
+    text = how.partition(":")[2]
+    try:
+        seed = int(text) if text else 0
+    except ValueError:
+        raise ValueError(f"initial_torque {how!r}: the seed after 'random:' must be an integer") from None
+    if seed < 0:
+        raise ValueError(f"initial_torque {how!r}: the seed must be >= 0")
+    K1 = np.where(np.isfinite(problem.K1) & (problem.K1 > 0), problem.K1, 1.0) if problem.torque_limits \
+        else np.ones(problem.arm.n_links)
+    rng = np.random.default_rng(seed)
+    return RANDOM_TORQUE_FRACTION * K1 * rng.uniform(-1.0, 1.0, (problem.torque_nodes, problem.arm.n_links))
 
 
 def track_path(problem: Problem, T_guess: np.ndarray, payload_mass: float = 0.0) -> np.ndarray:
@@ -633,6 +684,8 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
         raise ValueError("pass either options or keyword arguments, not both")
     if not isinstance(problem, Problem):
         raise ValueError(f"problem must be a flexdlcc.Problem, got {type(problem).__name__}")
+    if options.starts is not None:
+        return _solve_from_starts(problem, options)
     mesh = auto_mesh(problem) if options.mesh is None else options.mesh
     grids = [V.integer(int(m), "mesh entry", 2) for m in mesh] + [problem.set_points]
     _refuse_hopeless_lps(problem, options, grids)
@@ -728,6 +781,61 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
             and not result.verified):
         result = _retry_without_penalty_stages(problem, options, result)
     return result
+
+
+def _start_label(how: Any) -> str:
+    return how if isinstance(how, str) else f"array {np.shape(how)}"
+
+
+def _solve_one_start(problem: Problem, options: SolverOptions, how: Any) -> Result:
+    """One of the starts: a whole solve from initial_torque = how (in a worker process)."""
+    return solve(problem, replace(options, starts=None, start_workers=None, initial_torque=how))
+
+
+def _solve_from_starts(problem: Problem, options: SolverOptions) -> Result:
+    """SolverOptions.starts: one independent solve per initial guess, the best returned."""
+    starts = options.starts
+    workers = options.start_workers or min(len(starts), os.cpu_count() or 1)
+    t0 = time.perf_counter()
+    _Progress.announce(options.progress, f"solving from {len(starts)} starts ({', '.join(map(_start_label, starts))})"
+                       f" on {workers} process{'es' if workers > 1 else ''}")
+    if workers == 1:
+        results = [_solve_one_start(problem, options, how) for how in starts]
+    else:
+        import concurrent.futures as cf
+        import multiprocessing as mp
+        # Each start is a whole solve; callbacks and progress bars stay in this process.
+        worker_opt = replace(options, callback=None, progress=False)
+        with cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+            futures = [pool.submit(_solve_one_start, problem, worker_opt, how) for how in starts]
+            try:
+                results = [f.result() for f in futures]
+            except KeyboardInterrupt:
+                for f in futures:
+                    f.cancel()
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+    ev = _Evaluator(problem, options)
+
+    def rank(r: Result) -> tuple:
+        merit = ev.merit(r.states, r.torques, r.payload_mass, r.payload_inertia)[0] if r.states.size else -math.inf
+        return r.verified, r.converged, merit
+
+    best_i = max(range(len(results)), key=lambda i: rank(results[i]))
+    best = results[best_i]
+    best.starts = [{"start": _start_label(how), "status": r.status, "verified": r.verified,
+                    "payload_mass": r.payload_mass, "iterations": r.iterations,
+                    "solve_seconds": r.solve_seconds, "returned": i == best_i, "message": r.message}
+                   for i, (how, r) in enumerate(zip(starts, results))]
+    others = "; ".join(f"{d['start']}: {d['status']}, {d['payload_mass']:.6g} kg, "
+                       f"{'verified' if d['verified'] else 'not verified'}"
+                       for d in best.starts if not d["returned"])
+    best.message += f" (best of {len(starts)} starts, from {best.starts[best_i]['start']}; {others})"
+    best.solve_seconds = time.perf_counter() - t0
+    best.settings = options.describe()
+    _Progress.announce(options.progress, f"keeping the result from the {best.starts[best_i]['start']} start "
+                       f"({best.status}, {best.payload_mass:.6g} kg)")
+    return best
 
 
 class ProblemTooLargeError(ValueError):

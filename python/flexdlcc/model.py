@@ -157,6 +157,11 @@ class Arm:
                 raise ValueError(f"links[{i}]: length/mass_per_length/EI out of range, its modal integrals "
                                  f"overflow double precision ({links[i]})")
 
+    def __reduce__(self) -> tuple:
+        # Pickled by its parameters (the C++ model is rebuilt), so that problems reach the
+        # worker processes of SolverOptions.starts and of a sweep.
+        return (Arm, (self._links, self._tip_mass, self._tip_inertia, tuple(float(g) for g in self._gravity)))
+
     # ---- description -------------------------------------------------------------------
     @property
     def links(self) -> tuple[Link, ...]:
