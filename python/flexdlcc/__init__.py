@@ -22,10 +22,10 @@ __all__ = ["Arm", "Link", "Motor", "Simulation", "StateJacobians", "cases"]
 from .kinematics import TipPoint, inverse_kinematics
 from .problem import FinalTolerance, Problem, static_load_capacity
 from .ilp import SolverOptions, solve
-from .result import IterationRecord, Result, Verification
+from .result import IterationRecord, RefinedVerification, Result, Verification
 from .minimum_time import MinimumTime, minimum_t_final
 from .sweep import SweepResult, sweep
 
 __all__ += ["TipPoint", "inverse_kinematics", "FinalTolerance", "Problem", "static_load_capacity",
-            "SolverOptions", "solve", "IterationRecord", "Result", "Verification", "MinimumTime",
+            "SolverOptions", "solve", "IterationRecord", "Result", "Verification", "RefinedVerification", "MinimumTime",
             "minimum_t_final", "sweep", "SweepResult"]

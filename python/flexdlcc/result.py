@@ -5,12 +5,12 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from typing import Any
 
 import numpy as np
 
-__all__ = ["IterationRecord", "Verification", "Result"]
+__all__ = ["IterationRecord", "Verification", "RefinedVerification", "Result"]
 
 
 def _package_version() -> str:
@@ -24,7 +24,9 @@ def _shape(a: Any) -> str:
 
 
 def _plain(v: Any) -> Any:
-    """JSON-safe: numpy -> lists, non-finite floats -> None."""
+    """JSON-safe: numpy -> lists, non-finite floats -> None, dataclasses -> dicts."""
+    if is_dataclass(v) and not isinstance(v, type):
+        return _plain(asdict(v))
     if isinstance(v, np.ndarray):
         return _plain(v.tolist())
     if isinstance(v, (list, tuple)):
@@ -76,6 +78,46 @@ class IterationRecord:
 
 
 @dataclass
+class RefinedVerification:
+    """Re-simulation of the optimal torques on a refined model: the same arm with more modes
+    per flexible link (modes: per link), started from the start state with its modes at rest.
+    final_error per group against the problem's final tolerance (deflection and deflection_rate:
+    the largest link tip deflection, the sum of the link's modal tip deflections, and its rate,
+    against the goal's zero); tip_deviation: |p_tip(t_f) - goal tip point| [m]; tip_speed [m/s] and joint_speed (largest |qdot|) [rad/s] at t_f;
+    peak tip deflection [m] (against d_max); worst torque-bound excess [N m]. verified False
+    (with the reasons) flags a result that holds on its own model but not on the refined one;
+    the result's status does not change."""
+
+    modes: list
+    rtol: float
+    final_error: dict
+    final_tolerance: dict
+    tip_deviation: float
+    tip_speed: float
+    joint_speed: float
+    peak_tip_deflection: float
+    d_max: float | None
+    worst_torque_violation: float
+    torque_violation_allowed: float
+    verified: bool
+    reasons: list = field(default_factory=list)
+
+    @classmethod
+    def from_dict(cls, d: dict | None) -> "RefinedVerification | None":
+        if d is None:
+            return None
+        nan = lambda v: float("nan") if v is None else v  # noqa: E731
+        inf = lambda v: math.inf if v is None else v  # noqa: E731
+        kw = {k: d[k] for k in (f.name for f in fields(cls)) if k in d}
+        for k in ("tip_deviation", "tip_speed", "joint_speed", "peak_tip_deflection", "worst_torque_violation"):
+            if k in kw:
+                kw[k] = nan(kw[k])
+        kw["final_error"] = {g: nan(v) for g, v in kw.get("final_error", {}).items()}
+        kw["final_tolerance"] = {g: inf(v) for g, v in kw.get("final_tolerance", {}).items()}
+        return cls(**kw)
+
+
+@dataclass
 class Verification:
     """Continuous re-simulation of the optimal torques (adaptive integrator, rtol):
     final_error per group (joint_position [rad], joint_velocity [rad/s], deflection [m],
@@ -87,7 +129,8 @@ class Verification:
     the LP holds within eps_path), and path_deviation, the same at every sample (between the
     grid points a light arm's joints ring; reported, not judged). A
     final_tolerance of inf (None in JSON) marks a group that is not imposed (given path,
-    path_end 'report')."""
+    path_end 'report'). refined: the same torques on a model with more modes per link
+    (RefinedVerification; None when off or the arm is rigid); it does not change `verified`."""
 
     rtol: float
     final_error: dict
@@ -102,6 +145,7 @@ class Verification:
     reasons: list = field(default_factory=list)
     path_error: float | None = None      # given path: max |q - q_path| at the grid points [rad]
     path_deviation: float | None = None  # given path: the same at every sample, between grid points too
+    refined: RefinedVerification | None = None
 
 
 @dataclass
@@ -245,6 +289,8 @@ class Result:
                                                                "torque_upper", "tip_path", "rigid_tip_path")}
         nan = lambda v: float("nan") if v is None else v
         ver = d.get("verification")
+        if ver is not None:
+            ver = {**ver, "refined": RefinedVerification.from_dict(ver.get("refined"))}
         return cls(
             status=d["status"], message=d["message"], payload_mass=nan(d["payload_mass"]),
             payload_inertia=nan(d["payload_inertia"]), iterations=d["iterations"],
