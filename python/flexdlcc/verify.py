@@ -2,14 +2,24 @@
 with the adaptive integrator and measure what the discrete map may have hidden."""
 from __future__ import annotations
 
+import dataclasses
+import logging
+import warnings
+
 import numpy as np
 from scipy.linalg import eigh
 
+from . import _core
 from .kinematics import joint_path
+from .model import Arm
 from .problem import Problem
-from .result import Verification
+from .result import RefinedVerification, Verification
 
-__all__ = ["verify", "residual_vibration", "check_torques"]
+__all__ = ["verify", "verify_refined", "refined_arm", "warn_refined", "residual_vibration", "check_torques"]
+
+_log = logging.getLogger("flexdlcc")
+#: Modes added to every flexible link by the refined-model verification (0: off).
+REFINED_MODES = 2
 
 GROUPS = ("joint_position", "joint_velocity", "deflection", "deflection_rate")
 #: Units of the final-state groups (the deflections are the modal tip deflections).
@@ -61,16 +71,150 @@ def check_torques(problem: Problem, torques: np.ndarray, name: str = "torques") 
     return T
 
 
+def torque_excess(problem: Problem, torques: np.ndarray, qd: np.ndarray, S: int) -> float:
+    """Worst motor-bound excess [N m] (negative: margin) at every output sample of a simulation
+    with S samples per interval; qd: the joint speeds at the samples."""
+    # Torque at every output sample (held or linear within each interval).
+    m = problem.set_points
+    frac = np.tile(np.arange(S) / S, m)
+    idx = np.repeat(np.arange(m), S)
+    if problem.linear_torque:
+        tau = (1 - frac)[:, None] * torques[idx] + frac[:, None] * torques[idx + 1]
+        tau = np.vstack([tau, torques[-1:]])
+    else:
+        tau = np.vstack([torques[idx], torques[-1:]])
+    # Interval ends carry the torque of the interval on their left too.
+    K1, K2 = problem.K1, problem.K2
+    viol = np.abs(tau + K2 * qd) - K1
+    if not problem.linear_torque:
+        ends = np.arange(1, m + 1) * S
+        viol_end = np.abs(torques + K2 * qd[ends]) - K1
+        worst = float(max(viol.max(), viol_end.max()))
+    else:
+        worst = float(viol.max())
+    return worst
+
+
+def refined_arm(arm: Arm, extra_modes: int = REFINED_MODES) -> Arm | None:
+    """The same arm with extra_modes more clamped-free modes on every flexible link (at most
+    MAX_MODES_PER_LINK); rigid links (modes = 0) stay rigid. None when no link is flexible or
+    nothing is added."""
+    links = [dataclasses.replace(l, modes=min(l.modes + extra_modes, _core.MAX_MODES_PER_LINK)) if l.modes else l
+             for l in arm.links]
+    if extra_modes <= 0 or all(a.modes == b.modes for a, b in zip(links, arm.links)):
+        return None
+    return Arm(links, arm.tip_mass, arm.tip_inertia, arm.gravity)
+
+
+def verify_refined(problem: Problem, torques: np.ndarray, payload_mass: float, payload_inertia: float,
+                   extra_modes: int = REFINED_MODES, rtol: float = 1e-9, samples_per_interval: int | None = None,
+                   torque_violation_allowed: float | None = None) -> RefinedVerification | None:
+    """Re-simulate the torques on the refined model (refined_arm: extra_modes more modes per
+    flexible link) and judge the end state against the same tolerances as verify: the joint
+    angles and speeds are the optimised model's, the modal coordinates the refined model's own,
+    at rest at the start; at t_f each link's tip deflection (the sum of its modal tip
+    deflections, what a one-mode coordinate is) and its rate are compared with the goal's zero. Reports besides the tip
+    deviation from the goal tip point [m], the tip speed [m/s] and the largest joint speed
+    [rad/s] at t_f, the peak tip deflection (judged against d_max as in verify) and the worst
+    motor-bound excess at the samples (judged against the same allowance). None when the arm
+    has no flexible link (nothing to refine).
+
+    The refined model's highest mode is much faster than the optimised one's (the massless-hub
+    paper arm: 298 rad/s free-joint with one mode per link, 3297 rad/s with three); the adaptive
+    integrator shortens its own steps for it, so the same rtol serves and no smaller step needs
+    setting: on the result of examples/paper_two_link.toml the three-mode end state changes by
+    less than 1e-7 relative between rtol 1e-9 and 1e-11, and the simulation takes ~0.1 s. The motor bounds and the deflection are sampled as in verify
+    (samples_per_interval); between the samples the refined joints may ring faster still."""
+    torques = check_torques(problem, torques)
+    arm = refined_arm(problem.arm, extra_modes)
+    if arm is None:
+        return None
+    if samples_per_interval is None:
+        samples_per_interval = min(max(8, problem.n_sub_used), 64)
+    S = samples_per_interval
+    n, n1 = arm.n_links, arm.n_coordinates
+    allowed = 1e-3 * float(problem.K1.min()) if torque_violation_allowed is None else float(torque_violation_allowed)
+    tol = dict(zip(GROUPS, problem.imposed_final_tolerance))
+    modes = [l.modes for l in arm.links]
+    X0 = np.zeros(2 * n1)
+    X0[:n] = problem.X_initial[:n]
+    X0[n1:n1 + n] = problem.X_initial[problem.arm.n_coordinates:problem.arm.n_coordinates + n]
+    Xf = np.zeros(2 * n1)
+    Xf[:n] = problem.X_final[:n]
+    goal_tip = arm.tip_position(Xf[:n1])
+    nan = float("nan")
+    try:
+        sim = arm.simulate(X0, problem.t, torques, payload_mass, payload_inertia,
+                           torque="linear" if problem.linear_torque else "hold", rtol=rtol, atol=1e-12,
+                           samples_per_interval=S)
+    except (RuntimeError, ValueError) as exc:
+        return RefinedVerification(modes=modes, rtol=rtol, final_error={g: nan for g in GROUPS}, final_tolerance=tol,
+                                   tip_deviation=nan, tip_speed=nan, joint_speed=nan, peak_tip_deflection=nan,
+                                   d_max=problem.d_max, worst_torque_violation=nan, torque_violation_allowed=allowed,
+                                   verified=False, reasons=[f"the refined re-simulation failed: {exc}"])
+    XT = sim.states[-1]
+    e = np.abs(XT - Xf)
+    # Each link's modal tip deflections sum to its tip deflection, the quantity the optimised
+    # model's (one-mode) coordinate is: compare the sums, link by link, and their rates.
+    link_of = np.repeat(np.arange(n), modes)
+    link_sum = lambda v: np.abs(np.bincount(link_of, weights=v, minlength=n))[np.asarray(modes) > 0]  # noqa: E731
+    parts = {"joint_position": e[:n], "joint_velocity": e[n1:n1 + n], "deflection": link_sum(XT[n:n1]),
+             "deflection_rate": link_sum(XT[n1 + n:])}
+    errors = {k: float(v.max()) if v.size else 0.0 for k, v in parts.items()}
+    reasons = [f"final {g} error {errors[g]:.3g} {UNITS[g]} > tolerance {tol[g]:.3g} {UNITS[g]}"
+               for g in GROUPS if errors[g] > tol[g]]
+    peak = float(sim.tip_deflection.max())
+    if problem.d_max is not None and peak > problem.d_max * (1 + D_MAX_ALLOWANCE):
+        reasons.append(f"peak tip deflection {peak:.5g} m > d_max {problem.d_max:.5g} m (+{D_MAX_ALLOWANCE:.1%})")
+    worst = torque_excess(problem, torques, sim.states[:, n1:n1 + n], S)
+    if problem.torque_limits and worst > allowed:
+        reasons.append(f"torque bound violated by {worst:.3g} N m (allowed {allowed:.3g})")
+    tip_dev = float(np.linalg.norm(sim.tip_path[-1] - goal_tip))
+    tip_speed = float(np.linalg.norm(arm.tip_jacobian(XT[:n1]) @ XT[n1:]))
+    joint_speed = float(np.abs(XT[n1:n1 + n]).max())
+    return RefinedVerification(modes=modes, rtol=rtol, final_error=errors, final_tolerance=tol, tip_deviation=tip_dev,
+                               tip_speed=tip_speed, joint_speed=joint_speed, peak_tip_deflection=peak,
+                               d_max=problem.d_max, worst_torque_violation=worst, torque_violation_allowed=allowed,
+                               verified=not reasons, reasons=reasons)
+
+
+def warn_refined(r: RefinedVerification | None) -> str | None:
+    """Warn (warnings.warn and the 'flexdlcc' logger) when the refined-model check failed;
+    the text, or None."""
+    if r is None or r.verified:
+        return None
+    text = (f"the result does not hold on the refined model ({'/'.join(map(str, r.modes))} modes per link): "
+            + "; ".join(r.reasons) + " (the optimised model's result and status stand; more modes in the "
+            "problem's arm would optimise for it)")
+    _log.warning("%s", text)
+    warnings.warn(text, stacklevel=4)
+    return text
+
+
 def verify(problem: Problem, torques: np.ndarray, payload_mass: float, payload_inertia: float,
            discrete_states: np.ndarray, rtol: float = 1e-9, samples_per_interval: int | None = None,
-           torque_violation_allowed: float | None = None) -> Verification:
+           torque_violation_allowed: float | None = None, refined_modes: int | None = None) -> Verification:
     """Re-simulate with the continuous model and check final-state tolerances, d_max (0.1%
-    allowed) and the motor bounds. torque_violation_allowed [N m] defaults to 1e-3 of the
-    smallest stall torque (the LP imposes the bounds at the grid and sub-step points).
+    allowed) and the motor bounds; refined_modes > 0 (None: REFINED_MODES = 2, which solve()
+    uses; set flexdlcc.verify.REFINED_MODES = 0 to turn it off there): re-simulate on the
+    refined model too (verify_refined: Verification.refined, which does not change `verified`;
+    a refined check that fails warns, warn_refined). torque_violation_allowed [N m] defaults
+    to 1e-3 of the smallest stall torque (the LP imposes the bounds at the grid and sub-step
+    points).
     samples_per_interval: where the motor bounds and the tip deflection are checked; None:
     the discrete map's sub-steps, 8 to 64 (on the paper arm the joint speeds ring at 298 rad/s
     and 8 samples per interval missed a 0.011 N m violation between them)."""
     torques = check_torques(problem, torques)  # torques of another problem are an error, not "not verified"
+    extra = REFINED_MODES if refined_modes is None else int(refined_modes)
+
+    def refined(T: np.ndarray) -> RefinedVerification | None:
+        if extra <= 0:
+            return None
+        r = verify_refined(problem, T, payload_mass, payload_inertia, extra, rtol, samples_per_interval,
+                           torque_violation_allowed)
+        if r is not None and not r.verified:
+            warn_refined(r)
+        return r
     if samples_per_interval is None:
         samples_per_interval = min(max(8, problem.n_sub_used), 64)
     arm = problem.arm
@@ -88,7 +232,8 @@ def verify(problem: Problem, torques: np.ndarray, payload_mass: float, payload_i
         return Verification(rtol=rtol, final_error={g: nan for g in GROUPS}, final_tolerance=tol,
                             peak_tip_deflection=nan, d_max=problem.d_max, residual_vibration=nan,
                             worst_torque_violation=nan, torque_violation_allowed=allowed, discretisation_gap=nan,
-                            verified=False, reasons=[f"the continuous re-simulation failed: {exc}"])
+                            verified=False, reasons=[f"the continuous re-simulation failed: {exc}"],
+                            refined=refined(torques))
     S = samples_per_interval
     errors = group_errors(problem, sim.states[-1])
     reasons = [f"final {g} error {errors[g]:.3g} {UNITS[g]} > tolerance {tol[g]:.3g} {UNITS[g]}"
@@ -100,25 +245,7 @@ def verify(problem: Problem, torques: np.ndarray, payload_mass: float, payload_i
     if problem.d_max is not None and peak > problem.d_max * (1 + D_MAX_ALLOWANCE):
         reasons.append(f"peak tip deflection {peak:.5g} m > d_max {problem.d_max:.5g} m (+{D_MAX_ALLOWANCE:.1%})")
 
-    # Torque at every output sample (held or linear within each interval).
-    m = problem.set_points
-    frac = np.tile(np.arange(S) / S, m)
-    idx = np.repeat(np.arange(m), S)
-    if problem.linear_torque:
-        tau = (1 - frac)[:, None] * torques[idx] + frac[:, None] * torques[idx + 1]
-        tau = np.vstack([tau, torques[-1:]])
-    else:
-        tau = np.vstack([torques[idx], torques[-1:]])
-    # Interval ends carry the torque of the interval on their left too.
-    qd = sim.states[:, n1:n1 + n]
-    K1, K2 = problem.K1, problem.K2
-    viol = np.abs(tau + K2 * qd) - K1
-    if not problem.linear_torque:
-        ends = np.arange(1, m + 1) * S
-        viol_end = np.abs(torques + K2 * qd[ends]) - K1
-        worst = float(max(viol.max(), viol_end.max()))
-    else:
-        worst = float(viol.max())
+    worst = torque_excess(problem, torques, sim.states[:, n1:n1 + n], S)
     if problem.torque_limits and worst > allowed:
         reasons.append(f"torque bound violated by {worst:.3g} N m (allowed {allowed:.3g})")
 
@@ -140,4 +267,4 @@ def verify(problem: Problem, torques: np.ndarray, payload_mass: float, payload_i
                         d_max=problem.d_max, residual_vibration=resid, worst_torque_violation=worst,
                         torque_violation_allowed=allowed, discretisation_gap=gap,
                         verified=not reasons, reasons=reasons, path_error=path_error,
-                        path_deviation=path_deviation)
+                        path_deviation=path_deviation, refined=refined(torques))
