@@ -398,6 +398,12 @@ def _verification_rows(v) -> list:
         rows.append(("path error at grid points", f"{v.path_error:.3g} rad"))
     if v.path_deviation is not None:
         rows.append(("path deviation, all samples", f"{v.path_deviation:.3g} rad"))
+    r = getattr(v, "refined", None)
+    if r is not None:
+        rows.append((f"refined model ({'/'.join(map(str, r.modes))} modes)",
+                     f"{'verified' if r.verified else 'NOT verified'}: tip {r.tip_deviation:.3g} m from the goal, "
+                     f"tip speed {r.tip_speed:.3g} m/s, joint speed {r.joint_speed:.3g} rad/s at t_f"
+                     + ("" if r.verified else " (" + "; ".join(r.reasons) + ")")))
     return rows
 
 
