@@ -169,8 +169,11 @@ def _glue_signed(argv: list[str]) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(_glue_signed(sys.argv[1:] if argv is None else list(argv)))
     try:
-        return {"case": _case, "solve": _solve, "simulate": _simulate, "plot": _plot,
-                "sweep": _sweep}[args.command](args)
+        with warnings.catch_warnings():
+            if getattr(args, "quiet", False):  # --quiet: no warnings (the refined-model check's either)
+                warnings.simplefilter("ignore")
+            return {"case": _case, "solve": _solve, "simulate": _simulate, "plot": _plot,
+                    "sweep": _sweep}[args.command](args)
     except _BadInput as exc:
         print(f"flexdlcc: error: {exc}", file=sys.stderr)
         return 2
