@@ -803,10 +803,10 @@ def _solve_from_starts(problem: Problem, options: SolverOptions) -> Result:
         results = [_solve_one_start(problem, options, how) for how in starts]
     else:
         import concurrent.futures as cf
-        import multiprocessing as mp
-        # Each start is a whole solve; callbacks and progress bars stay in this process.
+        # Each start is a whole solve; callbacks and progress bars stay in this process. The
+        # platform's start method (fork on Linux: a script needs no __main__ guard there).
         worker_opt = replace(options, callback=None, progress=False)
-        with cf.ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+        with cf.ProcessPoolExecutor(workers) as pool:
             futures = [pool.submit(_solve_one_start, problem, worker_opt, how) for how in starts]
             try:
                 results = [f.result() for f in futures]

@@ -53,6 +53,7 @@ from __future__ import annotations
 import difflib
 import math
 import os
+import re
 import sys
 from dataclasses import dataclass, fields
 from typing import Any
@@ -89,7 +90,7 @@ SOLVER_EXCLUDED = ("callback", "progress")
 #: (each is checked with its range in _solver below; tests/python/test_api_details.py holds
 #: that every one is).
 SOLVER_KEYS = tuple(f.name for f in fields(SolverOptions) if f.name not in SOLVER_EXCLUDED)
-INITIAL_TORQUES = ("auto", "zero", "smooth", "rigid", "best")
+INITIAL_TORQUES = ("auto", "zero", "smooth", "rigid", "best", "random")
 # Where each key belongs (key path prefix, the table as written in TOML), for the hint on a
 # key given in the wrong table.
 _SECTIONS = (("", "the top level", TOP_KEYS), ("arm", "[arm]", ARM_KEYS),
@@ -390,6 +391,13 @@ def _max_modes() -> int:
         return MAX_MODES
 
 
+def _initial_guess(c: _Checker, v: Any, key: str) -> str:
+    """A named initial guess (INITIAL_TORQUES) or 'random:SEED'."""
+    if isinstance(v, str) and re.fullmatch(r"random:\d+", v):
+        return v
+    return c.choice(v, key, INITIAL_TORQUES)
+
+
 def _solver(c: _Checker, sd: Any) -> dict:
     sd = c.table(sd, "solver", SOLVER_KEYS)
     out: dict = {}
@@ -419,7 +427,7 @@ def _solver(c: _Checker, sd: Any) -> dict:
         elif k in ("verify", "second_order_correction", "elastic"):
             out[k] = c.boolean(v, key)
         elif k == "initial_torque":
-            out[k] = c.choice(v, key, INITIAL_TORQUES)
+            out[k] = _initial_guess(c, v, key)
         elif k == "mesh":
             if not isinstance(v, list):
                 c.fail(key, v, "expected an array of integers >= 2 (coarse to fine)")
@@ -438,6 +446,15 @@ def _solver(c: _Checker, sd: Any) -> dict:
             out[k] = [c.real(x, f"{key}[{i}]", 1.0) for i, x in enumerate(v)]
         elif k == "expand_ratio":
             out[k] = c.real(v, key, 0.0, True)
+        elif k == "step_cost":
+            out[k] = c.real(v, key, 0.0)
+        elif k == "start_workers":
+            out[k] = c.integer(v, key, 1, 256)
+        elif k == "starts":
+            if not isinstance(v, list) or not v:
+                c.fail(key, v, "expected a non-empty array of initial guesses (e.g. [\"zero\", \"smooth\", "
+                               "\"rigid\", \"random\"]; \"random:SEED\")")
+            out[k] = [_initial_guess(c, x, f"{key}[{i}]") for i, x in enumerate(v)]
         else:  # a SolverOptions field without a check here: SolverOptions' own below
             out[k] = v
     if out.get("verify_rtol") is not None and not 1e-14 <= out["verify_rtol"] < 1:
