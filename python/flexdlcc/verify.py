@@ -71,6 +71,21 @@ def check_torques(problem: Problem, torques: np.ndarray, name: str = "torques") 
     return T
 
 
+def _reasons(problem: Problem, errors: dict, tol: dict, peak: float, worst: float, allowed: float) -> list[str]:
+    """Why a re-simulation fails the problem's tolerances: final-state errors (per group, in
+    the group's units), the peak tip deflection [m] against d_max and the worst motor-bound
+    excess [N m] against the allowance. Empty: it passes."""
+    reasons = [f"final {g} error {errors[g]:.3g} {UNITS[g]} > tolerance {tol[g]:.3g} {UNITS[g]}"
+               for g in GROUPS if errors[g] > tol[g]]
+    # The LP bounds the deflection at the grid and sub-step points; between them the continuous
+    # model may pass d_max by the discretisation error: 0.1% is allowed, like 1e-3 of K1.
+    if problem.d_max is not None and peak > problem.d_max * (1 + D_MAX_ALLOWANCE):
+        reasons.append(f"peak tip deflection {peak:.5g} m > d_max {problem.d_max:.5g} m (+{D_MAX_ALLOWANCE:.1%})")
+    if problem.torque_limits and worst > allowed:
+        reasons.append(f"torque bound violated by {worst:.3g} N m (allowed {allowed:.3g})")
+    return reasons
+
+
 def torque_excess(problem: Problem, torques: np.ndarray, qd: np.ndarray, S: int) -> float:
     """Worst motor-bound excess [N m] (negative: margin) at every output sample of a simulation
     with S samples per interval; qd: the joint speeds at the samples."""
@@ -161,14 +176,9 @@ def verify_refined(problem: Problem, torques: np.ndarray, payload_mass: float, p
     parts = {"joint_position": e[:n], "joint_velocity": e[n1:n1 + n], "deflection": link_sum(XT[n:n1]),
              "deflection_rate": link_sum(XT[n1 + n:])}
     errors = {k: float(v.max()) if v.size else 0.0 for k, v in parts.items()}
-    reasons = [f"final {g} error {errors[g]:.3g} {UNITS[g]} > tolerance {tol[g]:.3g} {UNITS[g]}"
-               for g in GROUPS if errors[g] > tol[g]]
     peak = float(sim.tip_deflection.max())
-    if problem.d_max is not None and peak > problem.d_max * (1 + D_MAX_ALLOWANCE):
-        reasons.append(f"peak tip deflection {peak:.5g} m > d_max {problem.d_max:.5g} m (+{D_MAX_ALLOWANCE:.1%})")
     worst = torque_excess(problem, torques, sim.states[:, n1:n1 + n], S)
-    if problem.torque_limits and worst > allowed:
-        reasons.append(f"torque bound violated by {worst:.3g} N m (allowed {allowed:.3g})")
+    reasons = _reasons(problem, errors, tol, peak, worst, allowed)
     tip_dev = float(np.linalg.norm(sim.tip_path[-1] - goal_tip))
     tip_speed = float(np.linalg.norm(arm.tip_jacobian(XT[:n1]) @ XT[n1:]))
     joint_speed = float(np.abs(XT[n1:n1 + n]).max())
@@ -236,18 +246,9 @@ def verify(problem: Problem, torques: np.ndarray, payload_mass: float, payload_i
                             refined=refined(torques))
     S = samples_per_interval
     errors = group_errors(problem, sim.states[-1])
-    reasons = [f"final {g} error {errors[g]:.3g} {UNITS[g]} > tolerance {tol[g]:.3g} {UNITS[g]}"
-               for g in GROUPS if errors[g] > tol[g]]
-
     peak = float(sim.tip_deflection.max())
-    # The LP bounds the deflection at the grid and sub-step points; between them the continuous
-    # model may pass d_max by the discretisation error: 0.1% is allowed, like 1e-3 of K1.
-    if problem.d_max is not None and peak > problem.d_max * (1 + D_MAX_ALLOWANCE):
-        reasons.append(f"peak tip deflection {peak:.5g} m > d_max {problem.d_max:.5g} m (+{D_MAX_ALLOWANCE:.1%})")
-
     worst = torque_excess(problem, torques, sim.states[:, n1:n1 + n], S)
-    if problem.torque_limits and worst > allowed:
-        reasons.append(f"torque bound violated by {worst:.3g} N m (allowed {allowed:.3g})")
+    reasons = _reasons(problem, errors, tol, peak, worst, allowed)
 
     gap = float(np.abs(sim.states[::S] - discrete_states).max())
     path_error = path_deviation = None

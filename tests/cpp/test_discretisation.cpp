@@ -14,14 +14,6 @@ namespace {
 
 const Payload kPl{0.3, 0.004};
 
-DiscreteMap make_map(Scheme s, int n_sub, double Omega) {
-  DiscreteMap m;
-  m.scheme = s;
-  m.n_sub = n_sub;
-  m.Omega = Omega;
-  return m;
-}
-
 Vec step(const ArmModel& model, const DiscreteMap& map, const Vec& X, const Vec& Ta, const Vec& Tb,
          const Payload& pl, IntervalJacobian* J = nullptr) {
   DynamicsData data(model);

@@ -13,14 +13,6 @@ using namespace flexdlcc_test;
 
 namespace {
 
-DiscreteMap make_map(Scheme s, int n_sub, double Omega) {
-  DiscreteMap m;
-  m.scheme = s;
-  m.n_sub = n_sub;
-  m.Omega = Omega;
-  return m;
-}
-
 // Held torque (RK4) and torque linear between nodes (trapezoid), two sub-steps each so that
 // the interior sub-step rows are there.
 std::vector<DiscreteMap> maps() { return {make_map(Scheme::RK4, 2, 0.004), make_map(Scheme::Trapezoid, 2, 0.004)}; }

@@ -15,14 +15,6 @@ using namespace flexdlcc_test;
 
 namespace {
 
-DiscreteMap make_map(Scheme s, int n_sub, double Omega) {
-  DiscreteMap m;
-  m.scheme = s;
-  m.n_sub = n_sub;
-  m.Omega = Omega;
-  return m;
-}
-
 std::vector<DiscreteMap> maps() {
   return {make_map(Scheme::RK4, 2, 0.004), make_map(Scheme::Trapezoid, 2, 0.004),
           make_map(Scheme::Euler, 3, 0.002)};

@@ -21,9 +21,11 @@ namespace flexdlcc_test {
 
 using flexdlcc::ArmModel;
 using flexdlcc::ArmParams;
+using flexdlcc::DiscreteMap;
 using flexdlcc::LinkParams;
 using flexdlcc::Mat;
 using flexdlcc::Payload;
+using flexdlcc::Scheme;
 using flexdlcc::Vec;
 using flexdlcc::Vec2;
 
@@ -77,6 +79,14 @@ inline ArmParams paper_params() {
 }
 
 // Random state: angles in [-pi, pi], deflections ~ defl_scale, rates ~ rate_scale.
+inline DiscreteMap make_map(Scheme s, int n_sub, double Omega) {
+  DiscreteMap m;
+  m.scheme = s;
+  m.n_sub = n_sub;
+  m.Omega = Omega;
+  return m;
+}
+
 inline Vec random_z(const ArmModel& m, std::mt19937& rng, double defl_scale) {
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   Vec z(m.n_coordinates());
