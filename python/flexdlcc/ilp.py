@@ -27,7 +27,7 @@ from . import _validate as V
 from .lp import LpSolver
 from .problem import FinalTolerance, Problem
 from .result import IterationRecord, Result
-from .verify import verify
+from .verify import verify, verify_refined, warn_refined
 
 __all__ = ["SolverOptions", "solve", "initial_torques", "auto_mesh", "RolloutError", "ProblemTooLargeError",
            "estimated_lp_seconds"]
@@ -684,8 +684,24 @@ def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any)
         raise ValueError("pass either options or keyword arguments, not both")
     if not isinstance(problem, Problem):
         raise ValueError(f"problem must be a flexdlcc.Problem, got {type(problem).__name__}")
-    if options.starts is not None:
-        return _solve_from_starts(problem, options)
+    result = _solve_from_starts(problem, options) if options.starts is not None else _solve(problem, options)
+    _check_refined(problem, options, result)
+    return result
+
+
+def _check_refined(problem: Problem, options: SolverOptions, result: Result) -> None:
+    """The refined-model verification (verify_refined), once, of the result solve() returns:
+    not of the candidates it discards (earlier iterates tried when the last does not verify,
+    the run that a retry or another start beats)."""
+    v = result.verification
+    if options.verify and v is not None:
+        v.refined = verify_refined(problem, result.torques, result.payload_mass, result.payload_inertia,
+                                   rtol=options.verify_rtol)
+        warn_refined(v.refined)
+
+
+def _solve(problem: Problem, options: SolverOptions) -> Result:
+    """solve() without the refined-model check: the stages, coarse grids and the retry."""
     mesh = auto_mesh(problem) if options.mesh is None else options.mesh
     grids = [V.integer(int(m), "mesh entry", 2) for m in mesh] + [problem.set_points]
     _refuse_hopeless_lps(problem, options, grids)
@@ -789,7 +805,7 @@ def _start_label(how: Any) -> str:
 
 def _solve_one_start(problem: Problem, options: SolverOptions, how: Any) -> Result:
     """One of the starts: a whole solve from initial_torque = how (in a worker process)."""
-    return solve(problem, replace(options, starts=None, start_workers=None, initial_torque=how))
+    return _solve(problem, replace(options, starts=None, start_workers=None, initial_torque=how))
 
 
 def _solve_from_starts(problem: Problem, options: SolverOptions) -> Result:
@@ -918,7 +934,7 @@ def _retry_without_penalty_stages(problem: Problem, options: SolverOptions, firs
     _Progress.announce(options.progress, f"the solve ended after {offset} iterations ({said(first)}); solving again "
                        f"without the penalty stages (iterations numbered on from {offset + 1})")
     with _Progress.retry("retry without penalty stages: ", offset):
-        retry = solve(problem, replace(options, penalty_continuation=()))
+        retry = _solve(problem, replace(options, penalty_continuation=()))
     for h in retry.history:
         h.iteration += offset
         h.phase = "retry: " + h.phase
@@ -1352,7 +1368,8 @@ def _finish(problem: Problem, opt: SolverOptions, status: str, message: str, T: 
     arm, n = problem.arm, problem.arm.n_links
     verification = None
     if opt.verify and final_level:
-        verification = verify(problem, T, mp, Ip, X, rtol=opt.verify_rtol)
+        # The refined-model check is solve()'s, of the result it returns (_check_refined).
+        verification = verify(problem, T, mp, Ip, X, rtol=opt.verify_rtol, refined_modes=0)
         if status == "converged" and not verification.verified:
             status = "not_verified"
             message += "; but the continuous re-simulation breaks: " + "; ".join(verification.reasons)
@@ -1364,7 +1381,7 @@ def _finish(problem: Problem, opt: SolverOptions, status: str, message: str, T: 
                 if np.array_equal(T_c, T) and mp_c == mp:
                     continue
                 tried += 1
-                v = verify(problem, T_c, mp_c, Ip_c, X_c, rtol=opt.verify_rtol)
+                v = verify(problem, T_c, mp_c, Ip_c, X_c, rtol=opt.verify_rtol, refined_modes=0)
                 if v.verified:
                     message += (f"; the last iterate ({mp:.6g} kg) does not verify ("
                                 + "; ".join(verification.reasons)

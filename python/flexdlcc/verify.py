@@ -122,9 +122,9 @@ def refined_arm(arm: Arm, extra_modes: int = REFINED_MODES) -> Arm | None:
 
 
 def verify_refined(problem: Problem, torques: np.ndarray, payload_mass: float, payload_inertia: float,
-                   extra_modes: int = REFINED_MODES, rtol: float = 1e-9, samples_per_interval: int | None = None,
+                   extra_modes: int | None = None, rtol: float = 1e-9, samples_per_interval: int | None = None,
                    torque_violation_allowed: float | None = None) -> RefinedVerification | None:
-    """Re-simulate the torques on the refined model (refined_arm: extra_modes more modes per
+    """Re-simulate the torques on the refined model (refined_arm: extra_modes, None: REFINED_MODES, more modes per
     flexible link) and judge the end state against the same tolerances as verify: the joint
     angles and speeds are the optimised model's, the modal coordinates the refined model's own,
     at rest at the start; at t_f each link's tip deflection (the sum of its modal tip
@@ -141,7 +141,7 @@ def verify_refined(problem: Problem, torques: np.ndarray, payload_mass: float, p
     less than 1e-7 relative between rtol 1e-9 and 1e-11, and the simulation takes ~0.1 s. The motor bounds and the deflection are sampled as in verify
     (samples_per_interval); between the samples the refined joints may ring faster still."""
     torques = check_torques(problem, torques)
-    arm = refined_arm(problem.arm, extra_modes)
+    arm = refined_arm(problem.arm, REFINED_MODES if extra_modes is None else int(extra_modes))
     if arm is None:
         return None
     if samples_per_interval is None:

@@ -422,10 +422,10 @@ def test_retry_without_penalty_stages_keeps_the_better_result(monkeypatch):
     assert not bad.verified
     calls = []
 
-    def fake_solve(problem, options=None, **kw):
+    def fake_solve(problem, options):
         calls.append(options.penalty_continuation)
         return copy.deepcopy(good)
-    monkeypatch.setattr(ilp, "solve", fake_solve)
+    monkeypatch.setattr(ilp, "_solve", fake_solve)  # solve() without its refined-model check
     first = copy.deepcopy(bad)
     out = ilp._retry_without_penalty_stages(p, SolverOptions(), first)
     assert calls == [()]
