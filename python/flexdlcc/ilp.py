@@ -45,12 +45,21 @@ class RolloutError(RuntimeError):
 START_NAMES = ("auto", "zero", "smooth", "path", "rigid", "best", "random")
 
 
+#: How a step whose rollout misses the linear model is corrected (SolverOptions.correction).
+CORRECTIONS = ("projection", "lp", "none")
+#: Default iteration budget per stage: with the projection a solve is one stage, and 2000 is
+#: what the five stages of 400 of the other corrections add up to (the paper case converges
+#: in 795 with the projection).
+MAX_ITERATIONS = {"projection": 2000, "lp": 400, "none": 400}
+
+
 @dataclass
 class SolverOptions:
     """Settings of the ILP iteration.
 
     form: 'sparse' (states as LP variables) or 'condensed' (transition recursion).
-    max_iterations; the stopping tests: slack_tol e1 (max scaled final-state slack), state_tol e2
+    max_iterations (per stage; None: MAX_ITERATIONS, 2000 with the projection, 400 with the
+      other corrections, whose continuation stages add up to the same); the stopping tests: slack_tol e1 (max scaled final-state slack), state_tol e2
     (max change of any state between iterates), payload_tol e3 [kg] (change of the payload).
     rho: penalty per unit of scaled slack (and of scaled nonlinear violation in the merit).
     slack_scale: units of the four slacks (joint position [rad], joint velocity [rad/s],
@@ -78,6 +87,16 @@ class SolverOptions:
       (max_iterations 60 a stage, 300 iterations) reaches 0.0150 kg with 0, 0.0912 kg with
       1e-3, verified; but the paper case ends max_iterations, 0.327 kg, not verified (goal
       missed by 0.012 rad; with 0: converged, verified 0.1928 kg), so it is off by default.
+    correction: what is done with an LP step whose rollout gains less than expand_ratio of the
+      merit it predicted: 'projection' (default): project it back onto the final state the LP
+      predicted, the rows it held active and the rows the rollout breaks, by up to
+      projection_passes chord iterations (`flexdlcc.projection`); 'lp': solve the LP again
+      aimed at the final state minus the step's final-state error (a step to another vertex,
+      not a correction of this one); 'none': judge the step as it is (the paper's ILP).
+      Measured on the paper case: at the 0.1928 kg trajectory where the ILP with 'lp' stops
+      (converged), an LP step of 1e-3 N m that loses 664 in merit unprojected gains the
+      predicted 1.0e-3 kg after five projections (docs/design.md). projection_passes: chord
+      passes at most (6: the passes that converge on the paper case take 3 to 6).
     lp_tolerance_fraction: the LP aims at this fraction of the final-state tolerances, leaving
       the rest for the discretisation error that the verification measures.
     mesh: grid sizes to solve on first, coarse to fine (the problem's own set_points last);
@@ -90,12 +109,19 @@ class SolverOptions:
       is not).
     tolerance_continuation: flexible arms whose final deflections are imposed (not a given
       path with path_end 'report'): factors on the final-state tolerances solved for first,
-      loosest first (each stage runs up to max_iterations).
+      loosest first (each stage runs up to max_iterations); None: (100, 10) with correction
+      'lp' or 'none', none with 'projection'.
     penalty_continuation: smaller penalties rho solved for before everything else, smallest
-      first (each a stage of up to max_iterations); None: (0.1, 1.0) on a flexible arm whose
-      final deflections are imposed, with light hubs (a hub inertia below
-      LIGHT_HUB_FRACTION = 0.1 of its link's own inertia about the joint, as the paper's
-      massless hubs: fast link-pivoting modes make the end state hypersensitive), else none.
+      first (each a stage of up to max_iterations); None: with correction 'lp' or 'none',
+      (0.1, 1.0) on a flexible arm whose final deflections are imposed, with light hubs (a hub
+      inertia below LIGHT_HUB_FRACTION = 0.1 of its link's own inertia about the joint, as the
+      paper's massless hubs: fast link-pivoting modes make the end state hypersensitive), else
+      none. Both continuations let the uncorrected ILP take larger steps while the end
+      condition is loose; with the projection they are not needed and cost: the paper case
+      converges to 0.253275 kg without them (795 iterations, 403 s) and had not finished after
+      25 min with them; examples/paper_two_link.toml climbs to 0.5 kg in the loose stages and
+      ends max_iterations at 0.49 kg, 0.04 rad short of the goal, against converged 0.059705 kg
+      without them.
     expand_ratio: step ratio above which a step at the move limit doubles them.
     verify: re-simulate the result with the continuous model (rtol verify_rtol).
     elastic: after an LP that is infeasible beyond its move limits, go on in elastic mode (the
@@ -136,7 +162,7 @@ class SolverOptions:
     """
 
     form: str = "sparse"
-    max_iterations: int = 400
+    max_iterations: int | None = None
     slack_tol: float = 1e-6
     state_tol: float = 1e-4
     payload_tol: float = 1e-4
@@ -149,12 +175,13 @@ class SolverOptions:
     min_move_limit: float = 1e-7
     step_smoothing: float | None = None
     step_cost: float = 0.0
-    second_order_correction: bool = True
+    correction: str = "projection"
+    projection_passes: int = 6
     probe_iterations: int = 20
     expand_ratio: float = 0.75
     path_continuation: Sequence[float] = ()
     penalty_continuation: Sequence[float] | None = None
-    tolerance_continuation: Sequence[float] = (100.0, 10.0)
+    tolerance_continuation: Sequence[float] | None = None
     lp_tolerance_fraction: float = 0.5
     mesh: Sequence[int] | None = None
     verify: bool = True
@@ -173,12 +200,17 @@ class SolverOptions:
     def __post_init__(self) -> None:
         if self.form not in ("sparse", "condensed"):
             raise ValueError(f"form must be 'sparse' or 'condensed', got {self.form!r}")
+        if self.max_iterations is None:
+            self.max_iterations = MAX_ITERATIONS[self.correction] if self.correction in CORRECTIONS else 400
         self.max_iterations = V.integer(self.max_iterations, "max_iterations", 1)
         if not 0 < self.lp_tolerance_fraction <= 1:
             raise ValueError(f"lp_tolerance_fraction must be in (0, 1], got {self.lp_tolerance_fraction}")
         for k in ("slack_tol", "state_tol", "payload_tol", "rho", "min_move_limit", "verify_rtol"):
             setattr(self, k, V.positive(getattr(self, k), k))
         self.step_cost = V.non_negative(self.step_cost, "step_cost")
+        if self.correction not in CORRECTIONS:
+            raise ValueError(f"correction must be one of {', '.join(CORRECTIONS)}, got {self.correction!r}")
+        self.projection_passes = V.integer(self.projection_passes, "projection_passes", 1, 100)
         self.slack_scale = tuple(V.array(self.slack_scale, "slack_scale", (4,)).tolist())
         if min(self.slack_scale) <= 0:
             raise ValueError(f"slack_scale must be > 0, got {self.slack_scale}")
@@ -718,7 +750,10 @@ def _solve(problem: Problem, options: SolverOptions) -> Result:
             stages.append({"set_points": grids[0], "eps_path": eps})
     # Loose final-state tolerances first: the nonlinearity of the final vibration state
     # limits the ILP's steps, and a loose end condition lets it find the payload first.
-    for f in (options.tolerance_continuation if end_vibration else ()):
+    factors = options.tolerance_continuation
+    if factors is None:
+        factors = () if options.correction == "projection" else (100.0, 10.0)
+    for f in (factors if end_vibration else ()):
         if f > 1:
             stages.append({"set_points": grids[0], "final_tolerance": FinalTolerance(*(f * base_tol))})
     # A small penalty first: the ILP may then trade final-state error for payload and climb to
@@ -726,7 +761,8 @@ def _solve(problem: Problem, options: SolverOptions) -> Result:
     # after it pull the end state back (a penalty continuation, like an infeasible-path method).
     penalties = options.penalty_continuation
     if penalties is None:
-        penalties = (0.1, 1.0) if end_vibration and _light_hubs(problem) else ()
+        light = end_vibration and _light_hubs(problem) and options.correction != "projection"
+        penalties = (0.1, 1.0) if light else ()
     stages[:0] = [{"set_points": grids[0], "_rho": r} for r in penalties if r < options.rho]
     stages += [{"set_points": m} for m in grids]
     t0 = time.perf_counter()
@@ -777,7 +813,7 @@ def _solve(problem: Problem, options: SolverOptions) -> Result:
             for h in result.history:
                 h.phase = "main" if last else f"stage {level + 1}/{len(stages)}"
             history.extend(result.history)
-            if result.status == "interrupted" and not last:
+            if result.status == "interrupted":  # the best iterate of every run, verified
                 raise _Interrupted
             going_on = ("converged", "not_verified", "max_iterations", "trust_region_collapsed")
             if options.elastic:  # the next stage goes on from the least-violating trajectory
@@ -1133,6 +1169,91 @@ def _second_order_correction(problem, core, lin, tr, settings, lp, x, X_new, lp_
     return T2, mp2, Ip2, merit2, slack2, X2, x2[lp2["col_zeta"]:lp2["col_zeta"] + 4]
 
 
+def _project(problem: Problem, opt: SolverOptions, tr: Any, settings: Any, lp: dict, x: np.ndarray,
+             iterate: tuple, units: tuple, evaluator: _Evaluator):
+    """The LP solution x projected back onto the rows it relies on (`flexdlcc.projection`):
+    iterate is (T, X, m_p, I_p); units the initial move limits (N m per joint, kg), which scale
+    the corrections and the step they are measured against."""
+    import scipy.sparse as sp
+    from .projection import project_step
+    core, n, m, ns = problem.arm.core, problem.arm.n_links, problem.set_points, problem.arm.n_state
+    args = (problem.scheme_used, problem.n_sub_used, problem.interval)
+    K = problem.torque_nodes
+    c_T, c_mp, c_Ip, c_X = int(lp["col_T"]), int(lp["col_mp"]), int(lp["col_Ip"]), int(lp["col_X"])
+    n_col = int(lp["n_col"])
+    inertia = problem.inertia_weight is not None
+    # Only the torques are corrected: the payload is the LP's decision (a correction that moved
+    # it would undo what the step gained, or take back the payload a step gives up).
+    scale = np.zeros(n_col)
+    scale[c_T:c_T + n * K] = np.tile(units[0], K)
+    step_scale = scale.copy()
+    step_scale[c_mp] = units[1]
+
+    def columns(T: np.ndarray, X: np.ndarray, mp: float, Ip: float) -> np.ndarray:
+        v = x.copy()  # slacks as the LP set them
+        v[c_T:c_T + n * K] = T.ravel()
+        v[c_mp], v[c_Ip] = mp, Ip
+        if c_X >= 0:
+            v[c_X:c_X + ns * m] = X[1:].ravel()
+        return v
+
+    def unpack(v: np.ndarray) -> tuple:
+        T = v[c_T:c_T + n * K].reshape(K, n)
+        return T, max(0.0, float(v[c_mp])), (max(0.0, float(v[c_Ip])) if inertia else iterate[3])
+
+    def rollout(v: np.ndarray) -> tuple:
+        T, mp, Ip = unpack(v)
+        return T, core.rollout(*args, problem.X_initial, T, mp, Ip), mp, Ip
+
+    def assemble_at(v: np.ndarray, X: np.ndarray) -> dict:
+        T, mp, Ip = unpack(v)
+        lin_t = core.linearise(*args, X, T, mp, Ip, opt.threads)
+        return _core.assemble_lp(core, lin_t, settings, lin_t.transition() if tr is not None else None)
+
+    if c_X >= 0:
+        J = sp.csr_matrix((np.ones(ns), (np.arange(ns), c_X + ns * (m - 1) + np.arange(ns))), shape=(ns, n_col))
+    else:
+        J = np.zeros((ns, n_col))
+        a = tr.alpha(m)
+        J[:, c_T:c_T + a.shape[1]] = a
+        J[:, c_mp] = tr.gamma_m[m]
+        J[:, c_Ip] = tr.gamma_I[m]
+        J = sp.csr_matrix(J)
+    proj = project_step(lp, x, columns(*iterate), rollout(x),
+                        final_state=_lp_final_state(lp, x, tr, ns, m, n), final_jacobian=J,
+                        variable_scale=scale, step_scale=step_scale, state_scale=evaluator.scale, assemble_at=assemble_at,
+                        rollout=rollout, max_passes=opt.projection_passes)
+    if proj is not None and problem.q_path is not None:
+        # the path rows are met to first order: grid points just outside the band go back in
+        proj.T, proj.X = _step_rollout(problem, proj.T, proj.mp, proj.Ip)
+    return proj
+
+
+#: Fraction of payload_tol below which the LP's gain over the initial move limits counts as
+#: first-order optimal. Measured on examples/paper_two_link.toml (projection, no tolerance
+#: stages): at 1.0 the run stopped at 0.059477 kg, 2.3e-4 kg below where its steps were still
+#: creeping (0.059705 kg): the linear model's gain underestimates the curved path's.
+CRITICALITY_FRACTION = 0.1
+
+
+def _full_radius_gain(lp_solver: LpSolver, core: Any, lin: Any, settings: Any, tr: Any, dT0: np.ndarray,
+                      dm0: float, dI0: float, merit: float) -> float | None:
+    """The merit the LP predicts to gain within the initial move limits (None: no optimal LP):
+    the first-order optimality measure of trust-region SLP (zero exactly at a KKT point)."""
+    saved = (np.array(settings.Delta_T), settings.Delta_m, settings.Delta_I)
+    settings.Delta_T, settings.Delta_m, settings.Delta_I = dT0, dm0, dI0
+    try:
+        lp = _core.assemble_lp(core, lin, settings, tr)
+        sol = lp_solver.solve(lp)
+    except RuntimeError:
+        return None
+    finally:
+        settings.Delta_T, settings.Delta_m, settings.Delta_I = saved
+    if sol.status != "optimal":
+        return None
+    return -sol.objective + _step_cost_paid(lp, sol.x) - merit
+
+
 def _step_rollout(problem: Problem, T: np.ndarray, mp: float, Ip: float) -> tuple[np.ndarray, np.ndarray]:
     """The nonlinear rollout of an LP step (torques, states). Along a given path, grid points
     that the rollout takes out of the band q_path +- eps_path are pulled back to its edge by
@@ -1197,12 +1318,26 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
     widen = 0  # trust-region widenings forced by infeasible LPs since the last accepted step
     elastic_from = None  # (iteration, message, groups) of the infeasible LP that started elastic mode
     failed = 0  # HiGHS failures in a row in elastic mode
+    check_critical = False  # the last step settled the payload: test first-order optimality
+    dI0 = dI
     try:
         for k in range(1, opt.max_iterations + 1):
             t_it = time.perf_counter()
             lin = core.linearise(scheme, n_sub, Omega, X, T, mp, Ip, opt.threads)
             t_lin = time.perf_counter()
             tr = lin.transition() if opt.form == "condensed" else None
+            if check_critical:
+                # The payload has settled but the trajectory still moves (the LP's vertex walks
+                # along a nearly flat optimal face, or the steps creep towards an optimum that is
+                # no vertex). At a KKT point the LP gains nothing at any move limit, so its gain
+                # over the initial move limits measures first-order optimality.
+                check_critical = False
+                gain_full = _full_radius_gain(lp_solver, core, lin, settings, tr, dT0, dm0, dI0, merit)
+                if gain_full is not None and gain_full <= CRITICALITY_FRACTION * opt.payload_tol:
+                    status = "converged"
+                    message = (f"first-order optimal after {k - 1} iterations: the LP over the initial move limits "
+                               f"gains {gain_full:.2g} <= {CRITICALITY_FRACTION:g} payload_tol")
+                    break
             settings.Delta_T = dT_vec
             if opt.step_smoothing is not None:
                 settings.Delta_jump = opt.step_smoothing * dT_vec
@@ -1278,9 +1413,19 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
             ratio = gain / gain_pred if gain_pred > tiny else (1.0 if gain >= -tiny else -1.0)
             accepted = X_new is not None and (ratio > 0.1 or (gain_pred <= tiny and gain >= -tiny))
             t_soc = time.perf_counter()
-            if X_new is not None and ratio < 0.25 and opt.second_order_correction:
-                # Second-order correction: aim the same linear model at X_f minus the final-state
-                # defect of the rejected step, so that the nonlinear rollout lands nearer X_f.
+            if X_new is not None and opt.correction == "projection" and ratio < opt.expand_ratio:
+                proj = _project(problem, opt, tr, settings, lp, x, (T, X, mp, Ip), (dT0, dm0), evaluator)
+                if proj is not None:
+                    merit2, slack2 = evaluator.merit(proj.X, proj.T, proj.mp, proj.Ip)
+                    if merit2 - merit > max(gain, -tiny):
+                        T_new, mp_new, Ip_new, X_new = proj.T, proj.mp, proj.Ip, proj.X
+                        merit_new, slack_new = merit2, slack2
+                        gain = merit_new - merit
+                        ratio = gain / gain_pred if gain_pred > tiny else 1.0
+                        accepted = ratio > 0.1 or gain_pred <= tiny
+            elif X_new is not None and ratio < 0.25 and opt.correction == "lp":
+                # Aim the same linear model at X_f minus the final-state defect of the rejected
+                # step, so that the nonlinear rollout lands nearer X_f.
                 soc = _second_order_correction(problem, core, lin, tr, settings, lp, x, X_new, lp_solver,
                                                evaluator, scheme, n_sub, Omega)
                 if soc is not None and soc[3] - merit > max(0.1 * gain_pred, gain):
@@ -1319,6 +1464,8 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
                 converged = (zeta.max() <= opt.slack_tol and state_change <= opt.state_tol
                              and payload_change <= opt.payload_tol and slack_new <= opt.slack_tol
                              and (max(step_T, step_m) < 0.99 or gain_pred <= opt.payload_tol * 1e-3))
+                check_critical = (not converged and zeta.max() <= opt.slack_tol and slack_new <= opt.slack_tol
+                                  and payload_change <= opt.payload_tol and elastic_max <= opt.slack_tol)
                 X, T, mp, Ip, merit = X_new, T_new, mp_new, Ip_new, merit_new
                 iterates.accept(problem, T, mp, Ip, it0 + k)
                 if final_level and mp + evaluator.w_I * Ip - merit <= opt.rho * opt.slack_tol:

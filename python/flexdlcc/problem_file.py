@@ -424,7 +424,11 @@ def _solver(c: _Checker, sd: Any) -> dict:
             out[k] = c.real(v, key, 0.0, True, hi=1.0)
         elif k == "slack_scale":
             out[k] = tuple(c.reals(v, key, 4, 0.0, True))
-        elif k in ("verify", "second_order_correction", "elastic"):
+        elif k == "correction":
+            out[k] = c.choice(v, key, ("projection", "lp", "none"))
+        elif k == "projection_passes":
+            out[k] = c.integer(v, key, 1, 100)
+        elif k in ("verify", "elastic"):
             out[k] = c.boolean(v, key)
         elif k == "initial_torque":
             out[k] = _initial_guess(c, v, key)

@@ -403,7 +403,7 @@ def test_auto_mesh_reaches_the_direct_fine_grid_answer():
     for r in (direct, meshed):
         assert r.status == "converged", r.message
         assert r.verified, r.verification.reasons
-    assert {h.phase for h in meshed.history} >= {"main", "stage 3/4"}   # two tolerance stages, then m = 30
+    assert {h.phase for h in meshed.history} >= {"main", "stage 1/2"}   # m = 30, then m = 150
     assert len(meshed.t) == 151
     assert meshed.settings["mesh"] is None and meshed.settings["mesh_used"] == [30]
     assert direct.settings["mesh_used"] == []

@@ -1,0 +1,128 @@
+"""The solver table: each case solved by each method from each start, side by side.
+
+    PYTHONPATH=python python3 bench/solver_table.py [--cases paper,paper_hubs] [--starts auto,zero]
+        [--methods none,lp,projection] [--ipopt] [--jobs 2] [--no-write]
+
+Methods are values of SolverOptions.correction: 'none' is the paper's ILP (each LP step judged
+as it is), 'lp' the second-order correction by a second LP, 'projection' the projection of
+each step back onto its constraints (the default). Each row: payload [kg], status, verified,
+iterations, wall seconds. --ipopt adds CasADi/IPOPT (bench/peer_casadi.py, exact Hessian,
+multiple shooting at every sub-step, motor bounds at every sub-step) on the same problems in
+the same run (minutes per case). Writes bench/results/solver_table.md and .json.
+
+Runs are independent processes (--jobs at a time, one C++ thread each), so the times of a
+parallel run are those of a loaded 2-core machine.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "bench" / "results"
+
+#: case name -> (description, Python expression building the Problem with flexdlcc.cases)
+CASES = {
+    "paper": ("paper case, massless hubs, d_max none (m = 30, rk4, n_sub = 136)", "cases.paper_two_link()"),
+    "paper_d005": ("paper case, d_max 0.05 m", "cases.paper_two_link(d_max=0.05)"),
+    "paper_hubs": ("hubs 0.01 kg m^2, d_max none", "cases.paper_two_link(hub_inertia=0.01)"),
+    "paper_hubs_d005": ("hubs 0.01 kg m^2, d_max 0.05 m (examples/paper_two_link.toml)",
+                        "cases.paper_two_link(d_max=0.05, hub_inertia=0.01)"),
+}
+
+_ONE = r"""
+import json, sys, time
+from flexdlcc import cases, solve
+p = {expr}
+t = time.perf_counter()
+r = solve(p, correction={method!r}, initial_torque={start!r}, threads=1, progress=False)
+v = r.verification
+print(json.dumps(dict(payload=r.payload_mass, status=r.status, verified=bool(v and v.verified),
+                      iterations=len(r.history), seconds=time.perf_counter() - t, message=r.message)))
+"""
+
+_IPOPT = r"""
+import json, sys, time
+sys.path.insert(0, {bench!r})
+from flexdlcc import cases
+from flexdlcc.verify import verify
+import numpy as np
+import peer_casadi as pc
+p = {expr}
+out = pc.solve_ipopt(p, torque_points="all", max_wall=900.0)
+T, mp = np.asarray(out["torques"]), float(out["payload"])
+v = verify(p, T, mp, p.payload_inertia)
+print(json.dumps(dict(payload=mp, status=str(out.get("status")), verified=bool(v.verified),
+                      iterations=int(out.get("iterations", -1)), seconds=float(out["wall_seconds"]), message="")))
+"""
+
+
+def run(code: str, timeout: float) -> dict:
+    env = dict(os.environ, PYTHONPATH=str(ROOT / "python"), OMP_NUM_THREADS="1")
+    t = time.perf_counter()
+    try:
+        cp = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout, env=env)
+    except subprocess.TimeoutExpired:
+        return dict(payload=float("nan"), status=f"killed after {timeout:.0f} s", verified=False, iterations=-1,
+                    seconds=time.perf_counter() - t, message="")
+    lines = [l for l in cp.stdout.splitlines() if l.startswith("{")]
+    if cp.returncode != 0 or not lines:
+        return dict(payload=float("nan"), status="error", verified=False, iterations=-1,
+                    seconds=time.perf_counter() - t, message=cp.stderr.strip().splitlines()[-1] if cp.stderr else "")
+    return json.loads(lines[-1])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--cases", default="paper,paper_hubs_d005")
+    ap.add_argument("--starts", default="auto,zero")
+    ap.add_argument("--methods", default="none,lp,projection")
+    ap.add_argument("--ipopt", action="store_true")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per solve")
+    ap.add_argument("--no-write", action="store_true")
+    a = ap.parse_args()
+    jobs = []
+    for case in a.cases.split(","):
+        for method in a.methods.split(","):
+            for start in a.starts.split(","):
+                jobs.append((case, method, start, _ONE.format(expr=CASES[case][1], method=method, start=start)))
+        if a.ipopt:
+            jobs.append((case, "IPOPT", "(its own)", _IPOPT.format(bench=str(ROOT / "bench"), expr=CASES[case][1])))
+    t0 = time.perf_counter()
+    with ThreadPoolExecutor(a.jobs) as pool:
+        results = list(pool.map(lambda j: run(j[3], a.timeout), jobs))
+    rows = [dict(case=c, method=m, start=s, **r) for (c, m, s, _), r in zip(jobs, results)]
+    for r in rows:
+        print(f"{r['case']:16s} {r['method']:10s} {r['start']:6s} {r['payload']:.6f} {r['status']:16s} "
+              f"{'verified' if r['verified'] else 'NOT verified':12s} {r['iterations']:6d} {r['seconds']:8.1f} s", flush=True)
+    if a.no_write:
+        return 0
+    md = ["# Solver table", "",
+          f"Generated by `bench/solver_table.py --cases {a.cases} --starts {a.starts} --methods {a.methods}"
+          f"{' --ipopt' if a.ipopt else ''} --jobs {a.jobs}` in {time.perf_counter() - t0:.0f} s "
+          f"({a.jobs} solves at a time on a 2-core machine, one C++ thread each).", "",
+          "Methods (SolverOptions.correction): none = the paper's ILP, lp = a second LP aimed past the final-state "
+          "error, projection = the step projected back onto its constraints (default).", ""]
+    for case in a.cases.split(","):
+        md += [f"## {CASES[case][0]}", "", "| method | start | payload kg | status | verified | iterations | seconds |",
+               "|---|---|---:|---|---|---:|---:|"]
+        for r in rows:
+            if r["case"] == case:
+                md.append(f"| {r['method']} | {r['start']} | {r['payload']:.6f} | {r['status']} | "
+                          f"{'yes' if r['verified'] else 'no'} | {r['iterations']} | {r['seconds']:.1f} |")
+        md.append("")
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "solver_table.md").write_text("\n".join(md))
+    (RESULTS / "solver_table.json").write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,149 @@
+"""Projection of an LP step back onto the constraints it relies on (a second-order correction).
+
+The LP step of an ILP iteration is a straight line in torque space, but on a light flexible arm
+the constraints it leans on are curved: the final state (the fast mode's residual vibration
+depends on the torques through its phase) and the motor bounds at the sub-steps where the
+joint speeds ring. Rolled out, the step misses them by an amount quadratic in its length, and
+the l1 merit rejects it unless the move limits are tiny. Measured at the 0.1928 kg trajectory
+where the ILP used to stop on the paper case (docs/method.md §5): an LP step of 1e-3 N m
+predicts +1.0e-3 kg, its rollout loses 664 in merit (final deflection rate off by 0.43 scaled
+units, motor bounds by 1.1e-3); after five projections it gains the predicted +1.0e-3 kg with
+every violation below 1e-9.
+
+The projection is a chord (simplified Newton) iteration with the LP's own Jacobian. Each pass
+rolls out the corrected step, evaluates every LP row at it from a fresh linearisation, and
+takes the smallest torque/payload change (scaled by the move limits' units) that, to first
+order, puts back
+
+- the final state where the LP predicted it,
+- every row the LP held active at the value the LP gave it,
+- every row the rollout now breaks at its bound,
+
+while the states follow the linearised dynamics. It stops when all three hold to
+`PROJECTION_TOLERANCE`, and gives up (the step is then judged unprojected) when a correction
+is longer than the LP step itself: outside that radius the linearisation no longer describes
+the arm and another LP is the better use of the time.
+
+Memory and time are O(m): the correction is one sparse KKT solve over the LP's own columns.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from . import _core
+
+__all__ = ["Projection", "project_step", "PROJECTION_TOLERANCE"]
+
+#: Scaled residual [row units, or slack units for the final state] at which a projected step
+#: counts as on its constraints. HiGHS holds rows to 1e-9; the merit ignores 1e-6 (slack_tol).
+PROJECTION_TOLERANCE = 1e-9
+
+_GROUPS = list(_core.ROW_GROUPS)
+_DYNAMICS = _GROUPS.index("dynamics")
+_NOT_TARGETS = {_DYNAMICS, _GROUPS.index("move_limits")} | {
+    _GROUPS.index(g) for g in ("final_joint_position", "final_joint_velocity", "final_deflection",
+                               "final_deflection_rate")}
+
+
+@dataclass
+class Projection:
+    """A projected step: torques (K, n) [N m], payload mass [kg] and inertia [kg m^2], its
+    rollout states (m+1, 2 n1), the passes it took and whether it reached the constraints."""
+    T: np.ndarray
+    mp: float
+    Ip: float
+    X: np.ndarray
+    passes: int
+    converged: bool
+
+
+def project_step(lp: dict, x: np.ndarray, x_iterate: np.ndarray, step: tuple, *,
+                 final_state: np.ndarray, final_jacobian: sp.spmatrix, variable_scale: np.ndarray,
+                 step_scale: np.ndarray, state_scale: np.ndarray, assemble_at: Callable[[np.ndarray, np.ndarray], dict],
+                 rollout: Callable[[np.ndarray], tuple], max_passes: int) -> Projection | None:
+    """Project the LP solution x onto the rows the LP relies on.
+
+    lp: the assembled LP; x: its solution (columns); x_iterate: the iterate's columns (the
+    step is x - x_iterate); step: (T, X, mp, Ip), the rollout of x; final_state: the LP's
+    predicted X(m+1) (2 n1); final_jacobian: d X(m+1) / d columns (2 n1 x n_col, sparse: the
+    identity on the X(m+1) columns in the sparse form, the transition recursion in the
+    condensed one); variable_scale: per column, the unit of a correction (N m for torques, kg
+    for the payload, kg m^2 for its inertia; 0 for a column the projection leaves alone, such
+    as the slacks; the states are free and follow the linearised dynamics); step_scale: the
+    same units for measuring the step (0: not counted), e.g. with the payload; state_scale:
+    slack units of the 2 n1 state components; assemble_at(columns, X): the LP assembled about
+    that trajectory (its rows there are the nonlinear values); rollout(columns) -> (T, X, mp,
+    Ip); max_passes: corrections at most.
+
+    Returns None when a correction is longer than the step or a rollout fails."""
+    A = _csc(lp).tocsr()
+    lo, hi = np.asarray(lp["row_lower"]), np.asarray(lp["row_upper"])
+    group = np.asarray(lp["row_group"])
+    dyn = np.flatnonzero(group == _DYNAMICS)
+    target_rows = ~np.isin(group, list(_NOT_TARGETS)) & (lo != hi)
+    value = A @ x
+    tol = PROJECTION_TOLERANCE * (1 + np.abs(value))
+    active = target_rows & ((np.abs(value - lo) <= tol) | (np.abs(value - hi) <= tol))
+
+    moved = variable_scale > 0
+    states = np.zeros(len(x), dtype=bool)
+    if int(lp["col_X"]) >= 0:
+        states[int(lp["col_X"]):int(lp["col_X"]) + step[1][1:].size] = True
+    cols = np.flatnonzero(moved | states)
+    weight = np.where(moved[cols], 1.0 / np.where(moved, variable_scale, 1.0)[cols] ** 2, 0.0)
+    A_free = A[:, cols]
+    J_final = sp.diags(1.0 / state_scale) @ sp.csr_matrix(final_jacobian)[:, cols]
+    counted = step_scale > 0
+    step_length = float(np.linalg.norm((x - x_iterate)[counted] / step_scale[counted]))
+
+    xc, (T, X, mp, Ip) = x.copy(), step
+    for k in range(max_passes + 1):
+        lp_t = assemble_at(xc, X)
+        lo_t, hi_t = np.asarray(lp_t["row_lower"]), np.asarray(lp_t["row_upper"])
+        with np.errstate(invalid="ignore"):  # inf - inf where a row has no bound on that side
+            shift = np.where(np.isfinite(lo), lo_t - lo, hi_t - hi)  # the rows' constants sit in the bounds
+        x_t = xc.copy()
+        if states.any():
+            x_t[states] = X[1:].ravel()
+        c = _csc(lp_t).tocsr() @ x_t - np.where(np.isfinite(shift), shift, 0.0)
+        tol = PROJECTION_TOLERANCE * (1 + np.abs(c))
+        broken = target_rows & ((c < lo - tol) | (c > hi + tol))
+        final_error = (X[-1] - final_state) / state_scale
+        rows = np.flatnonzero(active | broken)
+        target = np.where(active, value, np.clip(c, lo, hi))[rows]
+        residual = c[rows] - target
+        if (np.abs(final_error).max() <= PROJECTION_TOLERANCE
+                and np.all(np.abs(residual) <= PROJECTION_TOLERANCE * (1 + np.abs(target)))):
+            return Projection(T, mp, Ip, X, passes=k, converged=True)
+        if k == max_passes:
+            break
+        # min 1/2 |dx|_W^2 s.t. the linearised dynamics (A_dyn dx = 0), the rows back on their
+        # targets (A_S dx = -residual) and the final state on the LP's (J_f dx = -error); rows
+        # scaled to unit size, a 1e-12 regularisation for rows that repeat one another.
+        A_S = A_free[rows]
+        row_scale = 1.0 / np.maximum(abs(A_S).max(axis=1).toarray().ravel(), 1e-300)
+        E = sp.vstack([A_free[dyn], sp.diags(row_scale) @ A_S, J_final]).tocsc()
+        n_v, n_e = len(cols), E.shape[0]
+        K = sp.bmat([[sp.diags(weight), E.T], [E, -1e-12 * sp.identity(n_e)]], format="csc")
+        sol = spla.spsolve(K, np.r_[np.zeros(n_v + len(dyn)), -residual * row_scale, -final_error])
+        if not np.all(np.isfinite(sol)):
+            return None
+        dx = np.zeros(len(x))
+        dx[cols] = sol[:n_v]
+        if np.linalg.norm(dx[moved] / variable_scale[moved]) > step_length:
+            return None  # outside the radius where the linearisation describes the arm
+        xc = xc + dx
+        try:
+            T, X, mp, Ip = rollout(xc)
+        except (RuntimeError, ValueError):
+            return None
+    return Projection(T, mp, Ip, X, passes=max_passes, converged=False)
+
+
+def _csc(lp: dict) -> sp.csc_matrix:
+    return sp.csc_matrix((lp["a_value"], lp["a_index"], lp["a_start"]), shape=(int(lp["n_row"]), int(lp["n_col"])))

@@ -1,0 +1,106 @@
+"""The projection of an LP step back onto its constraints (flexdlcc.projection, docs/method.md
+§5.3), and the first-order optimality of what the solver returns.
+
+The projection is a chord iteration with the LP's Jacobian: its residual must shrink by a
+factor a pass that is smaller the shorter the step (the Jacobian is the step's start's), and
+for a short step it must land on the LP's predicted final state to 1e-9 with the payload the
+LP chose. A converged result must be a KKT point of the discretised problem to within
+payload_tol: the LP about it gains nothing worth having at any move limit.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import flexdlcc
+from flexdlcc import Arm, Link, Motor, Problem, _core, cases
+from flexdlcc.ilp import (SolverOptions, _Evaluator, _lp_final_state, _lp_settings, _payload_scale, _project,
+                          initial_torques)
+from flexdlcc.lp import LpSolver
+
+
+def _short_paper_move():
+    """The paper arm (massless hubs, 298 rad/s pivot mode) moving 0.05 rad per joint in 1 s."""
+    arm, motors = cases.paper_two_link_arm()
+    return Problem(arm, motors, start=np.array([0.0, np.pi / 2]), goal=np.array([0.05, np.pi / 2 - 0.05]),
+                   t_final=1.0, set_points=10)
+
+
+def _lp_step(p, move):
+    opt = SolverOptions()
+    core, args = p.arm.core, (p.scheme_used, p.n_sub_used, p.interval)
+    T0 = initial_torques(p, "smooth")
+    X0 = core.rollout(*args, p.X_initial, T0, 0.0, 0.0)
+    s = _lp_settings(p, opt)
+    s.Delta_T, s.Delta_m = np.full(2, move), move
+    lp = _core.assemble_lp(core, core.linearise(*args, X0, T0, 0.0, 0.0), s, None)
+    sol = LpSolver().solve(lp)
+    assert sol.status == "optimal"
+    x = sol.x
+    T = x[lp["col_T"]:lp["col_T"] + 2 * p.set_points].reshape(p.set_points, 2)
+    mp = float(x[lp["col_mp"]])
+    X = core.rollout(*args, p.X_initial, T, mp, 0.0)
+    ev = _Evaluator(p, opt)
+    predicted = _lp_final_state(lp, x, None, p.arm.n_state, p.set_points, 2)
+    proj = _project(p, opt, None, s, lp, x, (T0, X0, 0.0, 0.0), (p.K1, _payload_scale(p)), ev)
+    miss = lambda X_: float(np.abs((X_[-1] - predicted) / ev.scale).max())  # noqa: E731
+    return mp, miss(X), proj, (miss(proj.X) if proj is not None else None), ev
+
+
+@pytest.fixture(scope="module")
+def steps():
+    p = _short_paper_move()
+    return p, {move: _lp_step(p, move) for move in (3e-3, 1e-3, 3e-4)}
+
+
+def test_the_unprojected_step_misses_its_final_state_quadratically(steps):
+    _, st = steps
+    # The fast mode's phase makes the end state curved in the torques: the miss grows as the
+    # square of the step (x 100 for x 10), far beyond the final-state slack unit.
+    assert 50 < st[3e-3][1] / st[3e-4][1] < 200
+    assert st[1e-3][1] > 0.1
+
+
+def test_projection_contracts_faster_for_shorter_steps(steps):
+    _, st = steps
+    ratio = {move: r[3] / r[1] for move, r in st.items()}
+    # measured: 1.2e-5 and 6.1e-7 after six passes (0.15 and 0.09 a pass)
+    assert ratio[3e-3] < 1e-4 and ratio[1e-3] < 1e-5
+    assert ratio[1e-3] < 0.2 * ratio[3e-3]
+
+
+def test_a_short_step_lands_on_the_lp_prediction_with_the_lp_payload(steps):
+    p, st = steps
+    mp, _, proj, miss, ev = st[3e-4]
+    assert proj.converged and proj.passes <= 6
+    assert miss <= 1e-8
+    assert proj.mp == pytest.approx(mp, abs=1e-15)  # the payload is the LP's decision
+    assert ev.path_violation(proj.X, proj.T, proj.mp, 0.0) <= 1e-9
+
+
+def test_correction_option_is_validated():
+    with pytest.raises(ValueError, match="correction must be one of projection, lp, none"):
+        SolverOptions(correction="newton")
+    with pytest.raises(ValueError, match="projection_passes"):
+        SolverOptions(projection_passes=0)
+    assert SolverOptions().max_iterations == 2000 and SolverOptions(correction="lp").max_iterations == 400
+
+
+def test_the_result_is_first_order_optimal():
+    """A light one-link arm (its 1-mode frequency ~30 rad/s rings at every torque step): the
+    converged result, linearised again, admits no LP step within the full move limits that
+    gains more than payload_tol."""
+    arm = Arm([Link(1.0, 1.0, 30.0, modes=1)], tip_mass=0.1)
+    p = Problem(arm, [Motor(4.0, 20.0)], start=[0.0], goal=[1.0], t_final=1.0, set_points=10)
+    r = flexdlcc.solve(p, progress=False)
+    assert r.converged and r.verified, r.message
+    opt = SolverOptions()
+    core, args = p.arm.core, (p.scheme_used, p.n_sub_used, p.interval)
+    lin = core.linearise(*args, r.states, r.torques, r.payload_mass, r.payload_inertia)
+    s = _lp_settings(p, opt)
+    s.Delta_T, s.Delta_m = p.K1, _payload_scale(p)
+    lp = _core.assemble_lp(core, lin, s, None)
+    sol = LpSolver().solve(lp)
+    merit = _Evaluator(p, opt).merit(r.states, r.torques, r.payload_mass, r.payload_inertia)[0]
+    assert sol.status == "optimal"
+    assert -sol.objective - merit <= opt.payload_tol
