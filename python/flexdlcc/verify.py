@@ -1,4 +1,4 @@
-"""Verification of a result by the continuous model (docs/method.md §5.6): re-simulate the optimal torques
+"""Verification of a result by the continuous model (docs/method.md §5.7): re-simulate the optimal torques
 with the adaptive integrator and measure what the discrete map may have hidden."""
 from __future__ import annotations
 

@@ -389,7 +389,7 @@ TEST(IntervalMap, RejectsBadInputs) {
 }
 
 // ---------------------------------------------------------------------------------------
-// Continuous simulation (docs/method.md §1.5 check (b), §5.6).
+// Continuous simulation (docs/method.md §1.5 check (b), §5.7).
 
 TEST(Simulate, ConservesEnergyInFreeSwing) {
   // tau = 0, no damping: T + V constant to 1e-8 relative over 10 s, without and with gravity.

@@ -1,4 +1,4 @@
-// Continuous simulation of the nonlinear model (the verification of docs/method.md §5.6): adaptive
+// Continuous simulation of the nonlinear model (the verification of docs/method.md §5.7): adaptive
 // Gragg-Bulirsch-Stoer extrapolation (order 2K, default K = 7 -> order 14), restarted at
 // every torque node so that torque corners never sit inside a step.
 #pragma once
