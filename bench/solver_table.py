@@ -96,12 +96,16 @@ def main() -> int:
         if a.ipopt:
             jobs.append((case, "IPOPT", "(its own)", _IPOPT.format(bench=str(ROOT / "bench"), expr=CASES[case][1])))
     t0 = time.perf_counter()
-    with ThreadPoolExecutor(a.jobs) as pool:
-        results = list(pool.map(lambda j: run(j[3], a.timeout), jobs))
-    rows = [dict(case=c, method=m, start=s, **r) for (c, m, s, _), r in zip(jobs, results)]
-    for r in rows:
-        print(f"{r['case']:16s} {r['method']:10s} {r['start']:6s} {r['payload']:.6f} {r['status']:16s} "
+
+    def one(job):
+        case, method, start, code = job
+        r = dict(case=case, method=method, start=start, **run(code, a.timeout))
+        print(f"{r['case']:16s} {r['method']:10s} {r['start']:9s} {r['payload']:.6f} {r['status']:16s} "
               f"{'verified' if r['verified'] else 'NOT verified':12s} {r['iterations']:6d} {r['seconds']:8.1f} s", flush=True)
+        return r
+
+    with ThreadPoolExecutor(a.jobs) as pool:
+        rows = list(pool.map(one, jobs))
     if a.no_write:
         return 0
     md = ["# Solver table", "",

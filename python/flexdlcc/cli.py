@@ -70,7 +70,7 @@ def _parser() -> argparse.ArgumentParser:
                         "or impose the free path's final-state rows")
     _add_grid(c, "the case's")
     c.add_argument("--form", choices=("sparse", "condensed"), default="sparse", help="LP form")
-    c.add_argument("--max-iterations", type=int, default=None, help="ILP iterations per stage (default 400)")
+    c.add_argument("--max-iterations", type=int, default=None, help="ILP iterations per stage (default 2000: one stage with the step projection)")
     c.add_argument("--accept-long", action="store_true",
                    help="solve even when one LP is estimated to take longer than an hour (refused otherwise)")
     c.add_argument("--out", default=None, help="folder for result.json, trajectory.npz and trajectory.csv")
@@ -84,7 +84,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("problem", help="problem file (TOML)")
     _add_grid(s, "the file's")
     s.add_argument("--form", choices=("sparse", "condensed"), default=None, help="LP form (default: the file's, else sparse)")
-    s.add_argument("--max-iterations", type=int, default=None, help="ILP iterations per stage (default: the file's, else 400)")
+    s.add_argument("--max-iterations", type=int, default=None, help="ILP iterations per stage (default: the file's, else 2000: one stage with the step projection)")
     s.add_argument("--accept-long", action="store_true",
                    help="solve even when one LP is estimated to take longer than the file's max_lp_seconds "
                         "(default an hour; refused otherwise)")
