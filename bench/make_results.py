@@ -1,5 +1,5 @@
 """Assemble bench/RESULTS.md: a short header (machine, date, versions) and every
-bench/results/*.md section in a fixed order (scaling.md, numpy_assembly.md, peer.md, then any
+bench/results/*.md section in a fixed order (solver_table.md, scaling.md, numpy_assembly.md, peer.md, then any
 others alphabetically), with the scaling plot embedded.
 
     PYTHONPATH=python python3 bench/make_results.py
@@ -12,7 +12,7 @@ import time
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 RESULTS = os.path.join(HERE, "results")
-ORDER = ["scaling.md", "numpy_assembly.md", "peer.md"]
+ORDER = ["solver_table.md", "scaling.md", "numpy_assembly.md", "peer.md"]
 PLOT = "scaling.png"
 
 
