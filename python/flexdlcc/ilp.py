@@ -1464,8 +1464,12 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
                 converged = (zeta.max() <= opt.slack_tol and state_change <= opt.state_tol
                              and payload_change <= opt.payload_tol and slack_new <= opt.slack_tol
                              and (max(step_T, step_m) < 0.99 or gain_pred <= opt.payload_tol * 1e-3))
-                check_critical = (not converged and zeta.max() <= opt.slack_tol and slack_new <= opt.slack_tol
-                                  and payload_change <= opt.payload_tol and elastic_max <= opt.slack_tol)
+                # (with the projection only: the other corrections are the baselines and keep
+                # their stopping tests; measured with it, three_link_two_modes under "lp" ended
+                # not verified at 0.1004 kg where it converges, verified, at 0.1016 kg)
+                check_critical = (opt.correction == "projection" and not converged and zeta.max() <= opt.slack_tol
+                                  and slack_new <= opt.slack_tol and payload_change <= opt.payload_tol
+                                  and elastic_max <= opt.slack_tol)
                 X, T, mp, Ip, merit = X_new, T_new, mp_new, Ip_new, merit_new
                 iterates.accept(problem, T, mp, Ip, it0 + k)
                 if final_level and mp + evaluator.w_I * Ip - merit <= opt.rho * opt.slack_tol:
