@@ -5,15 +5,15 @@ the constraints it leans on are curved: the final state (the fast mode's residua
 depends on the torques through its phase) and the motor bounds at the sub-steps where the
 joint speeds ring. Rolled out, the step misses them by an amount quadratic in its length, and
 the l1 merit rejects it unless the move limits are tiny. Measured at the 0.1928 kg trajectory
-where the ILP used to stop on the paper case (docs/method.md §5): an LP step of 1e-3 N m
+where the ILP with the LP re-solve correction stops on the paper case (docs/method.md §5.3): an LP step of 1e-3 N m
 predicts +1.0e-3 kg, its rollout loses 664 in merit (final deflection rate off by 0.43 scaled
 units, motor bounds by 1.1e-3); after five projections it gains the predicted +1.0e-3 kg with
 every violation below 1e-9.
 
 The projection is a chord (simplified Newton) iteration with the LP's own Jacobian. Each pass
 rolls out the corrected step, evaluates every LP row at it from a fresh linearisation, and
-takes the smallest torque/payload change (scaled by the move limits' units) that, to first
-order, puts back
+takes the smallest torque change (scaled by the move limits' units; the payload stays the
+LP's) that, to first order, puts back
 
 - the final state where the LP predicted it,
 - every row the LP held active at the value the LP gave it,
