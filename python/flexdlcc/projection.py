@@ -29,7 +29,7 @@ Memory and time are O(m): the correction is one sparse KKT solve over the LP's o
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 import scipy.sparse as sp
@@ -53,13 +53,16 @@ _NOT_TARGETS = {_DYNAMICS, _GROUPS.index("move_limits")} | {
 @dataclass
 class Projection:
     """A projected step: torques (K, n) [N m], payload mass [kg] and inertia [kg m^2], its
-    rollout states (m+1, 2 n1), the passes it took and whether it reached the constraints."""
+    rollout states (m+1, 2 n1), the passes it took and whether it reached the constraints;
+    linearisation: the caller's linearisation about this point when it kept one (a converged
+    projection ends with one there), so that the next iteration need not make it again."""
     T: np.ndarray
     mp: float
     Ip: float
     X: np.ndarray
     passes: int
     converged: bool
+    linearisation: Any = None
 
 
 def project_step(lp: dict, x: np.ndarray, x_iterate: np.ndarray, step: tuple, *,
@@ -97,6 +100,7 @@ def project_step(lp: dict, x: np.ndarray, x_iterate: np.ndarray, step: tuple, *,
     cols = np.flatnonzero(moved | states)
     weight = np.where(moved[cols], 1.0 / np.where(moved, variable_scale, 1.0)[cols] ** 2, 0.0)
     A_free = A[:, cols]
+    A_dyn = A_free[dyn]
     J_final = sp.diags(1.0 / state_scale) @ sp.csr_matrix(final_jacobian)[:, cols]
     counted = step_scale > 0
     step_length = float(np.linalg.norm((x - x_iterate)[counted] / step_scale[counted]))
@@ -127,7 +131,7 @@ def project_step(lp: dict, x: np.ndarray, x_iterate: np.ndarray, step: tuple, *,
         # scaled to unit size, a 1e-12 regularisation for rows that repeat one another.
         A_S = A_free[rows]
         row_scale = 1.0 / np.maximum(abs(A_S).max(axis=1).toarray().ravel(), 1e-300)
-        E = sp.vstack([A_free[dyn], sp.diags(row_scale) @ A_S, J_final]).tocsc()
+        E = sp.vstack([A_dyn, sp.diags(row_scale) @ A_S, J_final]).tocsc()
         n_v, n_e = len(cols), E.shape[0]
         K = sp.bmat([[sp.diags(weight), E.T], [E, -1e-12 * sp.identity(n_e)]], format="csc")
         sol = spla.spsolve(K, np.r_[np.zeros(n_v + len(dyn)), -residual * row_scale, -final_error])
