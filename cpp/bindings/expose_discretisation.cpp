@@ -50,6 +50,25 @@ void expose_discretisation_methods(py::class_<ArmModel>& arm, py::module_& bench
            py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("X1"), py::arg("T"),
            py::arg("payload_mass"), py::arg("payload_inertia"),
            "Nonlinear discrete rollout: T (m or m+1, n) -> states (m+1, 2 n1).")
+      .def("rollout_values",
+           convert_call(+[](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const Vec& X1,
+                            const py::object& T_, double mp, double Ip) {
+             const CArray T = as_carray(T_, "T");
+             DiscreteMap dm = make_map(scheme, n_sub, Omega);
+             auto Tv = series_view(T, a.n_links(), "T");
+             const int m = static_cast<int>(Tv.cols()) - (torque_is_linear(dm.scheme) ? 1 : 0);
+             Linearisation lin;
+             {
+               py::gil_scoped_release release;
+               lin = rollout_values(a, dm, X1, Tv, payload(mp, Ip), m);
+             }
+             CArray states = to_series(lin.Xs);
+             return py::make_tuple(states, std::move(lin));
+           }, "X1"),
+           py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("X1"), py::arg("T"),
+           py::arg("payload_mass"), py::arg("payload_inertia"),
+           "The rollout (states (m+1, 2 n1), as `rollout`) and its values as a Linearisation without "
+           "derivatives (has_jacobians False): assembled, its rows are the constraint values there.")
       .def("track_joint_path",
            convert_call(+[](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const Vec& X1,
                             const py::object& q_path_, const py::object& T_, double mp, double Ip) {
@@ -123,6 +142,8 @@ void expose_discretisation_methods(py::class_<ArmModel>& arm, py::module_& bench
 void expose_discretisation_types(py::module_& mod) {
   py::class_<Linearisation>(mod, "Linearisation")
       .def_readonly("m", &Linearisation::m)
+      .def_readonly("has_jacobians", &Linearisation::has_jacobians,
+                    "False for rollout_values: the values of a linearisation, every Jacobian zero.")
       .def("transition",
            [](const Linearisation& l) {
              py::gil_scoped_release release;

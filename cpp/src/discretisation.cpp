@@ -99,7 +99,8 @@ void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& 
   }
   require_size(Xnext, ns, "Xnext");
   const double h = map.Omega / map.n_sub;
-  const bool jac = J != nullptr;
+  const bool record = J != nullptr;  // the sub-step values
+  const bool jac = record && !J->values_only;
   Vec Y = X;
   Vec TaV = Ta, TbV = linear ? Vec(Tb) : Vec(Vec::Zero(n));
   Mat Jx, Jp, Sx, Sp;
@@ -108,10 +109,10 @@ void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& 
     Jp = Mat::Zero(ns, np);
     Sx.resize(ns, ns);
     Sp.resize(ns, np);
-    J->sub_x.resize(n1 + n, map.n_sub - 1);
     J->sub_Jx.resize((n1 + n) * (map.n_sub - 1), ns);
     J->sub_Jp.resize((n1 + n) * (map.n_sub - 1), np);
   }
+  if (record) J->sub_x.resize(n1 + n, map.n_sub - 1);
   Eval e1(n1, n, np), e2(n1, n, np), e3(n1, n, np), e4(n1, n, np);
   const Mat I = Mat::Identity(ns, ns);
 
@@ -187,12 +188,12 @@ void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& 
       }
     }
     check_finite_state(Y, "interval_map");
+    const int w = n1 + n;
+    if (record && sub + 1 < map.n_sub) J->sub_x.col(sub) = Y.head(w);
     if (jac) {
       Jp = Sx * Jp + Sp;
       Jx = Sx * Jx;
       if (sub + 1 < map.n_sub) {
-        const int w = n1 + n;
-        J->sub_x.col(sub) = Y.head(w);
         J->sub_Jx.middleRows(w * sub, w) = Jx.topRows(w);
         J->sub_Jp.middleRows(w * sub, w) = Jp.topRows(w);
       }
@@ -346,6 +347,46 @@ Linearisation linearise(const ArmModel& model, const DiscreteMap& map,
       }
     }
   });
+  return lin;
+}
+
+Linearisation rollout_values(const ArmModel& model, const DiscreteMap& map, const CRefVec& X1,
+                             const Eigen::Ref<const Mat>& T, const Payload& pl, int m) {
+  map.validate();
+  const int n = model.n_links(), n1 = model.n_coordinates(), ns = 2 * n1;
+  const bool linear = torque_is_linear(map.scheme);
+  if (m < 1) throw std::invalid_argument("number of intervals m must be >= 1");
+  check_torques(n, map, T, m);
+  require_size(X1, ns, "X1");
+  require_finite(X1, "X1");
+  Linearisation lin;
+  lin.m = m;
+  lin.n = n;
+  lin.n1 = n1;
+  lin.map = map;
+  lin.T = T;
+  lin.payload = pl;
+  lin.has_jacobians = false;
+  const int np = lin.np(), ni = (n1 + n) * (map.n_sub - 1);
+  lin.Psi_x = Mat::Zero(ns, ns * m);
+  lin.Psi_p = Mat::Zero(ns, np * m);
+  lin.sub_Jx = Mat::Zero(ni, ns * m);
+  lin.sub_Jp = Mat::Zero(ni, np * m);
+  lin.sub_x.resize(ni, m);
+  lin.F.resize(ns, m);
+  lin.Xs.resize(ns, m + 1);
+  lin.Xs.col(0) = X1;
+  DynamicsData data(model);
+  IntervalJacobian J;
+  J.values_only = true;
+  Vec next(ns);
+  for (int j = 0; j < m; ++j) {
+    interval_map(model, data, map, lin.Xs.col(j), T.col(j), linear ? Vec(T.col(j + 1)) : Vec(T.col(j)), pl,
+                 next, &J);
+    lin.F.col(j) = next;
+    lin.Xs.col(j + 1) = next;
+    if (ni > 0) lin.sub_x.col(j) = Eigen::Map<const Vec>(J.sub_x.data(), ni);
+  }
   return lin;
 }
 

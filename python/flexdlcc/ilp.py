@@ -1201,16 +1201,12 @@ def _project(problem: Problem, opt: SolverOptions, tr: Any, settings: Any, lp: d
         T = v[c_T:c_T + n * K].reshape(K, n)
         return T, max(0.0, float(v[c_mp])), (max(0.0, float(v[c_Ip])) if inertia else iterate[3])
 
-    def rollout(v: np.ndarray) -> tuple:
+    def evaluate(v: np.ndarray) -> tuple:
+        # the rollout and the rows assembled about its values (no derivatives: a fifth of a
+        # linearisation's cost; the condensed form expands them by their own recursion)
         T, mp, Ip = unpack(v)
-        return T, core.rollout(*args, problem.X_initial, T, mp, Ip), mp, Ip
-
-    last = [None]  # the linearisation of the last pass
-
-    def assemble_at(v: np.ndarray, X: np.ndarray) -> dict:
-        T, mp, Ip = unpack(v)
-        last[0] = core.linearise(*args, X, T, mp, Ip, opt.threads)
-        return _core.assemble_lp(core, last[0], settings, last[0].transition() if tr is not None else None)
+        X, values = core.rollout_values(*args, problem.X_initial, T, mp, Ip)
+        return (T, X, mp, Ip), _core.assemble_lp(core, values, settings, values.transition() if tr is not None else None)
 
     if c_X >= 0:
         J = sp.csr_matrix((np.ones(ns), (np.arange(ns), c_X + ns * (m - 1) + np.arange(ns))), shape=(ns, n_col))
@@ -1221,15 +1217,12 @@ def _project(problem: Problem, opt: SolverOptions, tr: Any, settings: Any, lp: d
         J[:, c_mp] = tr.gamma_m[m]
         J[:, c_Ip] = tr.gamma_I[m]
         J = sp.csr_matrix(J)
-    proj = project_step(lp, x, columns(*iterate), rollout(x),
-                        final_state=_lp_final_state(lp, x, tr, ns, m, n), final_jacobian=J,
-                        variable_scale=scale, step_scale=step_scale, state_scale=evaluator.scale, assemble_at=assemble_at,
-                        rollout=rollout, max_passes=opt.projection_passes)
+    proj = project_step(lp, x, columns(*iterate), final_state=_lp_final_state(lp, x, tr, ns, m, n), final_jacobian=J,
+                        variable_scale=scale, step_scale=step_scale, state_scale=evaluator.scale, evaluate=evaluate,
+                        max_passes=opt.projection_passes, n_states=ns * m if c_X >= 0 else 0)
     if proj is not None and problem.q_path is not None:
         # the path rows are met to first order: grid points just outside the band go back in
         proj.T, proj.X = _step_rollout(problem, proj.T, proj.mp, proj.Ip)
-    elif proj is not None and proj.converged:
-        proj.linearisation = last[0]  # made about exactly this point by the converged pass
     return proj
 
 
@@ -1323,15 +1316,11 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
     elastic_from = None  # (iteration, message, groups) of the infeasible LP that started elastic mode
     failed = 0  # HiGHS failures in a row in elastic mode
     check_critical = False  # the last step settled the payload: test first-order optimality
-    lin_next = None  # a linearisation about the accepted iterate, when the projection made one
     dI0 = dI
     try:
         for k in range(1, opt.max_iterations + 1):
             t_it = time.perf_counter()
-            if lin_next is None:
-                lin = core.linearise(scheme, n_sub, Omega, X, T, mp, Ip, opt.threads)
-            else:  # the projection's last pass linearised the accepted step already
-                lin, lin_next = lin_next, None
+            lin = core.linearise(scheme, n_sub, Omega, X, T, mp, Ip, opt.threads)
             t_lin = time.perf_counter()
             tr = lin.transition() if opt.form == "condensed" else None
             if check_critical:
@@ -1421,7 +1410,6 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
             ratio = gain / gain_pred if gain_pred > tiny else (1.0 if gain >= -tiny else -1.0)
             accepted = X_new is not None and (ratio > 0.1 or (gain_pred <= tiny and gain >= -tiny))
             t_soc = time.perf_counter()
-            lin_step = None  # the projection's linearisation about the step it returns
             if X_new is not None and opt.correction == "projection" and ratio < opt.expand_ratio:
                 proj = _project(problem, opt, tr, settings, lp, x, (T, X, mp, Ip), (dT0, dm0), evaluator)
                 if proj is not None:
@@ -1429,7 +1417,6 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
                     if merit2 - merit > max(gain, -tiny):
                         T_new, mp_new, Ip_new, X_new = proj.T, proj.mp, proj.Ip, proj.X
                         merit_new, slack_new = merit2, slack2
-                        lin_step = proj.linearisation
                         gain = merit_new - merit
                         ratio = gain / gain_pred if gain_pred > tiny else 1.0
                         accepted = ratio > 0.1 or gain_pred <= tiny
@@ -1481,7 +1468,6 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
                                   and slack_new <= opt.slack_tol and payload_change <= opt.payload_tol
                                   and elastic_max <= opt.slack_tol)
                 X, T, mp, Ip, merit = X_new, T_new, mp_new, Ip_new, merit_new
-                lin_next = lin_step
                 iterates.accept(problem, T, mp, Ip, it0 + k)
                 if final_level and mp + evaluator.w_I * Ip - merit <= opt.rho * opt.slack_tol:
                     iterates.feasible.append((mp, Ip, T, X, it0 + k))

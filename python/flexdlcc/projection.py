@@ -11,7 +11,8 @@ units, motor bounds by 1.1e-3); after five projections it gains the predicted +1
 every violation below 1e-9.
 
 The projection is a chord (simplified Newton) iteration with the LP's own Jacobian. Each pass
-rolls out the corrected step, evaluates every LP row at it from a fresh linearisation, and
+rolls out the corrected step, evaluates every LP row at it (the rows assembled about the
+rollout's values, without derivatives: a rollout, not a linearisation, per pass), and
 takes the smallest torque change (scaled by the move limits' units; the payload stays the
 LP's) that, to first order, puts back
 
@@ -53,35 +54,33 @@ _NOT_TARGETS = {_DYNAMICS, _GROUPS.index("move_limits")} | {
 @dataclass
 class Projection:
     """A projected step: torques (K, n) [N m], payload mass [kg] and inertia [kg m^2], its
-    rollout states (m+1, 2 n1), the passes it took and whether it reached the constraints;
-    linearisation: the caller's linearisation about this point when it kept one (a converged
-    projection ends with one there), so that the next iteration need not make it again."""
+    rollout states (m+1, 2 n1), the passes it took and whether it reached the constraints."""
     T: np.ndarray
     mp: float
     Ip: float
     X: np.ndarray
     passes: int
     converged: bool
-    linearisation: Any = None
 
 
-def project_step(lp: dict, x: np.ndarray, x_iterate: np.ndarray, step: tuple, *,
-                 final_state: np.ndarray, final_jacobian: sp.spmatrix, variable_scale: np.ndarray,
-                 step_scale: np.ndarray, state_scale: np.ndarray, assemble_at: Callable[[np.ndarray, np.ndarray], dict],
-                 rollout: Callable[[np.ndarray], tuple], max_passes: int) -> Projection | None:
+def project_step(lp: dict, x: np.ndarray, x_iterate: np.ndarray, *, final_state: np.ndarray,
+                 final_jacobian: sp.spmatrix, variable_scale: np.ndarray, step_scale: np.ndarray,
+                 state_scale: np.ndarray, evaluate: Callable[[np.ndarray], tuple], max_passes: int,
+                 n_states: int) -> Projection | None:
     """Project the LP solution x onto the rows the LP relies on.
 
     lp: the assembled LP; x: its solution (columns); x_iterate: the iterate's columns (the
-    step is x - x_iterate); step: (T, X, mp, Ip), the rollout of x; final_state: the LP's
-    predicted X(m+1) (2 n1); final_jacobian: d X(m+1) / d columns (2 n1 x n_col, sparse: the
-    identity on the X(m+1) columns in the sparse form, the transition recursion in the
-    condensed one); variable_scale: per column, the unit of a correction (N m for torques, kg
-    for the payload, kg m^2 for its inertia; 0 for a column the projection leaves alone, such
-    as the slacks; the states are free and follow the linearised dynamics); step_scale: the
-    same units for measuring the step (0: not counted), e.g. with the payload; state_scale:
-    slack units of the 2 n1 state components; assemble_at(columns, X): the LP assembled about
-    that trajectory (its rows there are the nonlinear values); rollout(columns) -> (T, X, mp,
-    Ip); max_passes: corrections at most.
+    step is x - x_iterate); final_state: the LP's predicted X(m+1) (2 n1); final_jacobian:
+    d X(m+1) / d columns (2 n1 x n_col, sparse: the identity on the X(m+1) columns in the sparse
+    form, the transition recursion in the condensed one); variable_scale: per column, the unit
+    of a correction (N m for torques, kg for the payload, kg m^2 for its inertia; 0 for a column
+    the projection leaves alone, such as the slacks; the states are free and follow the
+    linearised dynamics); step_scale: the same units for measuring the step (0: not counted),
+    e.g. with the payload; state_scale: slack units of the 2 n1 state components;
+    evaluate(columns) -> ((T, X, mp, Ip), rows): the rollout of those columns and the LP
+    assembled about it (only its row values there are used: a linearisation without
+    derivatives, `rollout_values`, serves); max_passes: corrections at most; n_states: the state
+    columns X(2..m+1) of the sparse form (0 in the condensed one).
 
     Returns None when a correction is longer than the step or a rollout fails."""
     A = _csc(lp).tocsr()
@@ -96,7 +95,7 @@ def project_step(lp: dict, x: np.ndarray, x_iterate: np.ndarray, step: tuple, *,
     moved = variable_scale > 0
     states = np.zeros(len(x), dtype=bool)
     if int(lp["col_X"]) >= 0:
-        states[int(lp["col_X"]):int(lp["col_X"]) + step[1][1:].size] = True
+        states[int(lp["col_X"]):int(lp["col_X"]) + n_states] = True
     cols = np.flatnonzero(moved | states)
     weight = np.where(moved[cols], 1.0 / np.where(moved, variable_scale, 1.0)[cols] ** 2, 0.0)
     A_free = A[:, cols]
@@ -105,9 +104,12 @@ def project_step(lp: dict, x: np.ndarray, x_iterate: np.ndarray, step: tuple, *,
     counted = step_scale > 0
     step_length = float(np.linalg.norm((x - x_iterate)[counted] / step_scale[counted]))
 
-    xc, (T, X, mp, Ip) = x.copy(), step
+    xc = x.copy()
     for k in range(max_passes + 1):
-        lp_t = assemble_at(xc, X)
+        try:
+            (T, X, mp, Ip), lp_t = evaluate(xc)
+        except (RuntimeError, ValueError):
+            return None
         lo_t, hi_t = np.asarray(lp_t["row_lower"]), np.asarray(lp_t["row_upper"])
         with np.errstate(invalid="ignore"):  # inf - inf where a row has no bound on that side
             shift = np.where(np.isfinite(lo), lo_t - lo, hi_t - hi)  # the rows' constants sit in the bounds
@@ -142,10 +144,6 @@ def project_step(lp: dict, x: np.ndarray, x_iterate: np.ndarray, step: tuple, *,
         if np.linalg.norm(dx[moved] / variable_scale[moved]) > step_length:
             return None  # outside the radius where the linearisation describes the arm
         xc = xc + dx
-        try:
-            T, X, mp, Ip = rollout(xc)
-        except (RuntimeError, ValueError):
-            return None
     return Projection(T, mp, Ip, X, passes=max_passes, converged=False)
 
 

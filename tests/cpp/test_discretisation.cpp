@@ -331,6 +331,38 @@ TEST(Linearise, BlocksEqualIntervalMapJacobiansAnyThreads) {
   }
 }
 
+TEST(RolloutValues, HoldsTheLinearisationValuesOfTheRolloutWithoutJacobians) {
+  ArmModel model(two_link_params());
+  const int n = model.n_links(), ns = model.n_state(), m = 5;
+  const Vec X1 = test_state(model, 71);
+  for (Scheme s : {Scheme::Euler, Scheme::RK4, Scheme::Trapezoid}) {
+    SCOPED_TRACE(name(s));
+    const DiscreteMap map = make_map(s, 3, 0.005);
+    const int cols = torque_is_linear(s) ? m + 1 : m;
+    Mat T(n, cols);
+    for (int j = 0; j < cols; ++j) T.col(j) = Vec::LinSpaced(n, 0.2 * j - 0.3, 0.1 - 0.05 * j);
+    const Mat Xs = rollout(model, map, X1, T, kPl, m);
+    const Linearisation L = linearise(model, map, Xs, T, kPl, 1);
+    const Linearisation V = rollout_values(model, map, X1, T, kPl, m);
+    EXPECT_FALSE(V.has_jacobians);
+    EXPECT_TRUE(L.has_jacobians);
+    EXPECT_EQ(V.m, m);
+    EXPECT_EQ(V.T, T);
+    EXPECT_TRUE(columns_close(V.Xs, Xs, 1e-14, 1e-14));
+    EXPECT_TRUE(columns_close(V.F, L.F, 1e-14, 1e-14));
+    ASSERT_EQ(V.sub_x.rows(), L.sub_x.rows());
+    EXPECT_TRUE(columns_close(V.sub_x, L.sub_x, 1e-14, 1e-14));
+    // every derivative zero, in the shapes assemble_lp reads
+    EXPECT_EQ(V.Psi_x.rows(), ns);
+    EXPECT_EQ(V.Psi_x.cols(), ns * m);
+    EXPECT_EQ(V.Psi_p.cols(), V.np() * m);
+    EXPECT_EQ(V.sub_Jx.rows(), L.sub_Jx.rows());
+    EXPECT_EQ(V.sub_Jp.cols(), L.sub_Jp.cols());
+    EXPECT_EQ(V.Psi_x.norm() + V.Psi_p.norm() + V.sub_Jx.norm() + V.sub_Jp.norm(), 0.0);
+    EXPECT_THROW(rollout_values(model, map, X1, T, kPl, 0), std::invalid_argument);
+  }
+}
+
 TEST(Linearise, RejectsBadInputsAndPropagatesWorkerErrors) {
   ArmModel model(two_link_params());
   const int n = model.n_links(), ns = model.n_state(), m = 10;

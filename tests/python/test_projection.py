@@ -104,3 +104,35 @@ def test_the_result_is_first_order_optimal():
     merit = _Evaluator(p, opt).merit(r.states, r.torques, r.payload_mass, r.payload_inertia)[0]
     assert sol.status == "optimal"
     assert -sol.objective - merit <= opt.payload_tol
+
+
+@pytest.mark.parametrize("form", ["sparse", "condensed"])
+def test_rows_about_the_rollout_values_are_the_rows_about_a_linearisation(form):
+    """The projection evaluates its rows about `rollout_values` (no derivatives): every row but
+    the dynamics must then have the value, at the rollout, that the LP assembled about a full
+    linearisation there gives it (motor bounds at the sub-steps, the tip polygon, final state)."""
+    import scipy.sparse as sp
+    p = cases.paper_two_link(d_max=0.05, set_points=8)
+    core, args = p.arm.core, (p.scheme_used, p.n_sub_used, p.interval)
+    T = initial_torques(p, "smooth") + 0.01
+    X = core.rollout(*args, p.X_initial, T, 0.05, 0.0)
+    X_v, values = core.rollout_values(*args, p.X_initial, T, 0.05, 0.0)
+    assert not values.has_jacobians
+    np.testing.assert_array_equal(X_v, X)
+    s = _lp_settings(p, SolverOptions(form=form))
+    s.Delta_T, s.Delta_m, s.Delta_I = np.ones(2), 0.1, 0.1
+    lin = core.linearise(*args, X, T, 0.05, 0.0)
+    lps = [_core.assemble_lp(core, L, s, L.transition() if form == "condensed" else None) for L in (lin, values)]
+    x = np.zeros(lps[0]["n_col"])
+    x[lps[0]["col_T"]:lps[0]["col_T"] + T.size] = T.ravel()
+    x[lps[0]["col_mp"]] = 0.05
+    if lps[0]["col_X"] >= 0:
+        x[lps[0]["col_X"]:lps[0]["col_X"] + X[1:].size] = X[1:].ravel()
+
+    def slack(lp):  # row value minus its (finite) bound: the nonlinear constraint's slack
+        A = sp.csc_matrix((lp["a_value"], lp["a_index"], lp["a_start"]), shape=(lp["n_row"], lp["n_col"]))
+        return A @ x - np.where(np.isfinite(lp["row_lower"]), lp["row_lower"], lp["row_upper"])
+
+    rows = np.asarray(lps[0]["row_group"]) != list(_core.ROW_GROUPS).index("dynamics")
+    assert lps[0]["n_row"] == lps[1]["n_row"] and rows.sum() > 1000
+    np.testing.assert_allclose(slack(lps[1])[rows], slack(lps[0])[rows], rtol=0, atol=1e-12)

@@ -29,6 +29,8 @@ struct DiscreteMap {
 // Jacobians of one interval map: Px = dF/dX (2n1 x 2n1), Pp = dF/d[torques, m_p, I_p]
 // (2n1 x (torque_params + 2)).
 struct IntervalJacobian {
+  // Only the sub-step values sub_x, no derivatives (Px, Pp, sub_Jx, sub_Jp are left alone).
+  bool values_only = false;
   Mat Px;
   Mat Pp;
   // Coordinates and joint speeds [z, thetadot] (w = n1 + n values) at the interior sub-step
@@ -38,7 +40,7 @@ struct IntervalJacobian {
 };
 
 // One interval: Ta = T(j), Tb = T(j+1) (ignored unless the torque is linear).
-// Returns X(j+1); fills J when given.
+// Returns X(j+1); fills J when given (only its sub_x when J->values_only).
 void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& map,
                   const CRefVec& X, const CRefVec& Ta, const CRefVec& Tb, const Payload& pl,
                   RefVec Xnext, IntervalJacobian* J);
@@ -80,6 +82,8 @@ struct Linearisation {
   Mat Xs;      // 2n1 x (m+1), the iterate
   Mat T;       // n x (m or m+1), the iterate's torques
   Payload payload;
+  // false: made by rollout_values, every Jacobian above is zero.
+  bool has_jacobians = true;
   int np() const { return map.torque_params(n) + 2; }
   Eigen::Block<const Mat> psi_x(int j) const { return Psi_x.block(0, 2 * n1 * j, 2 * n1, 2 * n1); }
   Eigen::Block<const Mat> psi_p(int j) const { return Psi_p.block(0, np() * j, 2 * n1, np()); }
@@ -89,6 +93,15 @@ struct Linearisation {
 // threads: worker threads for the independent intervals (0 = hardware concurrency).
 Linearisation linearise(const ArmModel& model, const DiscreteMap& map, const Eigen::Ref<const Mat>& Xs,
                         const Eigen::Ref<const Mat>& T, const Payload& pl, int threads = 0);
+
+// The rollout from X1 under T (as `rollout`) held as a Linearisation without derivatives:
+// states, F_j and the interior sub-step values as linearise() would hold them about that
+// rollout, every Jacobian zero (has_jacobians = false). Assembled into an LP, each row's value
+// at the rollout (A x minus its constant, see the projection) is then the nonlinear
+// constraint value there, at the cost of a rollout instead of a linearisation (the
+// projection's passes need only those values).
+Linearisation rollout_values(const ArmModel& model, const DiscreteMap& map, const CRefVec& X1,
+                             const Eigen::Ref<const Mat>& T, const Payload& pl, int m);
 
 // Multiple shooting: every interval mapped from its own node state Xs(j) (not from the end of
 // the previous interval): F_j (2n1 x m) and [z, thetadot] at its interior sub-steps
