@@ -140,6 +140,7 @@ class LpSolver:
         if method not in ("simplex", "ipm", "choose", "pdlp", "auto", "piqp"):
             raise ValueError(f"lp_method must be 'simplex', 'ipm', 'choose', 'pdlp', 'piqp' or 'auto', got {method!r}")
         self._piqp = PiqpEngine() if method == "piqp" else None
+        self._qp: PiqpEngine | None = None  # the engine of QP subproblems, made when first asked
         self._h = _quiet_highs()
         h = self._h
         h.setOptionValue("output_flag", False)
@@ -224,8 +225,18 @@ class LpSolver:
                 highspy.HighsModelStatus.kUnboundedOrInfeasible: "infeasible"}.get(st, h.modelStatusToString(st))
         return LpSolution(text, None, float("nan"), dt, int(info.simplex_iteration_count))
 
-    def solve(self, lp: dict) -> LpSolution:
-        """Solve the assembled LP (dict from flexdlcc._core.assemble_lp)."""
+    def solve(self, lp: dict, P: "Any" = None, q: np.ndarray | None = None) -> LpSolution:
+        """Solve the assembled LP (dict from flexdlcc._core.assemble_lp); with P (and q), the QP
+        min cost . x + q . x + 1/2 x' P x over the same rows by PIQP, whose objective is reported
+        as the LP's cost . x (the linear model the ILP's merit ratio compares against). A QP that
+        PIQP fails on (neither solved nor infeasible) is solved as the LP."""
+        if P is not None:
+            if self._qp is None:
+                self._qp = self._piqp or PiqpEngine()
+            r = self._qp.solve(lp, P, q)
+            if r.status != "failed":
+                objective = float(np.asarray(lp["cost"]) @ r.x) if r.x is not None else math.nan
+                return LpSolution(r.status, r.x, objective, r.seconds, r.iterations)
         if self._piqp is not None:
             q = self._piqp.solve(lp)
             return LpSolution(q.status, q.x, q.objective, q.seconds, q.iterations)
