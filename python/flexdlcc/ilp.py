@@ -47,6 +47,8 @@ START_NAMES = ("auto", "zero", "smooth", "path", "rigid", "best", "random")
 
 #: How a step whose rollout misses the linear model is corrected (SolverOptions.correction).
 CORRECTIONS = ("projection", "lp", "none")
+#: The subproblem of an iteration (SolverOptions.step).
+STEPS = ("auto", "lp", "proximal")
 #: Default iteration budget per stage: with the projection a solve is one stage, and 2000 is
 #: what the five stages of 400 of the other corrections add up to (the paper case converges
 #: in 795 with the projection).
@@ -97,6 +99,24 @@ class SolverOptions:
       (converged), an LP step of 1e-3 N m that loses 664 in merit unprojected gains the
       predicted 1.0e-3 kg after five projections (docs/design.md). projection_passes: chord
       passes at most (6: the passes that converge on the paper case take 3 to 6).
+    step: the subproblem of an iteration: 'lp' (the paper's: an LP, whose step goes to a vertex
+      of the move limits), 'proximal' (a QP, solved by PIQP: the LP's objective less 1/2 mu dm0
+      times the squared step, torques in units of the initial move limits dT0, the payload in
+      dm0; mu, the proximal weight, is the trust region, x PROXIMAL_INCREASE after a rejected
+      step and / PROXIMAL_DECREASE after a good one, the move limits stay at their initial
+      size), or 'auto' (default): 'proximal' on a flexible arm with correction 'projection',
+      else 'lp'. A flexible arm's optimum is no vertex of the LP (paper case: 43 active rows for
+      61 torques and payload), so the LP step reaches it only by shrinking its move limits, and
+      its vertex steps chatter the torques and ring the fast modes. Measured on the paper case
+      (threads=1): 87 iterations, 27 s to 0.25327 kg, against 749 and 485 s with the LP step;
+      from zero torque 205 iterations. A rigid arm's bang-bang optimum is a vertex: its LP step
+      converges in 9 iterations on the paper's rigid counterpart, the proximal one in 66.
+      proximal_weight: mu at the start (0.01). proximal_time_scale tau [s]: the squared step
+      of the torques also counts their second differences between nodes, x (tau / Omega)^4 (a
+      step's component at frequency w costs ~1 + (tau w)^4 times its mean square), so that
+      the steps are smooth over tau and leave the fast modes alone; None: PROXIMAL_TIME_FRACTION
+      (0.19) x the motion time on an arm with light hubs (see penalty_continuation), 0 on others
+      (measurements at PROXIMAL_TIME_FRACTION).
     lp_tolerance_fraction: the LP aims at this fraction of the final-state tolerances, leaving
       the rest for the discretisation error that the verification measures.
     mesh: grid sizes to solve on first, coarse to fine (the problem's own set_points last);
@@ -176,6 +196,9 @@ class SolverOptions:
     step_smoothing: float | None = None
     step_cost: float = 0.0
     correction: str = "projection"
+    step: str = "auto"
+    proximal_weight: float = 0.01
+    proximal_time_scale: float | None = None
     projection_passes: int = 6
     probe_iterations: int = 20
     expand_ratio: float = 0.75
@@ -211,6 +234,11 @@ class SolverOptions:
         if self.correction not in CORRECTIONS:
             raise ValueError(f"correction must be one of {', '.join(CORRECTIONS)}, got {self.correction!r}")
         self.projection_passes = V.integer(self.projection_passes, "projection_passes", 1, 100)
+        if self.step not in STEPS:
+            raise ValueError(f"step must be one of {', '.join(STEPS)}, got {self.step!r}")
+        self.proximal_weight = V.positive(self.proximal_weight, "proximal_weight")
+        if self.proximal_time_scale is not None:
+            self.proximal_time_scale = V.non_negative(self.proximal_time_scale, "proximal_time_scale")
         self.slack_scale = tuple(V.array(self.slack_scale, "slack_scale", (4,)).tolist())
         if min(self.slack_scale) <= 0:
             raise ValueError(f"slack_scale must be > 0, got {self.slack_scale}")
@@ -659,9 +687,16 @@ class _Progress:
         print(f"flexdlcc: {self.label}: {text}", file=sys.stderr, flush=True)
 
     @staticmethod
-    def _state(r: IterationRecord) -> str:
+    def _trust(r: IterationRecord) -> str:
+        """The trust region: the proximal weight of a proximal step, else the move limits."""
+        if r.proximal_weight > 0:
+            return f"proximal weight {r.proximal_weight:.2g}"
+        return f"trust region {r.move_limit_torque:.3g} N m / {r.move_limit_payload:.3g} kg"
+
+    @classmethod
+    def _state(cls, r: IterationRecord) -> str:
         return (f"payload {r.payload_mass:.6g} kg, merit {r.merit_new:.6g}, max slack {r.max_slack:.2e}, "
-                f"trust region {r.move_limit_torque:.3g} N m / {r.move_limit_payload:.3g} kg")
+                f"{cls._trust(r)}")
 
     def __call__(self, r: IterationRecord) -> None:
         self.n += 1
@@ -673,8 +708,7 @@ class _Progress:
                        extra={"flexdlcc_iteration": d})
         if self.bar is not None:
             self.bar.set_postfix_str(f"payload {r.payload_mass:.6g} kg, merit {r.merit_new:.4g}, slack "
-                                     f"{r.max_slack:.1e}, trust {r.move_limit_torque:.2g} N m/"
-                                     f"{r.move_limit_payload:.2g} kg", refresh=False)
+                                     f"{r.max_slack:.1e}, {self._trust(r)}", refresh=False)
             self.bar.update(1)
         elif self.mode == "lines":
             now = time.perf_counter()
@@ -1251,6 +1285,69 @@ def _full_radius_gain(lp_solver: LpSolver, core: Any, lin: Any, settings: Any, t
     return -sol.objective + _step_cost_paid(lp, sol.x) - merit
 
 
+#: Smallest proximal weight mu (SolverOptions.proximal_weight): the subproblem stays a strictly
+#: convex QP in the torques.
+MIN_PROXIMAL_WEIGHT = 1e-9
+#: The proximal weight is the trust region of the proximal step: x PROXIMAL_INCREASE after a
+#: rejected step (or a ratio below 0.25), / PROXIMAL_DECREASE after a ratio above expand_ratio.
+#: On the paper case an accepted step's ratio is ~1 and a rejected one's projection failed, so
+#: the pair sets the share of rejected iterations (log 1.25 / log 2.5 = 1 in 4). Measured there
+#: (identity metric, no smoothing): 4 / 2: 472 iterations, 149 rejected; 4 / 1.25: 387, 49
+#: rejected; 2 / 1.25: 347, 72 rejected.
+PROXIMAL_INCREASE, PROXIMAL_DECREASE = 2.0, 1.25
+#: / PROXIMAL_FAST_DECREASE instead after a good step that needed no projection: the linear
+#: model holds at this step size without correction, far from where projections fail. Measured
+#: (near-vertex optima, where a small mu only slows the approach): the single flexible link of
+#: the EI tests from the rigid start took 73 / 86 / 68 iterations (EI 30 / 300 / 3000 N m^2)
+#: with 1.25 and 36 / 45 / 31 with 4 (the LP step: 11 / 19 / 11); the paper case is unchanged
+#: (87: its steps all need the projection).
+PROXIMAL_FAST_DECREASE = 4.0
+#: The proximal step's smoothing time tau (SolverOptions.proximal_time_scale) on an arm with
+#: light hubs (`_light_hubs`), as a fraction of the motion time. Measured on the paper case
+#: (m = 30, the weights written there as alpha I + (1 - alpha) D' D, tau / Omega =
+#: (1 / alpha)^(1/4)): iterations to the optimum 347 without smoothing; with first differences
+#: D 165 (alpha 0.1), 157 (0.01), 135 (1e-4); with second differences 128 (alpha 0.01: tau =
+#: 0.105 s), 97 (alpha 1e-3: tau = 0.187 s). On arms with heavier hubs it costs: the one-link
+#: examples/vertical_gravity.toml took 378 iterations with it and 60 without (the LP step:
+#: 59), examples/paper_two_link.toml (hub rotors) 302 with it, 390 without (LP step: 464), so
+#: those arms get none.
+PROXIMAL_TIME_FRACTION = 0.19
+
+
+def _proximal_step(problem: Problem, opt: SolverOptions) -> bool:
+    """SolverOptions.step: 'auto' takes the proximal step on a flexible arm with the projection
+    (its optimum is no vertex of the LP) and the LP step otherwise (a rigid arm's bang-bang
+    optimum is a vertex; the 'lp' and 'none' corrections are the baselines)."""
+    if opt.step != "auto":
+        return opt.step == "proximal"
+    return opt.correction == "projection" and problem.arm.n_coordinates > problem.arm.n_links
+
+
+def _proximal_terms(lp: dict, T: np.ndarray, mp: float, Ip: float, weights: tuple, smoothing: float) -> tuple:
+    """P and q of the proximal step's term 1/2 u' W^1/2 (I + smoothing D2' D2) W^1/2 u + 1/2 w_m
+    (m_p - m_p^k)^2 + 1/2 w_I (I_p - I_p^k)^2 over the LP's columns, u = T - T^k node by node;
+    weights: (W per joint [kg per (N m)^2], w_m [1/kg], w_I [kg per (kg m^2)^2]); D2 the second
+    difference between consecutive nodes of one joint (smoothing: (tau / Omega)^4): a torque
+    step's component at frequency w costs about 1 + (tau w)^4 times its mean square."""
+    import scipy.sparse as sp
+    n_col, c_T, c_mp, c_Ip = int(lp["n_col"]), int(lp["col_T"]), int(lp["col_mp"]), int(lp["col_Ip"])
+    K, n = T.shape
+    root = sp.diags(np.sqrt(np.tile(weights[0], K)))
+    P_T = root @ root
+    if K >= 3 and smoothing > 0:
+        rows = n * (K - 2)
+        D2 = sp.diags([np.ones(rows), -2.0 * np.ones(rows), np.ones(rows)], [0, n, 2 * n], shape=(rows, n * K))
+        P_T = P_T + smoothing * (root @ D2.T @ D2 @ root)
+    P_T = P_T.tocoo()
+    rows = np.r_[P_T.row + c_T, c_mp, c_Ip]
+    cols = np.r_[P_T.col + c_T, c_mp, c_Ip]
+    P = sp.csc_matrix((np.r_[P_T.data, weights[1], weights[2]], (rows, cols)), shape=(n_col, n_col))
+    q = np.zeros(n_col)
+    q[c_T:c_T + T.size] = -(P_T @ T.ravel())
+    q[c_mp], q[c_Ip] = -weights[1] * mp, -weights[2] * Ip
+    return P, q
+
+
 def _step_rollout(problem: Problem, T: np.ndarray, mp: float, Ip: float) -> tuple[np.ndarray, np.ndarray]:
     """The nonlinear rollout of an LP step (torques, states). Along a given path, grid points
     that the rollout takes out of the band q_path +- eps_path are pulled back to its edge by
@@ -1317,10 +1414,24 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
     failed = 0  # HiGHS failures in a row in elastic mode
     check_critical = False  # the last step settled the payload: test first-order optimality
     dI0 = dI
+    # The proximal step: the subproblem pays 1/2 mu dm0 (|(T - T^k) / dT0|^2 (smoothed, see
+    # _proximal_terms) + ((m_p - m_p^k) / dm0)^2), mu the trust region (Levenberg-Marquardt);
+    # the move limits are a safeguard at their initial size while the iterate meets the rows.
+    proximal = _proximal_step(problem, opt)
+    mu = opt.proximal_weight
+    tau = opt.proximal_time_scale
+    if tau is None:
+        tau = PROXIMAL_TIME_FRACTION * (problem.t_final - problem.t_start) if _light_hubs(problem) else 0.0
+    smoothing = (tau / Omega) ** 4
+    lin = None  # the linearisation about the iterate
+    iterate_breaks_rows = False  # the iterate breaks rows the LP holds (proximal step: see below)
     try:
         for k in range(1, opt.max_iterations + 1):
             t_it = time.perf_counter()
-            lin = core.linearise(scheme, n_sub, Omega, X, T, mp, Ip, opt.threads)
+            if lin is None:  # a rejected step leaves the iterate, and its linearisation, as they were
+                lin = core.linearise(scheme, n_sub, Omega, X, T, mp, Ip, opt.threads)
+                if proximal:
+                    iterate_breaks_rows = evaluator.path_violation(X, T, mp, Ip) > opt.slack_tol
             t_lin = time.perf_counter()
             tr = lin.transition() if opt.form == "condensed" else None
             if check_critical:
@@ -1343,7 +1454,12 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
             lp = _core.assemble_lp(core, lin, settings, tr)
             t_asm = time.perf_counter()
             try:
-                sol = lp_solver.solve(lp)
+                if proximal:
+                    w = mu * dm0  # the weight in units of the capacity
+                    P, q = _proximal_terms(lp, T, mp, Ip, (w / dT0 ** 2, w / dm0 ** 2, w / dI0 ** 2), smoothing)
+                    sol = lp_solver.solve(lp, P, q)
+                else:
+                    sol = lp_solver.solve(lp)
             except RuntimeError as exc:  # HiGHS refused the LP (e.g. coefficients of 1e75)
                 status, message = "lp_failed", f"iteration {k}: {exc}; the linearised dynamics are out of range"
                 break
@@ -1410,6 +1526,7 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
             ratio = gain / gain_pred if gain_pred > tiny else (1.0 if gain >= -tiny else -1.0)
             accepted = X_new is not None and (ratio > 0.1 or (gain_pred <= tiny and gain >= -tiny))
             t_soc = time.perf_counter()
+            linear_enough = ratio >= opt.expand_ratio  # the rollout of the step itself matches the model
             if X_new is not None and opt.correction == "projection" and ratio < opt.expand_ratio:
                 proj = _project(problem, opt, tr, settings, lp, x, (T, X, mp, Ip), (dT0, dm0), evaluator)
                 if proj is not None:
@@ -1439,13 +1556,30 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
                                   sol.simplex_iterations, state_change, payload_change,
                                   time.perf_counter() - t_start, linearise_seconds=t_lin - t_it,
                                   assemble_seconds=t_asm - t_lin, rollout_seconds=t_soc - t_roll,
-                                  correction_seconds=time.perf_counter() - t_soc)
+                                  correction_seconds=time.perf_counter() - t_soc,
+                                  proximal_weight=mu if proximal else 0.0)
             history.append(rec)
             progress(rec)
             if opt.callback is not None:
                 opt.callback(rec)
             # Move limits (trust region).
-            if not accepted or ratio < 0.25:
+            if proximal:
+                if not accepted or ratio < 0.25:
+                    if iterate_breaks_rows:
+                        # The iterate breaks rows the subproblem holds (a ringing start's motor
+                        # bounds): any step must restore them, whatever the weight, so the move
+                        # limits shorten it, as for an LP step, until the iterate is feasible.
+                        f = 0.25 if not accepted else 0.5
+                        dT_vec, dm, dI = f * dT_vec, f * dm, f * dI
+                    else:
+                        mu *= PROXIMAL_INCREASE
+                else:
+                    if ratio > opt.expand_ratio:
+                        mu = max(mu / (PROXIMAL_FAST_DECREASE if linear_enough else PROXIMAL_DECREASE),
+                                 MIN_PROXIMAL_WEIGHT)
+                    # back towards their initial size
+                    dT_vec, dm, dI = np.minimum(2 * dT_vec, dT0), min(2 * dm, dm0), min(2 * dI, dI0)
+            elif not accepted or ratio < 0.25:
                 f = 0.25 if not accepted else 0.5
                 dT_vec *= f
                 dm *= f
@@ -1457,17 +1591,19 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
             if accepted:
                 widen = 0
                 # Eqs. 35-37, and a step that the move limits did not cut short (a small step
-                # forced by a small trust region is no sign of convergence).
-                converged = (zeta.max() <= opt.slack_tol and state_change <= opt.state_tol
+                # forced by a small trust region is no sign of convergence; a proximal step is
+                # always shortened by its weight, so only the first-order test below ends it).
+                converged = (not proximal and zeta.max() <= opt.slack_tol and state_change <= opt.state_tol
                              and payload_change <= opt.payload_tol and slack_new <= opt.slack_tol
                              and (max(step_T, step_m) < 0.99 or gain_pred <= opt.payload_tol * 1e-3))
                 # (with the projection only: the other corrections are the baselines and keep
                 # their stopping tests; measured with it, three_link_two_modes under "lp" ended
                 # not verified at 0.1004 kg where it converges, verified, at 0.1016 kg)
-                check_critical = (opt.correction == "projection" and not converged and zeta.max() <= opt.slack_tol
+                check_critical = ((opt.correction == "projection" or proximal) and not converged and zeta.max() <= opt.slack_tol
                                   and slack_new <= opt.slack_tol and payload_change <= opt.payload_tol
                                   and elastic_max <= opt.slack_tol)
                 X, T, mp, Ip, merit = X_new, T_new, mp_new, Ip_new, merit_new
+                lin = None
                 iterates.accept(problem, T, mp, Ip, it0 + k)
                 if final_level and mp + evaluator.w_I * Ip - merit <= opt.rho * opt.slack_tol:
                     iterates.feasible.append((mp, Ip, T, X, it0 + k))
@@ -1483,10 +1619,13 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
                     if elastic_from is not None:
                         message += f" (elastic mode after the infeasible LP of iteration {elastic_from[0]})"
                     break
-            if dT_vec.max() < opt.min_move_limit * dT0.max() and dm < opt.min_move_limit * dm0:
+            if (dT_vec.max() < opt.min_move_limit * dT0.max() and dm < opt.min_move_limit * dm0) or (
+                    proximal and mu * opt.min_move_limit > opt.proximal_weight):
                 status = "trust_region_collapsed"
-                message = (f"move limits shrank below {opt.min_move_limit:g} of their initial size at iteration {k}: "
-                           "the linearisation does not predict the nonlinear rollout")
+                shrunk = (f"the proximal weight grew above {1 / opt.min_move_limit:g} times its start" if proximal
+                          and mu * opt.min_move_limit > opt.proximal_weight else
+                          f"move limits shrank below {opt.min_move_limit:g} of their initial size")
+                message = f"{shrunk} at iteration {k}: the linearisation does not predict the nonlinear rollout"
                 break
     except KeyboardInterrupt:
         status, message = "interrupted", f"interrupted by the user at iteration {k}; the last accepted iterate is returned"

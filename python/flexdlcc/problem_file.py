@@ -428,6 +428,12 @@ def _solver(c: _Checker, sd: Any) -> dict:
             out[k] = c.choice(v, key, ("projection", "lp", "none"))
         elif k == "projection_passes":
             out[k] = c.integer(v, key, 1, 100)
+        elif k == "step":
+            out[k] = c.choice(v, key, ("auto", "lp", "proximal"))
+        elif k == "proximal_weight":
+            out[k] = c.real(v, key, 0.0, True)
+        elif k == "proximal_time_scale":
+            out[k] = c.real(v, key, 0.0, unit="s")
         elif k in ("verify", "elastic"):
             out[k] = c.boolean(v, key)
         elif k == "initial_torque":

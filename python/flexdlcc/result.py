@@ -50,7 +50,8 @@ class IterationRecord:
     (torque [N m, max over joints], payload [kg]) used, LP wall time [s] and simplex iterations,
     and the change of the trajectory max |X^{k+1} - X^k| and of the payload; wall time [s] of
     the iteration's linearisation, LP assembly (with the condensed recursion), nonlinear
-    rollout(s) and second-order correction; phase: 'rigid'
+    rollout(s) and second-order correction; proximal_weight: the proximal step's mu (0: an LP
+    step); phase: 'rigid'
     for iterations on the rigid counterpart that made an initial guess, 'probe' for the short
     runs that chose between initial guesses, else 'main'."""
 
@@ -75,6 +76,7 @@ class IterationRecord:
     assemble_seconds: float = 0.0
     rollout_seconds: float = 0.0
     correction_seconds: float = 0.0
+    proximal_weight: float = 0.0
 
 
 @dataclass

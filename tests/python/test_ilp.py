@@ -138,8 +138,11 @@ def test_tighter_d_max_never_raises_payload_and_is_respected():
             # the polygon is inscribed in the circle; between grid points the continuous model
             # may exceed it by the discretisation error only
             assert r.verification.peak_tip_deflection <= d_max * 1.02
-    assert payloads[1] <= payloads[0] * (1 + 1e-6)
-    assert payloads[2] <= payloads[1] * (1 + 1e-6)
+    # each optimum is found to the stopping tolerance payload_tol (not a vertex: the proximal
+    # step's last iterates approach it from below, measured 2e-6 kg short at d_max none)
+    tol = flexdlcc.SolverOptions().payload_tol
+    assert payloads[1] <= payloads[0] + tol
+    assert payloads[2] <= payloads[1] + tol
 
 
 def quintic_tip_path(t):

@@ -1,0 +1,119 @@
+"""The proximal step (SolverOptions.step = 'proximal', docs/method.md §5.4): the QP subproblem
+is the LP plus 1/2 mu times a smoothed squared step. Its term must be the quadratic form it is
+documented to be (convex, high frequencies penalised as 1 + (tau w)^4), its step must shrink
+as the weight grows and become the LP's as the weight vanishes, and the solver must reach the
+same optimum with it as with the LP step, from different starts."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import flexdlcc
+from flexdlcc import Problem, _core, cases
+from flexdlcc.ilp import SolverOptions, _lp_settings, _proximal_step, _proximal_terms, initial_torques
+from flexdlcc.lp import LpSolver
+
+
+def _short_paper_move(set_points: int = 10):
+    """The paper arm (massless hubs, 298 rad/s pivot mode) moving 0.05 rad per joint in 1 s."""
+    arm, motors = cases.paper_two_link_arm()
+    return Problem(arm, motors, start=np.array([0.0, np.pi / 2]), goal=np.array([0.05, np.pi / 2 - 0.05]),
+                   t_final=1.0, set_points=set_points)
+
+
+def _lp_at_smooth_start(p, move=0.05):
+    core, args = p.arm.core, (p.scheme_used, p.n_sub_used, p.interval)
+    T0 = initial_torques(p, "smooth")
+    X0 = core.rollout(*args, p.X_initial, T0, 0.0, 0.0)
+    s = _lp_settings(p, SolverOptions())
+    s.Delta_T, s.Delta_m = np.full(2, move), move
+    return _core.assemble_lp(core, core.linearise(*args, X0, T0, 0.0, 0.0), s, None), T0
+
+
+def test_the_proximal_term_is_the_documented_quadratic_form():
+    K, n, smoothing = 12, 2, 7.0
+    lp = {"n_col": 2 + n * K + 5, "col_T": 2, "col_mp": 0, "col_Ip": 1}
+    rng = np.random.default_rng(3)
+    Tk, mk = rng.normal(size=(K, n)), 0.3
+    weights = (np.array([2.0, 0.5]), 4.0, 0.0)
+    P, q = _proximal_terms(lp, Tk, mk, 0.0, weights, smoothing)
+    assert np.linalg.eigvalsh(P.toarray()).min() >= -1e-12
+    x = rng.normal(size=lp["n_col"])
+    xk = np.zeros_like(x)
+    xk[2:2 + n * K], xk[0] = Tk.ravel(), mk
+    u = (x - xk)[2:2 + n * K].reshape(K, n) * np.sqrt(weights[0])
+    d2 = u[2:] - 2 * u[1:-1] + u[:-2]
+    expected = 0.5 * ((u ** 2).sum() + smoothing * (d2 ** 2).sum() + weights[1] * (x[0] - mk) ** 2)
+    # 1/2 x' P x + q x is the form up to its constant 1/2 xk' P xk
+    got = 0.5 * x @ (P @ x) + q @ x + 0.5 * xk @ (P @ xk)
+    assert got == pytest.approx(expected, rel=1e-12)
+    # a step alternating from node to node (the Nyquist frequency) costs 1 + 16 smoothing
+    # times its mean square at the interior nodes, a constant step costs its mean square
+    alt = np.zeros_like(x)
+    alt[2:2 + n * K] = np.repeat((-1.0) ** np.arange(K), n)
+    const = np.zeros_like(x)
+    const[2:2 + n * K] = 1.0
+    ratio = (alt @ (P @ alt)) / (const @ (P @ const))
+    assert ratio == pytest.approx(1 + 16 * smoothing * (K - 2) / K, rel=1e-12)
+
+
+def test_the_proximal_step_shrinks_with_its_weight_and_becomes_the_lp_step():
+    p = _short_paper_move()
+    lp, T0 = _lp_at_smooth_start(p)
+    solver = LpSolver()
+    lp_sol = solver.solve(lp)
+    assert lp_sol.status == "optimal"
+    c_T, K = lp["col_T"], p.torque_nodes
+    lengths, objectives = [], []
+    for mu in (1e-8, 1e-4, 1e-2, 1.0, 100.0):
+        P, q = _proximal_terms(lp, T0, 0.0, 0.0, (mu / p.K1 ** 2, mu, 0.0), 0.0)
+        sol = solver.solve(lp, P, q)
+        assert sol.status == "optimal"
+        lengths.append(np.linalg.norm(sol.x[c_T:c_T + 2 * K] - T0.ravel()))
+        objectives.append(sol.objective)  # the LP part of the QP's objective
+    # (not to zero: the smooth start's rollout breaks motor bounds that the LP holds, and the
+    # step that meets them is forced whatever the weight)
+    assert all(a >= b - 1e-9 for a, b in zip(lengths, lengths[1:]))
+    assert lengths[-1] < 0.5 * lengths[0]
+    # the LP's objective is the best any step reaches; the nearly unweighted QP reaches it
+    assert all(o >= lp_sol.objective - 1e-7 for o in objectives)
+    assert objectives[0] == pytest.approx(lp_sol.objective, abs=1e-6)
+
+
+def test_step_auto_is_proximal_on_flexible_arms_with_the_projection():
+    flex = _short_paper_move()
+    rigid = flexdlcc.ilp.rigid_counterpart(flex)
+    assert _proximal_step(flex, SolverOptions())
+    assert not _proximal_step(rigid, SolverOptions())
+    assert not _proximal_step(flex, SolverOptions(correction="lp"))
+    assert not _proximal_step(flex, SolverOptions(step="lp"))
+    assert _proximal_step(rigid, SolverOptions(step="proximal"))
+    with pytest.raises(ValueError, match="step must be one of auto, lp, proximal"):
+        SolverOptions(step="qp")
+    with pytest.raises(ValueError, match="proximal_weight"):
+        SolverOptions(proximal_weight=0.0)
+    with pytest.raises(ValueError, match="proximal_time_scale"):
+        SolverOptions(proximal_time_scale=-1.0)
+
+
+@pytest.fixture(scope="module")
+def hub_solves():
+    """The paper arm with 0.01 kg m^2 hub rotors on 20 set points (a few seconds a solve)."""
+    p = cases.paper_two_link(hub_inertia=0.01, set_points=20)
+    return p, {(step, start): flexdlcc.solve(p, step=step, initial_torque=start, progress=False)
+               for step, start in (("proximal", "auto"), ("proximal", "zero"), ("lp", "auto"))}
+
+
+def test_the_proximal_step_reaches_the_lp_steps_optimum_from_two_starts(hub_solves):
+    # measured: 0.597795 / 0.597791 kg (proximal from the default start / zero torque, 61 / 82
+    # iterations), 0.597792 kg (LP step, 151 iterations)
+    p, r = hub_solves
+    for key, res in r.items():
+        assert res.status == "converged" and res.verified, (key, res.message)
+    ref = r[("lp", "auto")].payload_mass
+    tol = SolverOptions().payload_tol
+    for start in ("auto", "zero"):
+        assert r[("proximal", start)].payload_mass == pytest.approx(ref, abs=2 * tol)
+    h = [x for x in r[("proximal", "zero")].history if x.phase == "main"]
+    assert h and all(x.proximal_weight > 0 for x in h)
+    assert all(x.proximal_weight == 0 for x in r[("lp", "auto")].history)
