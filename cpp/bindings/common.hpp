@@ -121,6 +121,17 @@ struct Trajectory {
         Tv(series_view(T, a.n_links(), "T")) {}
 };
 
+// Torques T (m or m+1, n) of a rollout under a discrete map: the array, its view and the
+// number of intervals m (held torque: one row an interval; linear: one a node).
+struct TorqueSeries {
+  CArray T;
+  ConstMap Tv;
+  int m;
+  TorqueSeries(const ArmModel& a, const py::object& T_, const DiscreteMap& dm)
+      : T(as_carray(T_, "T")), Tv(series_view(T, a.n_links(), "T")),
+        m(static_cast<int>(Tv.cols()) - (torque_is_linear(dm.scheme) ? 1 : 0)) {}
+};
+
 inline DiscreteMap make_map(const std::string& scheme, int n_sub, double Omega) {
   DiscreteMap dm;
   dm.scheme = scheme_from_string(scheme);

@@ -34,16 +34,13 @@ void expose_discretisation_methods(py::class_<ArmModel>& arm, py::module_& bench
       .def("rollout",
            convert_call(+[](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const Vec& X1,
                             const py::object& T_, double mp, double Ip) {
-             const CArray T = as_carray(T_, "T");
              DiscreteMap dm = make_map(scheme, n_sub, Omega);
-             auto Tv = series_view(T, a.n_links(), "T");
-             const bool linear = torque_is_linear(dm.scheme);
-             const int m = static_cast<int>(Tv.cols()) - (linear ? 1 : 0);
-             CArray out = new_series(m + 1, a.n_state());
+             const TorqueSeries T(a, T_, dm);
+             CArray out = new_series(T.m + 1, a.n_state());
              auto O = series_out(out);
              {
                py::gil_scoped_release release;
-               O = rollout(a, dm, X1, Tv, payload(mp, Ip), m);
+               O = rollout(a, dm, X1, T.Tv, payload(mp, Ip), T.m);
              }
              return out;
            }, "X1"),
@@ -53,14 +50,12 @@ void expose_discretisation_methods(py::class_<ArmModel>& arm, py::module_& bench
       .def("rollout_values",
            convert_call(+[](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const Vec& X1,
                             const py::object& T_, double mp, double Ip) {
-             const CArray T = as_carray(T_, "T");
              DiscreteMap dm = make_map(scheme, n_sub, Omega);
-             auto Tv = series_view(T, a.n_links(), "T");
-             const int m = static_cast<int>(Tv.cols()) - (torque_is_linear(dm.scheme) ? 1 : 0);
+             const TorqueSeries T(a, T_, dm);
              Linearisation lin;
              {
                py::gil_scoped_release release;
-               lin = rollout_values(a, dm, X1, Tv, payload(mp, Ip), m);
+               lin = rollout_values(a, dm, X1, T.Tv, payload(mp, Ip), T.m);
              }
              CArray states = to_series(lin.Xs);
              return py::make_tuple(states, std::move(lin));

@@ -301,6 +301,31 @@ PathTracking track_joint_path(const ArmModel& model, const DiscreteMap& map, con
   return out;
 }
 
+namespace {
+
+// A Linearisation of m intervals of `map` about torques T and payload pl: its header, and its
+// matrices sized but not set (the iterate's states Xs neither).
+Linearisation sized_linearisation(const ArmModel& model, const DiscreteMap& map, const Eigen::Ref<const Mat>& T,
+                                  const Payload& pl, int m) {
+  Linearisation lin;
+  lin.m = m;
+  lin.n = model.n_links();
+  lin.n1 = model.n_coordinates();
+  lin.map = map;
+  lin.T = T;
+  lin.payload = pl;
+  const int ns = 2 * lin.n1, np = lin.np(), ni = lin.sub_width() * lin.interior_substeps();
+  lin.Psi_x.resize(ns, ns * m);
+  lin.Psi_p.resize(ns, np * m);
+  lin.F.resize(ns, m);
+  lin.sub_x.resize(ni, m);
+  lin.sub_Jx.resize(ni, ns * m);
+  lin.sub_Jp.resize(ni, np * m);
+  return lin;
+}
+
+}  // namespace
+
 Linearisation linearise(const ArmModel& model, const DiscreteMap& map,
                         const Eigen::Ref<const Mat>& Xs, const Eigen::Ref<const Mat>& T,
                         const Payload& pl, int threads) {
@@ -313,22 +338,9 @@ Linearisation linearise(const ArmModel& model, const DiscreteMap& map,
   check_torques(n, map, T, m);
   if (!Xs.allFinite()) throw std::invalid_argument("states must be finite");
   if (!T.allFinite()) throw std::invalid_argument("torques must be finite");
-  Linearisation lin;
-  lin.m = m;
-  lin.n = n;
-  lin.n1 = n1;
-  lin.map = map;
+  Linearisation lin = sized_linearisation(model, map, T, pl, m);
   lin.Xs = Xs;
-  lin.T = T;
-  lin.payload = pl;
-  const int np = lin.np();
-  lin.Psi_x.resize(ns, ns * m);
-  lin.Psi_p.resize(ns, np * m);
-  lin.F.resize(ns, m);
-  const int ni = (n1 + n) * (map.n_sub - 1);
-  lin.sub_x.resize(ni, m);
-  lin.sub_Jx.resize(ni, ns * m);
-  lin.sub_Jp.resize(ni, np * m);
+  const int np = lin.np(), ni = static_cast<int>(lin.sub_x.rows());
 
   parallel_ranges(m, threads, 8, [&](int begin, int end) {
     DynamicsData data(model);
@@ -359,21 +371,13 @@ Linearisation rollout_values(const ArmModel& model, const DiscreteMap& map, cons
   check_torques(n, map, T, m);
   require_size(X1, ns, "X1");
   require_finite(X1, "X1");
-  Linearisation lin;
-  lin.m = m;
-  lin.n = n;
-  lin.n1 = n1;
-  lin.map = map;
-  lin.T = T;
-  lin.payload = pl;
+  Linearisation lin = sized_linearisation(model, map, T, pl, m);
   lin.has_jacobians = false;
-  const int np = lin.np(), ni = (n1 + n) * (map.n_sub - 1);
-  lin.Psi_x = Mat::Zero(ns, ns * m);
-  lin.Psi_p = Mat::Zero(ns, np * m);
-  lin.sub_Jx = Mat::Zero(ni, ns * m);
-  lin.sub_Jp = Mat::Zero(ni, np * m);
-  lin.sub_x.resize(ni, m);
-  lin.F.resize(ns, m);
+  lin.Psi_x.setZero();
+  lin.Psi_p.setZero();
+  lin.sub_Jx.setZero();
+  lin.sub_Jp.setZero();
+  const int ni = static_cast<int>(lin.sub_x.rows());
   lin.Xs.resize(ns, m + 1);
   lin.Xs.col(0) = X1;
   DynamicsData data(model);
