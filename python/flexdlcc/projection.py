@@ -30,7 +30,7 @@ Memory and time are O(m): the correction is one sparse KKT solve over the LP's o
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 import scipy.sparse as sp
