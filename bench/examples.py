@@ -30,8 +30,8 @@ EXAMPLES = ROOT / "examples"
 #: tolerance rel, and the wall time measured here [s] (reported, not checked). Measured with
 #: the defaults of the code at the time (shared 2-core machine, other jobs running).
 EXPECTED = {
-    # measured: 0.0597 kg, 364 iterations, 13 s (the LP step: 464, 17 to 20 s; correction="lp": 514, 9 to 15 s)
-    "paper_two_link": dict(status="converged", verified=True, payload=0.0597, rel=0.10, seconds=13),
+    # measured: 0.05947 kg, 495 iterations, 25 s (tip polygon at 4 sub-steps: 0.0597 kg, 364; the LP step: 464)
+    "paper_two_link": dict(status="converged", verified=True, payload=0.0595, rel=0.10, seconds=25),
     # measured three times: 0.10164 kg, 294 iterations, 241 to 258 s
     "three_link_two_modes": dict(status="converged", verified=True, payload=0.102, rel=0.10, seconds=250),
     # measured: 0.963515 kg, 59 iterations, 5 s (11 to 12 s on a loaded machine; step_cost 1e-3 in the file)

@@ -151,8 +151,11 @@ class SolverOptions:
     substep_points: interior sub-step points per interval (at most, evenly spread) where the
       LP also imposes the motor bounds and the tip polygon (between the grid points the fast
       modes of a light arm ring); None: every interior sub-step of the discrete map; 0: grid
-      points only. tip_substep_points: the same for the tip polygon (default 4: the tip
-      deflection is carried by the slow modes; 8 rows a point make every sub-step costly).
+      points only. tip_substep_points: the same for the tip polygon (default 16, not every
+      sub-step: 8 rows a point; measured on the paper case with d_max 0.05 m, proximal step:
+      with 4 it ended first-order optimal at 0.063451 kg, not verified, the continuous tip
+      peaking at 0.05166 m between the points (193 iterations, 78 s); with 16 converged and
+      verified, 0.061352 kg, 73 iterations, 41 s).
     lp_method: LP engine: 'auto' (HiGHS: interior point with crossover for an LP without a
       basis to start from, dual simplex from the previous basis otherwise: measured fastest
       of HiGHS's, see bench/RESULTS.md), 'simplex', 'ipm', 'choose', 'pdlp' (HiGHS), or
@@ -211,7 +214,7 @@ class SolverOptions:
     verify: bool = True
     verify_rtol: float = 1e-9
     substep_points: int | None = None
-    tip_substep_points: int = 4
+    tip_substep_points: int = 16
     elastic: bool = True
     lp_method: str = "auto"
     max_lp_seconds: float = 3600.0
