@@ -489,6 +489,14 @@ class _Evaluator:
         viol = float(slack.sum()) + max(self.path_violation(X, T, mp, Ip) - self.opt.slack_tol, 0.0)
         return mp + self.w_I * Ip - self.opt.rho * viol, float(slack.max())
 
+    def breaks_rows(self, X: np.ndarray, mp: float, Ip: float, merit: float) -> bool:
+        """Whether the trajectory whose merit is `merit` breaks the LP's hard rows by more than
+        slack_tol: read off the merit (its part beyond the final-state slacks), without the
+        sub-step rollout that path_violation makes."""
+        slack = float(self.final_slacks(X).sum())
+        excess = (mp + self.w_I * Ip - merit) / self.opt.rho - slack
+        return excess > 1e-12 * (1.0 + slack)
+
 
 #: Re-simulations spent looking for a verified earlier iterate when the last one fails.
 MAX_FALLBACK_VERIFICATIONS = 4
@@ -1435,7 +1443,7 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
             if lin is None:  # a rejected step leaves the iterate, and its linearisation, as they were
                 lin = core.linearise(scheme, n_sub, Omega, X, T, mp, Ip, opt.threads)
                 if proximal:
-                    iterate_breaks_rows = evaluator.path_violation(X, T, mp, Ip) > opt.slack_tol
+                    iterate_breaks_rows = evaluator.breaks_rows(X, mp, Ip, merit)
             t_lin = time.perf_counter()
             tr = lin.transition() if opt.form == "condensed" else None
             if check_critical:
@@ -1566,28 +1574,24 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
             progress(rec)
             if opt.callback is not None:
                 opt.callback(rec)
-            # Move limits (trust region).
-            if proximal:
-                if not accepted or ratio < 0.25:
-                    if iterate_breaks_rows:
-                        # The iterate breaks rows the subproblem holds (a ringing start's motor
-                        # bounds): any step must restore them, whatever the weight, so the move
-                        # limits shorten it, as for an LP step, until the iterate is feasible.
-                        f = 0.25 if not accepted else 0.5
-                        dT_vec, dm, dI = f * dT_vec, f * dm, f * dI
-                    else:
-                        mu *= PROXIMAL_INCREASE
-                else:
-                    if ratio > opt.expand_ratio:
-                        mu = max(mu / (PROXIMAL_FAST_DECREASE if linear_enough else PROXIMAL_DECREASE),
-                                 MIN_PROXIMAL_WEIGHT)
-                    # back towards their initial size
-                    dT_vec, dm, dI = np.minimum(2 * dT_vec, dT0), min(2 * dm, dm0), min(2 * dI, dI0)
-            elif not accepted or ratio < 0.25:
+            # Trust region: the move limits, and the proximal step's weight.
+            poor = not accepted or ratio < 0.25
+            if poor and proximal and not iterate_breaks_rows:
+                mu *= PROXIMAL_INCREASE
+            elif poor:
+                # (with the proximal step too while the iterate breaks rows the subproblem holds,
+                # a ringing start's motor bounds: any step must restore them whatever the weight,
+                # so the move limits shorten it until the iterate is feasible)
                 f = 0.25 if not accepted else 0.5
                 dT_vec *= f
                 dm *= f
                 dI *= f
+            elif proximal:
+                if ratio > opt.expand_ratio:
+                    mu = max(mu / (PROXIMAL_FAST_DECREASE if linear_enough else PROXIMAL_DECREASE),
+                             MIN_PROXIMAL_WEIGHT)
+                # back towards their initial size
+                dT_vec, dm, dI = np.minimum(2 * dT_vec, dT0), min(2 * dm, dm0), min(2 * dI, dI0)
             elif ratio > opt.expand_ratio and max(step_T, step_m) > 0.9:
                 dT_vec = np.minimum(dT_vec * 2, 4 * dT0)
                 dm = min(dm * 2, 1e3 * dm0)
@@ -1623,12 +1627,11 @@ def _solve_grid(problem: Problem, opt: SolverOptions, T: np.ndarray, mp: float, 
                     if elastic_from is not None:
                         message += f" (elastic mode after the infeasible LP of iteration {elastic_from[0]})"
                     break
-            if (dT_vec.max() < opt.min_move_limit * dT0.max() and dm < opt.min_move_limit * dm0) or (
-                    proximal and mu * opt.min_move_limit > opt.proximal_weight):
+            weight_grown = proximal and mu * opt.min_move_limit > opt.proximal_weight
+            if weight_grown or (dT_vec.max() < opt.min_move_limit * dT0.max() and dm < opt.min_move_limit * dm0):
                 status = "trust_region_collapsed"
-                shrunk = (f"the proximal weight grew above {1 / opt.min_move_limit:g} times its start" if proximal
-                          and mu * opt.min_move_limit > opt.proximal_weight else
-                          f"move limits shrank below {opt.min_move_limit:g} of their initial size")
+                shrunk = (f"the proximal weight grew above {1 / opt.min_move_limit:g} times its start" if weight_grown
+                          else f"move limits shrank below {opt.min_move_limit:g} of their initial size")
                 message = f"{shrunk} at iteration {k}: the linearisation does not predict the nonlinear rollout"
                 break
     except KeyboardInterrupt:
