@@ -52,7 +52,9 @@ from scipy.optimize import linprog
 
 from flexdlcc import _core
 from flexdlcc.cases import paper_two_link
-from flexdlcc.ilp import SolverOptions, _lp_settings, _payload_scale, initial_torques
+from flexdlcc.solver import SolverOptions, initial_torques
+from flexdlcc.solver.subproblem import lp_settings
+from flexdlcc.solver.scales import payload_scale
 from flexdlcc.lp import LpSolver
 
 HERE = Path(__file__).resolve().parent
@@ -515,16 +517,16 @@ def setup(m):
     assert scheme == "rk4", scheme
     T = initial_torques(p, "smooth", PAYLOAD)
     Xs = np.asarray(core.rollout(scheme, n_sub, Omega, p.X_initial, T, PAYLOAD, 0.0))
-    s = _lp_settings(p, SolverOptions())
+    s = lp_settings(p, SolverOptions())
     s.Delta_T = p.K1.copy()                      # the ILP's first-iteration move limits
     # Payload move limit: 10x the ILP's first-iteration one, so that the LP optimum is decided by
     # the torque rows and dynamics, not by the payload's column bound (with the ILP's own
     # 0.36 kg the optimum sits on that bound, a degenerate and trivial check).
-    s.Delta_m = DM_FACTOR * _payload_scale(p)
+    s.Delta_m = DM_FACTOR * payload_scale(p)
     cfg = dict(n=p.arm.n_links, n1=p.arm.n_coordinates, K1=p.K1, K2=p.K2, Delta_T=np.asarray(s.Delta_T),
                Delta_m=s.Delta_m, payload_max=p.payload_bound, rho=s.rho, slack_scale=np.asarray(s.slack_scale),
                X_final=np.asarray(s.X_final), final_tol=np.asarray(s.final_tol))
-    s_nosub = _lp_settings(p, SolverOptions())     # the same without the sub-step torque rows (breakdown)
+    s_nosub = lp_settings(p, SolverOptions())     # the same without the sub-step torque rows (breakdown)
     s_nosub.Delta_T, s_nosub.Delta_m, s_nosub.torque_bound_substeps = s.Delta_T, s.Delta_m, False
     return dict(p=p, core=core, scheme=scheme, n_sub=n_sub, Omega=Omega, T=T, Xs=Xs, s=s, s_nosub=s_nosub, cfg=cfg,
                 Ip=p.payload_inertia)
@@ -734,7 +736,7 @@ def markdown(res):
                  for m in SET_POINTS) +
              f". Iterate: the 'smooth' initial torques (inverse dynamics of a quintic rest-to-rest joint motion) "
              f"with m_p = {res['payload_iterate']} kg, I_p = 0, states from the C++ rollout. LP settings: "
-             "`ilp._lp_settings(problem, SolverOptions())`, sparse form, Delta_T = K1 (the ILP's first torque move "
+             "`flexdlcc.solver.subproblem.lp_settings(problem, SolverOptions())`, sparse form, Delta_T = K1 (the ILP's first torque move "
              f"limit) and Delta_m = {res['dm_factor']:g} x the ILP's first payload move limit (so that the LP optimum is "
              "set by the constraints, not by the payload's column bound).\n")
     L.append("**C++.** `arm.core.linearise(scheme, n_sub, Omega, X, T, m_p, I_p, threads)` (exact AutoDiff "

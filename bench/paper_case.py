@@ -12,7 +12,7 @@ import time
 import warnings
 
 import flexdlcc
-from flexdlcc.ilp import rigid_counterpart
+from flexdlcc.solver import rigid_counterpart
 
 
 def row(label, r, d_max):

@@ -51,7 +51,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(HERE), "python"))
 
 import flexdlcc  # noqa: E402
 from flexdlcc import cases  # noqa: E402
-from flexdlcc.ilp import SolverOptions, initial_torques, rigid_counterpart  # noqa: E402
+from flexdlcc.solver import SolverOptions, initial_torques, rigid_counterpart  # noqa: E402
 from flexdlcc.verify import verify, GROUPS  # noqa: E402
 from numpy_reference import NumpyArm  # noqa: E402
 
@@ -278,7 +278,7 @@ def interval_check(prob, F: ca.Function, seed: int = 1) -> float:
 def initial_guess(prob, times=None):
     """Quintic rest-to-rest joint motion from start to goal, deflections zero, torques its
     rigid-pose inverse dynamics at the interval midpoints (flexdlcc's 'smooth' guess,
-    flexdlcc.ilp.initial_torques(prob, 'smooth')), payload 0. States at `times` (default:
+    flexdlcc.solver.initial_torques(prob, 'smooth')), payload 0. States at `times` (default:
     the grid)."""
     n, n1 = prob.arm.n_links, prob.arm.n_coordinates
     T0 = initial_torques(prob, "smooth", 0.0)
@@ -590,7 +590,7 @@ def write_markdown(path: str, meta: dict, rows: list[dict]) -> None:
       "(other jobs running): flexdlcc and IPOPT are measured in the same run, one after the other, "
       "so the ratios mean more than the seconds.\n")
     A("**Setup.** Problem `flexdlcc.cases.paper_two_link()` (2 links, 1 mode each, d_max None, "
-      "t_f = 1 s) and its rigid counterpart `flexdlcc.ilp.rigid_counterpart(problem)`, at m = "
+      "t_f = 1 s) and its rigid counterpart `flexdlcc.solver.rigid_counterpart(problem)`, at m = "
       + ", ".join(str(m) for m in meta["set_points"]) + " set points (`problem.replace(set_points=m)`). "
       "flexdlcc: `flexdlcc.solve(problem)` with default `SolverOptions`, run in a forked child process "
       f"(wall time measured around the call inside it), with only a callback added that interrupts the ILP after "

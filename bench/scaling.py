@@ -96,7 +96,7 @@ def _instrument_lp(seconds: float | None) -> None:
     (benchmark only). A run that hits the limit ends the ILP (status lp_failed) without
     lp.py's interior-point retry; its time is kept in TIMED_OUT (a lower bound on that LP's
     solve time)."""
-    import flexdlcc.ilp as ilp
+    import flexdlcc.solver.iteration as iteration
     from flexdlcc.lp import LpSolution, LpSolver
 
     class Instrumented(LpSolver):
@@ -126,23 +126,24 @@ def _instrument_lp(seconds: float | None) -> None:
                 TIMED_OUT.append(sol.seconds)
             return sol
 
-    ilp.LpSolver = Instrumented
+    iteration.LpSolver = Instrumented
 
 
 def child_components(m: int, form: str, repeats: int) -> dict:
     """Rollout, linearisation, recursion, assembly and HiGHS load at the zero-torque iterate."""
     import numpy as np
-    from flexdlcc import _core, ilp
+    import flexdlcc.solver
+    from flexdlcc import _core
     from flexdlcc.lp import LpSolver
     p = _paper(m)
-    opt = ilp.SolverOptions(form=form)
+    opt = flexdlcc.solver.SolverOptions(form=form)
     core = p.arm.core
     T = np.zeros((p.torque_nodes, p.arm.n_links))
     out = {"m": m, "form": form, "n_sub": p.n_sub_used, "w_max": p.w_max, "repeats": repeats}
     times = {k: [] for k in ("rollout", "linearise", "transition", "assemble", "highs_load")}
-    s = ilp._lp_settings(p, opt)
+    s = flexdlcc.solver.subproblem.lp_settings(p, opt)
     s.Delta_T = p.K1.copy()
-    s.Delta_m = ilp._payload_scale(p)
+    s.Delta_m = flexdlcc.solver.scales.payload_scale(p)
     s.Delta_I = s.Delta_m * 4.41
     solver = LpSolver("simplex")
     for _ in range(repeats):
@@ -229,7 +230,7 @@ def child_full(m: int, mesh, budget: float, lp_time_limit: float | None = None) 
     r = flexdlcc.solve(p, mesh=mesh, progress=False, callback=cb)
     wall = time.perf_counter() - t0
     v = r.verification
-    from flexdlcc.ilp import auto_mesh
+    from flexdlcc.solver import auto_mesh
     return {"m": m, "mesh": auto_mesh(p) if mesh is None else mesh, "mesh_auto": mesh is None, "n_sub": p.n_sub_used,
             "fine_iterations": sum(h.phase == "main" for h in r.history), "status": r.status, "iterations": r.iterations,
             "payload": r.payload_mass, "wall": wall, "budget": budget, "budget_hit": cb.hit,
@@ -241,17 +242,18 @@ def child_full(m: int, mesh, budget: float, lp_time_limit: float | None = None) 
 def child_lp_options(m: int, time_limit: float, which: list[int] | None = None) -> dict:
     """A cold LP solve (zero-torque iterate, sparse form) with several HiGHS settings."""
     import numpy as np
-    from flexdlcc import _core, ilp
+    import flexdlcc.solver
+    from flexdlcc import _core
     from flexdlcc.lp import LpSolver
     p = _paper(m)
-    opt = ilp.SolverOptions()
+    opt = flexdlcc.solver.SolverOptions()
     core = p.arm.core
     T = np.zeros((p.torque_nodes, p.arm.n_links))
     X = core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.0, 0.0)
     lin = core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, 0.0, 0.0, 0)
-    s = ilp._lp_settings(p, opt)
+    s = flexdlcc.solver.subproblem.lp_settings(p, opt)
     s.Delta_T = p.K1.copy()
-    s.Delta_m = ilp._payload_scale(p)
+    s.Delta_m = flexdlcc.solver.scales.payload_scale(p)
     s.Delta_I = s.Delta_m * 4.41
     lp = _core.assemble_lp(core, lin, s, None)
     configs = [("dual simplex (default)", "simplex", {}),
@@ -625,7 +627,7 @@ def report(data: dict) -> str:
     A("")
     A("`flexdlcc.solve(paper_two_link().with_set_points(m), mesh=...)` with default options (smooth start, penalty "
       "continuation rho 0.1, 1, tolerance continuation x100, x10, verification). *mesh*: the coarse grids solved "
-      "first; *auto* is the default `mesh=None` (`flexdlcc.ilp.auto_mesh`: the continuation stages on 30 set points, "
+      "first; *auto* is the default `mesh=None` (`flexdlcc.solver.auto_mesh`: the continuation stages on 30 set points, "
       "then x10 grids below m/2), *none* is `mesh=[]`. *fine its*: iterations on the grid m itself. A callback stops the solve after the first iteration past the cap; "
       "rows with a HiGHS time limit end (lp_failed) when one LP exceeds it. *LP s*: HiGHS time of the iterations "
       "recorded.")

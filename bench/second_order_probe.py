@@ -30,7 +30,8 @@ import scipy.sparse as sp
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 from flexdlcc import _core, cases  # noqa: E402
-from flexdlcc.ilp import SolverOptions, _lp_settings, initial_torques  # noqa: E402
+from flexdlcc.solver import SolverOptions, initial_torques
+from flexdlcc.solver.subproblem import lp_settings  # noqa: E402
 from flexdlcc.lp import PiqpEngine  # noqa: E402
 
 SCALE = np.array([1, 1, 1e-3, 1e-3, 1, 1, 1e-2, 1e-2])  # rad, m, rad/s, m/s (slack units)
@@ -38,7 +39,7 @@ SCALE = np.array([1, 1, 1e-3, 1e-3, 1, 1, 1e-2, 1e-2])  # rad, m, rad/s, m/s (sl
 
 def lp_at(p, Xs, T, mp, move):
     core = p.arm.core
-    s = _lp_settings(p, SolverOptions())
+    s = lp_settings(p, SolverOptions())
     s.form = _core.LpForm.sparse
     s.Delta_T = np.full(p.arm.n_links, move)
     s.Delta_m = move

@@ -21,11 +21,11 @@ __version__ = _package_version()
 __all__ = ["Arm", "Link", "Motor", "Simulation", "StateJacobians", "cases"]
 from .kinematics import TipPoint, inverse_kinematics
 from .problem import FinalTolerance, Problem, static_load_capacity
-from .ilp import SolverOptions, solve
+from .solver import Solver, SolverOptions, Status, solve
 from .result import IterationRecord, RefinedVerification, Result, Verification
 from .minimum_time import MinimumTime, minimum_t_final
 from .sweep import SweepResult, sweep
 
 __all__ += ["TipPoint", "inverse_kinematics", "FinalTolerance", "Problem", "static_load_capacity",
-            "SolverOptions", "solve", "IterationRecord", "Result", "Verification", "RefinedVerification", "MinimumTime",
+            "Solver", "SolverOptions", "Status", "solve", "IterationRecord", "Result", "Verification", "RefinedVerification", "MinimumTime",
             "minimum_t_final", "sweep", "SweepResult"]

@@ -25,7 +25,7 @@ import sys
 import warnings
 
 from . import cases
-from .ilp import SolverOptions, solve
+from .solver import SolverOptions, solve
 
 CASES = {"paper-two-link": (cases.paper_two_link, cases.paper_two_link_path)}
 
@@ -334,7 +334,7 @@ def _solve(args: argparse.Namespace) -> int:
 
 def _run_solve(problem, options: SolverOptions):
     """solve(), with a problem too large for its LP engine reported as bad input (exit 2)."""
-    from .ilp import ProblemTooLargeError
+    from .solver import ProblemTooLargeError
     try:
         return solve(problem, options)
     except ProblemTooLargeError as exc:

@@ -11,7 +11,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 from . import _validate as V
-from .ilp import RolloutError, SolverOptions, solve
+from .solver import RolloutError, SolverOptions, solve
 from .model import Arm
 from .problem import Problem
 

@@ -315,7 +315,7 @@ def make_figures(res: "Result", name: str | None = None,
         discarded = range(0)
         retry_from = next((i for i, p in enumerate(phases) if p.startswith("retry: ")), None)
         if retry_from:
-            # The retry's iterations are numbered after the first run's (ilp._retry_without_penalty_stages).
+            # The retry's iterations are numbered after the first run's (solver.driver._retry_without_penalty_stages).
             if res.returned_iteration is not None:
                 retry_kept = res.returned_iteration > retry_from
             else:

@@ -58,7 +58,7 @@ import sys
 from dataclasses import dataclass, fields
 from typing import Any
 
-from .ilp import SolverOptions
+from .solver import SolverOptions
 
 if sys.version_info >= (3, 11):
     import tomllib

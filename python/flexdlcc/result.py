@@ -154,9 +154,9 @@ class Verification:
 class Result:
     """Outcome of flexdlcc.solve.
 
-    status: 'converged', 'max_iterations', 'trust_region_collapsed', 'lp_infeasible',
-    'lp_failed', 'interrupted' or 'not_verified' (converged, but the continuous re-simulation
-    breaks a tolerance); message says why in words.
+    status: a `flexdlcc.solver.Status` (a str): 'converged', 'max_iterations',
+    'trust_region_collapsed', 'lp_infeasible', 'lp_failed', 'interrupted' or 'not_verified'
+    (converged, but the continuous re-simulation breaks a tolerance); message says why in words.
     payload_mass [kg], payload_inertia [kg m^2]; t (m+1,) [s]; states (m+1, 2 n1) of the
     discrete map; torques (K, n) [N m] (K = m held, m+1 linear); torque_bounds (lower,
     upper) each (K, n) [N m] at the nodes' joint speeds; tip_path and rigid_tip_path
@@ -168,7 +168,9 @@ class Result:
     was asked for (flexdlcc.minimum_t_final; CLI --min-t-final); flexdlcc_version: the
     version of flexdlcc that solved it (None for a result saved by a version that did not
     record it); starts: with SolverOptions.starts, one dict per start (start, status,
-    verified, payload_mass [kg], iterations, solve_seconds [s], returned, message)."""
+    verified, payload_mass [kg], iterations, solve_seconds [s], returned, message); events:
+    what shaped the result, as `flexdlcc.solver.Event`s (kind, iteration, data), the outcome
+    first in the message, which is rendered from them."""
 
     status: str
     message: str
@@ -191,6 +193,7 @@ class Result:
     minimum_t_final: float | None = None
     flexdlcc_version: str | None = field(default_factory=_package_version)
     starts: list = field(default_factory=list)
+    events: list = field(default_factory=list)
 
     def __repr__(self) -> str:
         # The scalars that say what the result is and the arrays' shapes, not the arrays and
@@ -218,7 +221,7 @@ class Result:
             "solve_seconds": self.solve_seconds, "verified": self.verified,
             "verification": None if self.verification is None else asdict(self.verification),
             "infeasible_groups": self.infeasible_groups, "returned_iteration": self.returned_iteration,
-            "minimum_t_final": self.minimum_t_final, "starts": self.starts,
+            "minimum_t_final": self.minimum_t_final, "starts": self.starts, "events": self.events,
             "history": [asdict(h) for h in self.history], "problem": self.problem, "settings": self.settings,
         }
         return _plain(d)
@@ -289,12 +292,13 @@ class Result:
                 d = json.load(f)
             arr = {k: np.asarray(d[k], dtype=float) for k in ("t", "states", "torques", "torque_lower",
                                                                "torque_upper", "tip_path", "rigid_tip_path")}
-        nan = lambda v: float("nan") if v is None else v
+        from .solver.status import Event, Status
+        nan = lambda v: float("nan") if v is None else v  # noqa: E731
         ver = d.get("verification")
         if ver is not None:
             ver = {**ver, "refined": RefinedVerification.from_dict(ver.get("refined"))}
         return cls(
-            status=d["status"], message=d["message"], payload_mass=nan(d["payload_mass"]),
+            status=Status(d["status"]), message=d["message"], payload_mass=nan(d["payload_mass"]),
             payload_inertia=nan(d["payload_inertia"]), iterations=d["iterations"],
             history=[IterationRecord(**{k: nan(v) for k, v in h.items()}) for h in d["history"]],
             t=arr["t"], states=arr["states"], torques=arr["torques"],
@@ -304,4 +308,5 @@ class Result:
             problem=d["problem"], solve_seconds=d["solve_seconds"],
             infeasible_groups=d.get("infeasible_groups", []), settings=d.get("settings", {}),
             returned_iteration=d.get("returned_iteration"), minimum_t_final=d.get("minimum_t_final"),
-            flexdlcc_version=d.get("flexdlcc_version"), starts=d.get("starts", []))
+            flexdlcc_version=d.get("flexdlcc_version"), starts=d.get("starts", []),
+            events=[Event(**e) for e in d.get("events", [])])

@@ -456,7 +456,7 @@ def solve_point(data: dict, point: Mapping[str, Any], key: str, out: str, solver
                 row = _row(key, point, status, msg, time.perf_counter() - t0)
                 pf = None
             if pf is not None:
-                from .ilp import SolverOptions, solve
+                from .solver import SolverOptions, solve
                 problem = pf.problem
                 opts = {"threads": 1, **pf.solver, **dict(solver or {})}
                 opts["progress"] = False
@@ -519,7 +519,7 @@ def _check(data: dict, source: str, axes: list, solver: dict) -> None:
     """Refuse, before anything runs, a base problem or an axis value the problem file refuses
     (an unreachable goal excepted: that is a row of the map)."""
     import warnings
-    from .ilp import SolverOptions
+    from .solver import SolverOptions
     from .problem_file import ProblemFileError, parse_problem
     def parse(d: dict, what: str) -> Any:
         try:
@@ -646,7 +646,7 @@ class _SweepProgress:
     start and end); nothing for setting False (see SolverOptions.progress)."""
 
     def __init__(self, setting: bool | None, total: int, rows: list, slots: int) -> None:
-        from .ilp import _Progress
+        from .solver.progress import Progress as _Progress
         self.mode = _Progress.display_mode(setting)
         self.total, self.slots = total, max(1, slots)
         self.ok = sum(_ok(r) for r in rows)
@@ -697,7 +697,7 @@ class _SweepProgress:
                 self._line(f"{self.n}/{self.total} points ({self._state()}), {self._times(now)}")
 
     def _times(self, now: float, eta: bool = True) -> str:
-        from .ilp import _clock
+        from .solver.progress import clock as _clock
         spent = now - self.t0
         solved = self.n - self.n0
         left = spent / solved * (self.total - self.n) if solved and eta else math.nan

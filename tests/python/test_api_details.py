@@ -12,7 +12,7 @@ import pytest
 
 import flexdlcc
 from flexdlcc import cli
-from flexdlcc.ilp import SolverOptions
+from flexdlcc.solver import SolverOptions
 from flexdlcc.model import Simulation
 from flexdlcc.problem_file import SOLVER_KEYS, ProblemFileError, load_problem_file, parse_problem
 from flexdlcc.result import IterationRecord, Result, Verification

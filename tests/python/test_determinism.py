@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import flexdlcc
-from flexdlcc.ilp import SolverOptions
+from flexdlcc.solver import SolverOptions
 
 
 def _two_link_problem(m=12):

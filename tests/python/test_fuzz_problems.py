@@ -3,7 +3,7 @@
 Random small arms (1-3 links, 0-2 modes each, parameters over several decades, hubs, tip
 masses, gravity on/off) and random problems, solved with a few ILP iterations and verify=True:
 each ends in a Result whose numbers are finite, or in a documented exception (ValueError: bad
-input; flexdlcc.ilp.RolloutError / RuntimeError: the model diverged). Never a crash, a hang
+input; flexdlcc.solver.RolloutError / RuntimeError: the model diverged). Never a crash, a hang
 (hypothesis deadline) or a NaN in a result. Malformed inputs to Link/Motor/Arm/Problem raise
 ValueError naming the field.
 
@@ -19,7 +19,7 @@ from hypothesis import HealthCheck, assume, event, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 import flexdlcc  # noqa: E402
-from flexdlcc.ilp import RolloutError  # noqa: E402
+from flexdlcc.solver import RolloutError  # noqa: E402
 
 COMMON = dict(derandomize=True, database=None, print_blob=True,
               suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])

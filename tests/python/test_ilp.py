@@ -7,7 +7,8 @@ from scipy.optimize import brentq
 
 import flexdlcc
 from flexdlcc import _core
-from flexdlcc.ilp import SolverOptions, _lp_settings
+from flexdlcc.solver import SolverOptions
+from flexdlcc.solver.subproblem import lp_settings
 from flexdlcc.lp import LpSolver
 
 L, MU, THETA_F, T_F = 1.0, 1.0, 1.0, 1.0
@@ -93,7 +94,7 @@ def test_condensed_and_sparse_forms_give_the_same_lp_optimum():
     lin = core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, 0.1, 0.0, 1)
     values = {}
     for form in ("sparse", "condensed"):
-        s = _lp_settings(p, SolverOptions(form=form))
+        s = lp_settings(p, SolverOptions(form=form))
         s.Delta_T = np.full(2, 0.05)
         s.Delta_m = 0.05
         s.Delta_I = 1e-3
@@ -278,7 +279,8 @@ def test_unverified_last_iterate_falls_back_to_best_verified():
     """When the last iterate fails the continuous re-simulation, the best earlier iterate
     that met the discrete tolerances and verifies is returned, and the message says so."""
     import time
-    from flexdlcc.ilp import _finish
+    from flexdlcc.solver import Event, Status
+    from flexdlcc.solver.iteration import finish_run
     p = rigid_problem(4.0, 3.0, 20)
     good = flexdlcc.solve(p)
     assert good.verified
@@ -286,14 +288,16 @@ def test_unverified_last_iterate_falls_back_to_best_verified():
     bad_X = p.arm.core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, bad_T,
                                good.payload_mass * 1.1, 0.0)
     opt = SolverOptions()
-    r = _finish(p, opt, "max_iterations", "stopped", bad_T, good.payload_mass * 1.1, 0.0, bad_X, [], [],
+    stopped = [Event("max_iterations", data={"max_iterations": 12})]
+    r = finish_run(p, opt, Status.MAX_ITERATIONS, stopped, bad_T, good.payload_mass * 1.1, 0.0, bad_X, [], [],
                 time.perf_counter(), True, 12,
                 [(good.payload_mass, 0.0, good.torques, good.states, 7)])
     assert r.verified and r.returned_iteration == 7
     assert r.payload_mass == good.payload_mass and np.array_equal(r.torques, good.torques)
     assert "iterate 7" in r.message and "does not verify" in r.message
     # without a verified candidate, the last iterate stays, flagged unverified
-    r = _finish(p, opt, "max_iterations", "stopped", bad_T, good.payload_mass * 1.1, 0.0, bad_X, [], [],
+    stopped = [Event("max_iterations", data={"max_iterations": 12})]
+    r = finish_run(p, opt, Status.MAX_ITERATIONS, stopped, bad_T, good.payload_mass * 1.1, 0.0, bad_X, [], [],
                 time.perf_counter(), True, 12, [])
     assert not r.verified and r.returned_iteration == 12
 
@@ -310,7 +314,7 @@ def test_elastic_lp_is_exact_penalty_when_feasible(form):
     lin = arm.core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, 0.1, 0.0, 1)
     out = {}
     for elastic in (False, True):
-        s = _lp_settings(p, SolverOptions(form=form))
+        s = lp_settings(p, SolverOptions(form=form))
         s.Delta_T, s.Delta_m, s.Delta_I = np.full(2, 0.05), 0.05, 1e-3
         s.elastic = elastic
         lp = _core.assemble_lp(arm.core, lin, s, lin.transition() if form == "condensed" else None)
@@ -362,7 +366,7 @@ def test_elastic_slacks_cost_rho_elastic():
     T = np.zeros((p.torque_nodes, 1))
     X = core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.0, 0.0)
     lin = core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, 0.0, 0.0, 1)
-    s = _lp_settings(p, SolverOptions(rho=0.1))
+    s = lp_settings(p, SolverOptions(rho=0.1))
     s.Delta_T, s.Delta_m, s.Delta_I, s.elastic = np.array([1.0]), 1.0, 1.0, True
     for rho_elastic, expect in ((0.0, 0.1), (1e3, 1e3)):
         s.rho_elastic = rho_elastic
@@ -389,7 +393,7 @@ def test_verification_reports_a_failed_simulation(monkeypatch):
 
 
 def test_auto_mesh_grids():
-    from flexdlcc.ilp import auto_mesh
+    from flexdlcc.solver import auto_mesh
     flex = hub_problem(1, 300.0)
     assert auto_mesh(flex.with_set_points(100)) == []
     assert auto_mesh(flex.with_set_points(300)) == [30]
@@ -417,7 +421,7 @@ def test_retry_without_penalty_stages_keeps_the_better_result(monkeypatch):
     """When the default penalty stages end unverified, solve runs again without them and keeps
     the verified result, with both runs in the history (the second renumbered after the first)."""
     import copy
-    import flexdlcc.ilp as ilp
+    import flexdlcc.solver.driver as driver
     p = rigid_problem(4.0, 1e12, 10)
     good = flexdlcc.solve(p)
     assert good.converged and good.verified
@@ -428,16 +432,16 @@ def test_retry_without_penalty_stages_keeps_the_better_result(monkeypatch):
     def fake_solve(problem, options):
         calls.append(options.penalty_continuation)
         return copy.deepcopy(good)
-    monkeypatch.setattr(ilp, "_solve", fake_solve)  # solve() without its refined-model check
+    monkeypatch.setattr(driver, "_solve", fake_solve)  # solve() without its refined-model check
     first = copy.deepcopy(bad)
-    out = ilp._retry_without_penalty_stages(p, SolverOptions(), first)
+    out = flexdlcc.solver.driver._retry_without_penalty_stages(p, SolverOptions(), first)
     assert calls == [()]
     assert out.verified and out.payload_mass == good.payload_mass
     assert out.iterations == bad.iterations + good.iterations
     assert [h.iteration for h in out.history][bad.iterations] == good.history[0].iteration + bad.iterations
     assert out.history[-1].phase.startswith("retry: ") and "without the penalty stages" in out.message
     # the other way round: a verified first result is kept
-    kept = ilp._retry_without_penalty_stages(p, SolverOptions(), copy.deepcopy(good))
+    kept = flexdlcc.solver.driver._retry_without_penalty_stages(p, SolverOptions(), copy.deepcopy(good))
     assert kept.verified and "a second solve without the penalty stages ended" in kept.message
 
 
@@ -445,7 +449,7 @@ def test_penalty_stages_are_capped_at_twice_the_rigid_capacity():
     """At a tiny rho the merit pays for payload far more than it charges for missing the goal;
     the penalty stages are capped at PENALTY_STAGE_CAP x the rigid counterpart's DLCC, and the
     later stages still find the true capacity."""
-    from flexdlcc.ilp import PENALTY_STAGE_CAP
+    from flexdlcc.solver.driver import PENALTY_STAGE_CAP
     p = rigid_problem(4.0, 1e12, 20)
     exact = (4.0 * T_F ** 2 / (4 * THETA_F) - J_ARM) / L ** 2
     r = flexdlcc.solve(p, penalty_continuation=(1e-4,))
@@ -459,20 +463,19 @@ def test_path_start_is_the_discrete_inverse_dynamics_of_the_flexible_arm(monkeyp
     """initial_torque='path' on the paper arm: the rollout of its torques passes through the
     path at every grid point, within the motor bounds. The rigid-pose inverse dynamics alone
     (what it starts Newton from) leaves the path by 0.04 rad, 400 x eps_path."""
-    from flexdlcc import ilp
+    from flexdlcc.solver import guesses
     p = flexdlcc.cases.paper_two_link_path()
     roll = lambda T: p.arm.core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.0, 0.0)  # noqa: E731
-    T = ilp.initial_torques(p, "path")
+    T = flexdlcc.solver.initial_torques(p, "path")
     assert np.abs(roll(T)[:, :2] - p.q_path).max() < 1e-9
     assert np.abs(T).max() < 0.5 * p.K1.min()
-    monkeypatch.setattr(ilp, "track_path", lambda problem, T_guess, payload_mass=0.0: T_guess)
-    assert np.abs(roll(ilp.initial_torques(p, "path"))[:, :2] - p.q_path).max() > 100 * p.eps_path
+    monkeypatch.setattr(guesses, "track_path", lambda problem, T_guess, payload_mass=0.0: T_guess)
+    assert np.abs(roll(flexdlcc.solver.initial_torques(p, "path"))[:, :2] - p.q_path).max() > 100 * p.eps_path
 
 
 def test_given_path_end_state_is_reported_or_imposed():
     """path_end='report' (default) leaves the final joint speeds and vibration, which the path
     fixes, out of the LP; 'impose' keeps the final-state rows of a free path."""
-    from flexdlcc import ilp
     rep = flexdlcc.cases.paper_two_link_path()
     imp = flexdlcc.cases.paper_two_link_path(path_end="impose")
     tol = flexdlcc.FinalTolerance()
@@ -483,10 +486,10 @@ def test_given_path_end_state_is_reported_or_imposed():
         flexdlcc.cases.paper_two_link_path(path_end="free")
     groups = {}
     for name, p in (("report", rep), ("impose", imp)):
-        T = ilp.initial_torques(p, "path")
+        T = flexdlcc.solver.initial_torques(p, "path")
         X = p.arm.core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.0, 0.0)
         lin = p.arm.core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, 0.0, 0.0, 1)
-        lp = _core.assemble_lp(p.arm.core, lin, _lp_settings(p, SolverOptions()), None)
+        lp = _core.assemble_lp(p.arm.core, lin, lp_settings(p, SolverOptions()), None)
         g = np.asarray(lp["row_group"])
         groups[name] = {k: int(np.sum(g == _core.ROW_GROUPS.index(k))) for k in
                         ("final_joint_position", "final_joint_velocity", "final_deflection", "final_deflection_rate")}
@@ -494,7 +497,7 @@ def test_given_path_end_state_is_reported_or_imposed():
                                 "final_deflection_rate": 0}
     assert groups["impose"] == {k: 4 for k in groups["impose"]}
     # The verification reports the groups that are not imposed without judging them.
-    ev = ilp._Evaluator(rep, SolverOptions())
+    ev = flexdlcc.solver.merit.Merit(rep, SolverOptions())
     assert np.isinf(ev.tol[2:]).all() and np.isfinite(ev.tol[:2]).all()
 
 
@@ -526,7 +529,6 @@ def test_merit_checks_the_motor_bounds_where_the_lp_does(scheme):
     imposes them on (all by default): the sub-step states are the discrete map's own, and the
     violation is the brute-force maximum over them (above the grid-point one here, where the
     light arm's fast modes ring between the grid points)."""
-    from flexdlcc import ilp
     arm, motors = flexdlcc.cases.paper_two_link_arm()
     n_sub = 12 if scheme != "euler" else 60  # explicit Euler: h w_max = 0.25 (it grows the mode 3% a step)
     p = flexdlcc.Problem(arm, motors, [0.0, 1.5], [0.4, 1.2], 0.3, 6, scheme=scheme, n_sub=n_sub)
@@ -534,7 +536,7 @@ def test_merit_checks_the_motor_bounds_where_the_lp_does(scheme):
     T = rng.uniform(-0.7, 0.7, (p.torque_nodes, 2))
     mp = 0.1
     X = arm.core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, mp, 0.0)
-    ev = ilp._Evaluator(p, SolverOptions())
+    ev = flexdlcc.solver.merit.Merit(p, SolverOptions())
     Xf = ev.substep_states(T, mp, 0.0)
     np.testing.assert_allclose(Xf[::n_sub], X, rtol=0, atol=1e-12)
     lam = np.arange(n_sub * 6 + 1) / n_sub
@@ -550,7 +552,7 @@ def test_merit_checks_the_motor_bounds_where_the_lp_does(scheme):
             jj = j if side == (0,) else np.maximum(np.ceil(lam).astype(int) - 1, 0)
             tau = T[np.minimum(jj, 5)]
         worst = max(worst, float((np.abs(tau + p.K2 * qd) - p.K1).max() / p.K1.min()))
-    grid_only = ilp._Evaluator(p, SolverOptions(substep_points=0)).path_violation(X, T, mp, 0.0)
+    grid_only = flexdlcc.solver.merit.Merit(p, SolverOptions(substep_points=0)).path_violation(X, T, mp, 0.0)
     full = ev.path_violation(X, T, mp, 0.0)
     assert full == pytest.approx(max(worst, 0.0), rel=1e-12, abs=1e-15)
     assert full > grid_only
@@ -564,7 +566,7 @@ def test_diverging_automatic_start_falls_back_to_zero_torque():
     assert isinstance(r, flexdlcc.Result)
     assert "started from zero torque" in r.message
     assert r.iterations >= 1
-    with pytest.raises(flexdlcc.ilp.RolloutError):
+    with pytest.raises(flexdlcc.solver.RolloutError):
         flexdlcc.solve(p, max_iterations=3, initial_torque="smooth", penalty_continuation=(),
                        tolerance_continuation=())
 
@@ -573,7 +575,7 @@ def test_rigid_counterpart_is_solved_once_per_grid():
     """initial_torque='rigid' with a penalty stage: the penalty-stage cap and the initial guess
     share one rigid solve (its iterations appear once in the history)."""
     p = flexdlcc.cases.paper_two_link()
-    rigid_alone = flexdlcc.solve(flexdlcc.ilp.rigid_counterpart(p), initial_torque="zero", max_iterations=2,
+    rigid_alone = flexdlcc.solve(flexdlcc.solver.rigid_counterpart(p), initial_torque="zero", max_iterations=2,
                                  verify=False)
     r = flexdlcc.solve(p, initial_torque="rigid", penalty_continuation=(0.1,), tolerance_continuation=(),
                        max_iterations=2, verify=False)
@@ -587,7 +589,7 @@ def test_given_path_on_a_fine_grid_goes_through_the_coarse_grid():
     (K1 / (theta''_max L^2) - J_arm - J_hub) as a flexible arm must."""
     arm = single_link(modes=1, EI=300.0, hub_inertia=HUB)
     p = flexdlcc.Problem(arm, [flexdlcc.Motor(4.0, 1e12)], [0.0], [THETA_F], T_F, 120, path=quintic_tip_path)
-    assert flexdlcc.ilp.auto_mesh(p) == [30]
+    assert flexdlcc.solver.auto_mesh(p) == [30]
     r = flexdlcc.solve(p)
     assert r.status == "converged", r.message
     assert r.verified, r.verification.reasons
@@ -630,7 +632,7 @@ def _lp_at(p, T, mp, step_cost, Delta_T=0.5, Delta_m=0.1):
     core = p.arm.core
     X = core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, mp, 0.0)
     lin = core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, mp, 0.0, 1)
-    s = _lp_settings(p, SolverOptions(step_cost=step_cost))
+    s = lp_settings(p, SolverOptions(step_cost=step_cost))
     s.Delta_T, s.Delta_m, s.Delta_I = np.full(p.arm.n_links, Delta_T), Delta_m, 1e-3
     return _core.assemble_lp(core, lin, s, None)
 
@@ -639,19 +641,20 @@ def test_step_cost_columns_are_the_l1_length_of_the_torque_step():
     """With step_cost the LP has one column s >= |T - T^k| per torque node, after every other
     column, costing step_cost x capacity estimate / (stall torque x nodes); at the optimum each
     s is the step itself, and the predicted merit leaves that cost out."""
-    from flexdlcc.ilp import _payload_scale, _step_cost_paid
+    from flexdlcc.solver.scales import payload_scale
+    from flexdlcc.solver.subproblem import step_cost_paid
     p = rigid_problem(4.0, 1e12, 20)
     T = np.full((20, 1), 0.5)
     plain, lp = _lp_at(p, T, 0.1, 0.0), _lp_at(p, T, 0.1, 1e-2)
     assert plain["col_step"] == -1 and lp["col_step"] == plain["n_col"]
     assert lp["n_col"] == plain["n_col"] + 20 and lp["n_row"] == plain["n_row"] + 40
     c = lp["col_step"]
-    np.testing.assert_allclose(lp["cost"][c:], 1e-2 * _payload_scale(p) / (4.0 * 20), rtol=1e-12)
+    np.testing.assert_allclose(lp["cost"][c:], 1e-2 * payload_scale(p) / (4.0 * 20), rtol=1e-12)
     sol = LpSolver().solve(lp)
     assert sol.status == "optimal"
     step = np.abs(sol.x[lp["col_T"]:lp["col_T"] + 20] - T[:, 0])
     np.testing.assert_allclose(sol.x[c:], step, atol=1e-9)
-    paid = _step_cost_paid(lp, sol.x)
+    paid = step_cost_paid(lp, sol.x)
     assert paid == pytest.approx(float(lp["cost"][c:] @ step), rel=1e-6, abs=1e-12) and paid > 0
     zeta = sol.x[lp["col_zeta"]:lp["col_zeta"] + 4]
     merit_model = sol.x[lp["col_mp"]] - SolverOptions().rho * zeta.sum()

@@ -14,7 +14,8 @@ import pytest
 
 import flexdlcc
 from flexdlcc import _core, cases
-from flexdlcc.ilp import SolverOptions, _lp_settings, initial_torques
+from flexdlcc.solver import SolverOptions, initial_torques
+from flexdlcc.solver.subproblem import lp_settings
 from flexdlcc.lp import LpSolver
 
 
@@ -35,7 +36,7 @@ def _lp(set_points: int, payload_move: float, elastic: bool = False):
     T = initial_torques(p, "smooth")
     X = core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.0, 0.0)
     lin = core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, 0.0, 0.0)
-    s = _lp_settings(p, SolverOptions())
+    s = lp_settings(p, SolverOptions())
     s.Delta_T = p.K1.copy()
     s.Delta_m = s.Delta_I = payload_move
     s.elastic = elastic
@@ -83,7 +84,7 @@ def test_a_grid_whose_lp_would_take_hours_is_refused_with_the_estimate():
     """10^5 set points: one cold HiGHS LP is estimated at ~24 h (the measured law), so the solve
     is refused before any work, naming the estimate and the ways out; max_lp_seconds=inf (CLI
     --accept-long) or lp_method='piqp' accept it."""
-    from flexdlcc.ilp import ProblemTooLargeError, estimated_lp_seconds
+    from flexdlcc.solver import ProblemTooLargeError, estimated_lp_seconds
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         p = cases.paper_two_link(set_points=100000)

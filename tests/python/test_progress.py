@@ -8,7 +8,7 @@ import logging
 import pytest
 
 import flexdlcc
-import flexdlcc.ilp as ilp
+import flexdlcc.solver.progress as progress_module
 from flexdlcc.result import IterationRecord
 
 from _problems import RIGID
@@ -32,7 +32,7 @@ def lines(err):
 def test_redirected_progress_prints_periodic_lines_with_stage_and_payload(capsys, monkeypatch):
     """stderr is no terminal here (captured): no bar animation, plain lines naming the stage,
     the payload, the merit and the trust region; with a zero interval one per iteration."""
-    monkeypatch.setattr(ilp, "PROGRESS_INTERVAL", 0.0)
+    monkeypatch.setattr(progress_module, "PROGRESS_INTERVAL", 0.0)
     r = flexdlcc.solve(rigid_problem(), max_iterations=20)
     err = capsys.readouterr().err
     assert "\r" not in err  # no animation in a log file
@@ -72,12 +72,12 @@ def test_progress_true_draws_a_tqdm_bar_with_postfix(capsys):
 
 
 def test_default_display_is_a_bar_on_a_terminal_or_in_jupyter(monkeypatch):
-    monkeypatch.setattr(ilp, "_in_notebook", lambda: False)
-    assert ilp._Progress.display_mode(None) == "lines"  # pytest captures stderr: no terminal
-    assert ilp._Progress.display_mode(False) is None
-    assert ilp._Progress.display_mode(True) == "bar"
-    monkeypatch.setattr(ilp, "_in_notebook", lambda: True)
-    assert ilp._Progress.display_mode(None) == "bar"
+    monkeypatch.setattr(progress_module, "_in_notebook", lambda: False)
+    assert flexdlcc.solver.progress.Progress.display_mode(None) == "lines"  # pytest captures stderr: no terminal
+    assert flexdlcc.solver.progress.Progress.display_mode(False) is None
+    assert flexdlcc.solver.progress.Progress.display_mode(True) == "bar"
+    monkeypatch.setattr(progress_module, "_in_notebook", lambda: True)
+    assert flexdlcc.solver.progress.Progress.display_mode(None) == "bar"
 
 
 def test_logger_emits_one_debug_record_per_iteration_with_every_field(caplog, capfd):
@@ -124,7 +124,7 @@ def test_retry_without_penalty_stages_is_announced_and_numbered_on(capsys, caplo
     assert not first.verified
     capsys.readouterr()
     caplog.set_level(logging.DEBUG, logger="flexdlcc")
-    out = ilp._retry_without_penalty_stages(p, ilp.SolverOptions(max_iterations=20), copy.deepcopy(first))
+    out = flexdlcc.solver.driver._retry_without_penalty_stages(p, flexdlcc.solver.SolverOptions(max_iterations=20), copy.deepcopy(first))
     err = lines(capsys.readouterr().err)
     assert any("solving again without the penalty stages" in l and "not verified" in l for l in err)
     assert any(l.startswith("flexdlcc: retry without penalty stages: main: started") for l in err)

@@ -14,8 +14,11 @@ import pytest
 
 import flexdlcc
 from flexdlcc import Arm, Link, Motor, Problem, _core, cases
-from flexdlcc.ilp import (SolverOptions, _Evaluator, _lp_final_state, _lp_settings, _payload_scale, _project,
-                          initial_torques)
+from flexdlcc.solver import SolverOptions, initial_torques
+from flexdlcc.solver.merit import Merit
+from flexdlcc.solver.subproblem import lp_final_state, lp_settings
+from flexdlcc.solver.scales import payload_scale
+from flexdlcc.solver.corrections import project
 from flexdlcc.lp import LpSolver
 
 
@@ -31,7 +34,7 @@ def _lp_step(p, move):
     core, args = p.arm.core, (p.scheme_used, p.n_sub_used, p.interval)
     T0 = initial_torques(p, "smooth")
     X0 = core.rollout(*args, p.X_initial, T0, 0.0, 0.0)
-    s = _lp_settings(p, opt)
+    s = lp_settings(p, opt)
     s.Delta_T, s.Delta_m = np.full(2, move), move
     lp = _core.assemble_lp(core, core.linearise(*args, X0, T0, 0.0, 0.0), s, None)
     sol = LpSolver().solve(lp)
@@ -40,9 +43,9 @@ def _lp_step(p, move):
     T = x[lp["col_T"]:lp["col_T"] + 2 * p.set_points].reshape(p.set_points, 2)
     mp = float(x[lp["col_mp"]])
     X = core.rollout(*args, p.X_initial, T, mp, 0.0)
-    ev = _Evaluator(p, opt)
-    predicted = _lp_final_state(lp, x, None, p.arm.n_state, p.set_points, 2)
-    proj = _project(p, opt, None, s, lp, x, (T0, X0, 0.0, 0.0), (p.K1, _payload_scale(p)), ev)
+    ev = Merit(p, opt)
+    predicted = lp_final_state(lp, x, None, p.arm.n_state, p.set_points, 2)
+    proj = project(p, opt, None, s, lp, x, (T0, X0, 0.0, 0.0), (p.K1, payload_scale(p)), ev)
     miss = lambda X_: float(np.abs((X_[-1] - predicted) / ev.scale).max())  # noqa: E731
     return mp, miss(X), proj, (miss(proj.X) if proj is not None else None), ev
 
@@ -97,11 +100,11 @@ def test_the_result_is_first_order_optimal():
     opt = SolverOptions()
     core, args = p.arm.core, (p.scheme_used, p.n_sub_used, p.interval)
     lin = core.linearise(*args, r.states, r.torques, r.payload_mass, r.payload_inertia)
-    s = _lp_settings(p, opt)
-    s.Delta_T, s.Delta_m = p.K1, _payload_scale(p)
+    s = lp_settings(p, opt)
+    s.Delta_T, s.Delta_m = p.K1, payload_scale(p)
     lp = _core.assemble_lp(core, lin, s, None)
     sol = LpSolver().solve(lp)
-    merit = _Evaluator(p, opt).merit(r.states, r.torques, r.payload_mass, r.payload_inertia)[0]
+    merit = Merit(p, opt).merit(r.states, r.torques, r.payload_mass, r.payload_inertia)[0]
     assert sol.status == "optimal"
     assert -sol.objective - merit <= opt.payload_tol
 
@@ -119,7 +122,7 @@ def test_rows_about_the_rollout_values_are_the_rows_about_a_linearisation(form):
     X_v, values = core.rollout_values(*args, p.X_initial, T, 0.05, 0.0)
     assert not values.has_jacobians
     np.testing.assert_array_equal(X_v, X)
-    s = _lp_settings(p, SolverOptions(form=form))
+    s = lp_settings(p, SolverOptions(form=form))
     s.Delta_T, s.Delta_m, s.Delta_I = np.ones(2), 0.1, 0.1
     lin = core.linearise(*args, X, T, 0.05, 0.0)
     lps = [_core.assemble_lp(core, L, s, L.transition() if form == "condensed" else None) for L in (lin, values)]

@@ -10,7 +10,8 @@ import pytest
 
 import flexdlcc
 from flexdlcc import Problem, _core, cases
-from flexdlcc.ilp import SolverOptions, _lp_settings, _proximal_step, _proximal_terms, initial_torques
+from flexdlcc.solver import SolverOptions, initial_torques
+from flexdlcc.solver.subproblem import lp_settings, takes_proximal_step, proximal_terms
 from flexdlcc.lp import LpSolver
 
 
@@ -25,7 +26,7 @@ def _lp_at_smooth_start(p, move=0.05):
     core, args = p.arm.core, (p.scheme_used, p.n_sub_used, p.interval)
     T0 = initial_torques(p, "smooth")
     X0 = core.rollout(*args, p.X_initial, T0, 0.0, 0.0)
-    s = _lp_settings(p, SolverOptions())
+    s = lp_settings(p, SolverOptions())
     s.Delta_T, s.Delta_m = np.full(2, move), move
     return _core.assemble_lp(core, core.linearise(*args, X0, T0, 0.0, 0.0), s, None), T0
 
@@ -36,7 +37,7 @@ def test_the_proximal_term_is_the_documented_quadratic_form():
     rng = np.random.default_rng(3)
     Tk, mk = rng.normal(size=(K, n)), 0.3
     weights = (np.array([2.0, 0.5]), 4.0, 0.0)
-    P, q = _proximal_terms(lp, Tk, mk, 0.0, weights, smoothing)
+    P, q = proximal_terms(lp, Tk, mk, 0.0, weights, smoothing)
     assert np.linalg.eigvalsh(P.toarray()).min() >= -1e-12
     x = rng.normal(size=lp["n_col"])
     xk = np.zeros_like(x)
@@ -66,7 +67,7 @@ def test_the_proximal_step_shrinks_with_its_weight_and_becomes_the_lp_step():
     c_T, K = lp["col_T"], p.torque_nodes
     lengths, objectives = [], []
     for mu in (1e-8, 1e-4, 1e-2, 1.0, 100.0):
-        P, q = _proximal_terms(lp, T0, 0.0, 0.0, (mu / p.K1 ** 2, mu, 0.0), 0.0)
+        P, q = proximal_terms(lp, T0, 0.0, 0.0, (mu / p.K1 ** 2, mu, 0.0), 0.0)
         sol = solver.solve(lp, P, q)
         assert sol.status == "optimal"
         lengths.append(np.linalg.norm(sol.x[c_T:c_T + 2 * K] - T0.ravel()))
@@ -82,12 +83,12 @@ def test_the_proximal_step_shrinks_with_its_weight_and_becomes_the_lp_step():
 
 def test_step_auto_is_proximal_on_flexible_arms_with_the_projection():
     flex = _short_paper_move()
-    rigid = flexdlcc.ilp.rigid_counterpart(flex)
-    assert _proximal_step(flex, SolverOptions())
-    assert not _proximal_step(rigid, SolverOptions())
-    assert not _proximal_step(flex, SolverOptions(correction="lp"))
-    assert not _proximal_step(flex, SolverOptions(step="lp"))
-    assert _proximal_step(rigid, SolverOptions(step="proximal"))
+    rigid = flexdlcc.solver.rigid_counterpart(flex)
+    assert takes_proximal_step(flex, SolverOptions())
+    assert not takes_proximal_step(rigid, SolverOptions())
+    assert not takes_proximal_step(flex, SolverOptions(correction="lp"))
+    assert not takes_proximal_step(flex, SolverOptions(step="lp"))
+    assert takes_proximal_step(rigid, SolverOptions(step="proximal"))
     with pytest.raises(ValueError, match="step must be one of auto, lp, proximal"):
         SolverOptions(step="qp")
     with pytest.raises(ValueError, match="proximal_weight"):

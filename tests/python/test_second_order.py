@@ -13,7 +13,8 @@ import pytest
 import scipy.sparse as sp
 
 from flexdlcc import _core, cases
-from flexdlcc.ilp import SolverOptions, _lp_settings, initial_torques
+from flexdlcc.solver import SolverOptions, initial_torques
+from flexdlcc.solver.subproblem import lp_settings
 from flexdlcc.lp import PiqpEngine
 from flexdlcc.problem import Problem
 
@@ -153,7 +154,7 @@ def test_second_order_model_error_is_third_order_in_the_step():
 
 def _lp(p, Xs, T, mp, elastic: bool = False):
     core = p.arm.core
-    s = _lp_settings(p, SolverOptions())
+    s = lp_settings(p, SolverOptions())
     s.elastic = elastic
     s.form = _core.LpForm.sparse
     s.Delta_T = p.K1.copy()

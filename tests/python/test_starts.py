@@ -9,7 +9,7 @@ import pytest
 
 import flexdlcc
 from flexdlcc import cases
-from flexdlcc.ilp import SolverOptions, initial_torques
+from flexdlcc.solver import SolverOptions, initial_torques
 
 sys.path.insert(0, __file__.rsplit("/", 1)[0])
 from test_ilp import rigid_problem  # noqa: E402

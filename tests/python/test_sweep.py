@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from flexdlcc.ilp import SolverOptions, solve
+from flexdlcc.solver import SolverOptions, solve
 from flexdlcc.problem_file import ProblemFileError, parse_problem, tomllib
 from flexdlcc.sweep import (SweepDefinitionError, SweepError, _point_data, _points, goal_grid, load_sweep,
                             parse_goal_grid, parse_set, parse_values, solve_point, sweep)
@@ -129,13 +129,13 @@ def test_grid_specs_and_their_errors():
 
 # ---- one point -------------------------------------------------------------------------------
 def test_failures_are_rows_and_a_point_is_solved_once(tmp_path, monkeypatch):
-    import flexdlcc.ilp
+    import flexdlcc.solver
     calls = []
 
     def boom(problem, options):
         calls.append(1)
         raise RuntimeError("boom")
-    monkeypatch.setattr(flexdlcc.ilp, "solve", boom)
+    monkeypatch.setattr(flexdlcc.solver, "solve", boom)
     out = str(tmp_path)
     r = solve_point(DATA, {"goal_x": 0.3, "goal_y": 0.3}, "p1", out)
     assert r["status"] == "error" and "RuntimeError: boom" in r["message"] and r["payload_mass"] is None

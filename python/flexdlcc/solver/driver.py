@@ -1,0 +1,357 @@
+"""solve(): a whole solve as its stages (`plan_stages`), each an ILP run (`GridSolver`) from
+the previous one's torques and payload; the initial guesses that need runs of their own (the
+rigid counterpart, the probes of 'best'); several starts; the retry without the penalty
+stages; the best iterate after Ctrl-C."""
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+
+from ..problem import Problem
+from ..result import IterationRecord, Result
+from ..verify import verify_refined, warn_refined
+from .guesses import initial_torques, interpolate_torques, rigid_counterpart, torques_on_grid, track_path
+from .iteration import GridSolver, Iterates, RolloutError, finish_run
+from .merit import Merit
+from .options import SolverOptions, solve_arguments, start_label
+from .progress import Progress
+from .stages import plan_stages, refuse_hopeless_lps
+from .status import Event, Status, render_message
+from .scales import light_hubs
+
+__all__ = ["solve", "PENALTY_STAGE_CAP"]
+
+
+def _run(problem: Problem, options: SolverOptions, T: np.ndarray, mp: float, dT: float | None, dm: float | None,
+         first_iteration: int = 0, final_level: bool = False, Ip: float | None = None,
+         iterates: Iterates | None = None, elastic_rho: float | None = None) -> Result:
+    """One ILP run (GridSolver) from torques T [N m] and payload mp [kg]."""
+    solver = GridSolver(problem, options, iterates=iterates, first_iteration=first_iteration,
+                        final_level=final_level, elastic_rho=elastic_rho)
+    return solver.solve(T, mp, dT, dm, Ip)
+
+
+class _Interrupted(Exception):
+    """Ctrl-C inside a run that cannot return a result of the user's problem itself."""
+
+
+def solve(problem: Problem, options: SolverOptions | None = None, **kwargs: Any) -> Result:
+    """Maximum payload of `problem` by Iterative Linear Programming.
+
+    options: SolverOptions (or its fields as keyword arguments). The solve runs the stages of
+    `plan_stages` (continuation stages, coarse grids, last the problem itself), each an ILP
+    run (`GridSolver`) from the previous one's torques and payload, for up to max_iterations.
+    Returns a Result (payload [kg], trajectory, history, events, verification)."""
+    options = solve_arguments(problem, options, kwargs)
+    result = _solve_from_starts(problem, options) if options.starts is not None else _solve(problem, options)
+    _check_refined(problem, options, result)
+    return result
+
+
+def _check_refined(problem: Problem, options: SolverOptions, result: Result) -> None:
+    """The refined-model verification (verify_refined), once, of the result solve() returns:
+    not of the candidates it discards (earlier iterates tried when the last does not verify,
+    the run that a retry or another start beats)."""
+    v = result.verification
+    if options.verify and v is not None:
+        v.refined = verify_refined(problem, result.torques, result.payload_mass, result.payload_inertia,
+                                   rtol=options.verify_rtol)
+        warn_refined(v.refined)
+
+
+def _solve(problem: Problem, options: SolverOptions) -> Result:
+    """solve() without the refined-model check: the stages, coarse grids and the retry."""
+    stages = plan_stages(problem, options)
+    refuse_hopeless_lps(problem, options, [st.set_points for st in stages])
+    t0 = time.perf_counter()
+    result = None
+    history: list[IterationRecord] = []
+    iterates = Iterates()
+    penalty_cap = None
+    start_event = None
+    try:
+        for level, stage in enumerate(stages):
+            last = stage.final
+            stage_opt, elastic_rho, cap = options, None, None
+            if stage.rho is not None:
+                stage_opt, elastic_rho = replace(options, rho=stage.rho), options.rho
+                if penalty_cap is None:
+                    penalty_cap = _penalty_stage_cap(problem.replace(set_points=stages[0].set_points), options,
+                                                     history, iterates)
+                if math.isfinite(penalty_cap):
+                    cap = penalty_cap
+            prob = stage.problem(problem, payload_max=cap)
+            label = stage.label(level, len(stages), problem)
+
+            def run(T0: np.ndarray, mp0: float, dT: float | None, dm: float | None, Ip0: float | None = None) -> Result:
+                with Progress.stage(label):
+                    return _run(prob, stage_opt, T0, mp0, dT, dm, len(history), last, Ip0, iterates, elastic_rho)
+
+            if result is None:
+                dT, dm = options.torque_move_limit, options.payload_move_limit
+                try:
+                    result = run(*_initial_guess(prob, options, history, iterates), dT, dm)
+                except RolloutError as exc:
+                    if not (isinstance(options.initial_torque, str) and options.initial_torque == "auto"):
+                        raise
+                    # The automatic guess diverged (e.g. explicit Euler with n_sub = 1 rings up a
+                    # torque step); zero torque keeps the arm at rest, which every map rolls out.
+                    start_event = Event("start_diverged", data={"error": str(exc)})
+                    result = run(initial_torques(prob, "zero"), options.initial_payload, dT, dm)
+            else:
+                T0 = interpolate_torques(result, prob)
+                mp0, Ip0 = result.payload_mass, result.payload_inertia
+                if prob.q_path is not None and prob.set_points != result.t.size - 1:
+                    # held coarse torques leave a finer grid's path points: back onto the path
+                    T0 = track_path(prob, T0, mp0)
+                dT = 0.25 * float(prob.K1.max()) if options.torque_move_limit is None else options.torque_move_limit
+                dm = max(0.05 * mp0, 1e-3) if options.payload_move_limit is None else options.payload_move_limit
+                result = run(T0, mp0, dT, dm, Ip0)
+            for h in result.history:
+                h.phase = "main" if last else f"stage {level + 1}/{len(stages)}"
+            history.extend(result.history)
+            if result.status == Status.INTERRUPTED:  # the best iterate of every run, verified
+                raise _Interrupted
+            going_on = ("converged", "not_verified", "max_iterations", "trust_region_collapsed")
+            if options.elastic:  # the next stage goes on from the least-violating trajectory
+                going_on += ("lp_infeasible",)
+            if result.status not in going_on and not last:
+                break
+    except (KeyboardInterrupt, _Interrupted):
+        result = _interrupted_result(problem, options, iterates, history)
+    result.history = history
+    result.iterations = len(history)
+    if start_event is not None:
+        result.events.append(start_event)
+        result.message = render_message(result.events)
+    result.solve_seconds = time.perf_counter() - t0
+    result.settings = options.describe()
+    result.settings["mesh_used"] = [st.set_points for st in stages if st.rho is None and st.eps_path is None
+                                    and st.final_tolerance is None and not st.final]  # the coarse grids
+    if (options.penalty_continuation is None and any(st.rho is not None for st in stages)
+            and result.status in ("max_iterations", "trust_region_collapsed", "not_verified", "lp_infeasible")
+            and not result.verified):
+        result = _retry_without_penalty_stages(problem, options, result)
+    return result
+
+
+def _solve_one_start(problem: Problem, options: SolverOptions, how: Any) -> Result:
+    """One of the starts: a whole solve from initial_torque = how (in a worker process)."""
+    return _solve(problem, replace(options, starts=None, start_workers=None, initial_torque=how))
+
+
+def _solve_from_starts(problem: Problem, options: SolverOptions) -> Result:
+    """SolverOptions.starts: one independent solve per initial guess, the best returned."""
+    starts = options.starts
+    workers = options.start_workers or min(len(starts), os.cpu_count() or 1)
+    t0 = time.perf_counter()
+    Progress.announce(options.progress, f"solving from {len(starts)} starts ({', '.join(map(start_label, starts))})"
+                       f" on {workers} process{'es' if workers > 1 else ''}")
+    if workers == 1:
+        results = [_solve_one_start(problem, options, how) for how in starts]
+    else:
+        import concurrent.futures as cf
+        # Each start is a whole solve; callbacks and progress bars stay in this process. The
+        # platform's start method (fork on Linux: a script needs no __main__ guard there).
+        worker_opt = replace(options, callback=None, progress=False)
+        with cf.ProcessPoolExecutor(workers) as pool:
+            futures = [pool.submit(_solve_one_start, problem, worker_opt, how) for how in starts]
+            try:
+                results = [f.result() for f in futures]
+            except KeyboardInterrupt:
+                for f in futures:
+                    f.cancel()
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
+    ev = Merit(problem, options)
+
+    def rank(r: Result) -> tuple:
+        merit = ev.merit(r.states, r.torques, r.payload_mass, r.payload_inertia)[0] if r.states.size else -math.inf
+        return r.verified, r.converged, merit
+
+    best_i = max(range(len(results)), key=lambda i: rank(results[i]))
+    best = results[best_i]
+    best.starts = [{"start": start_label(how), "status": r.status, "verified": r.verified,
+                    "payload_mass": r.payload_mass, "iterations": r.iterations,
+                    "solve_seconds": r.solve_seconds, "returned": i == best_i, "message": r.message}
+                   for i, (how, r) in enumerate(zip(starts, results))]
+    best.events.append(Event("best_of_starts", data={
+        "starts": len(starts), "start": best.starts[best_i]["start"],
+        "others": [{k: d[k] for k in ("start", "status", "payload_mass", "verified")} for d in best.starts
+                   if not d["returned"]]}))
+    best.message = render_message(best.events)
+    best.solve_seconds = time.perf_counter() - t0
+    best.settings = options.describe()
+    Progress.announce(options.progress, f"keeping the result from the {best.starts[best_i]['start']} start "
+                       f"({best.status}, {best.payload_mass:.6g} kg)")
+    return best
+
+
+PENALTY_STAGE_CAP = 2.0
+
+
+def _penalty_stage_cap(problem: Problem, options: SolverOptions, history: list, iterates: Iterates) -> float:
+    """Payload bound [kg] of the penalty stages: PENALTY_STAGE_CAP x the DLCC of the rigid
+    counterpart (inf without motor limits, or if that solve does not converge). At rho = 0.1
+    the merit rewards payload far more than it penalises a missed goal (a bounded violation),
+    so a stage could climb to payloads that no later stage pulls back (paper arm, d_max =
+    0.02 m: 7,000 kg within 34 iterations)."""
+    if not problem.torque_limits:
+        return math.inf
+    _, _, rigid = _rigid_start(problem, options, iterates)
+    history.extend(rigid.history)
+    if rigid.status == Status.INTERRUPTED:
+        raise _Interrupted
+    if rigid.status != "converged":
+        return math.inf
+    return float(min(problem.payload_bound, PENALTY_STAGE_CAP * rigid.payload_mass))
+
+
+def _retry_without_penalty_stages(problem: Problem, options: SolverOptions, first: Result) -> Result:
+    """The default penalty stages can climb to a payload whose end state the later stages
+    cannot pull back (paper arm, d_max = 0.05 m: 0.57 kg, 0.042 rad short of the goal after
+    1648 iterations). Solve again without them and keep the better of the two results:
+    verified first, then converged, then the higher merit. The history holds both runs."""
+    said = lambda r: f"{r.status}, {r.payload_mass:.6g} kg, {'verified' if r.verified else 'not verified'}"  # noqa: E731
+    offset = len(first.history)
+    Progress.announce(options.progress, f"the solve ended after {offset} iterations ({said(first)}); solving again "
+                       f"without the penalty stages (iterations numbered on from {offset + 1})")
+    with Progress.retry("retry without penalty stages: ", offset):
+        retry = _solve(problem, replace(options, penalty_continuation=()))
+    for h in retry.history:
+        h.iteration += offset
+        h.phase = "retry: " + h.phase
+    if retry.returned_iteration is not None:
+        retry.returned_iteration += offset
+    ev = Merit(problem, options)
+
+    def rank(r: Result) -> tuple:
+        # verified first, then converged, then the merit on the problem itself (rho = options.rho)
+        return r.verified, r.converged, ev.merit(r.states, r.torques, r.payload_mass, r.payload_inertia)[0]
+
+    best, other = (retry, first) if rank(retry) > rank(first) else (first, retry)
+    best.events.append(Event("retry_without_penalty_stages", data={
+        "kept": "retry" if best is retry else "first",
+        "other": {"status": other.status, "payload_mass": other.payload_mass, "verified": other.verified}}))
+    best.message = render_message(best.events)
+    best.history = first.history + retry.history
+    best.iterations = len(best.history)
+    best.solve_seconds = first.solve_seconds + retry.solve_seconds
+    Progress.announce(options.progress, f"keeping the {'retry' if best is retry else 'first solve'} ("
+                       f"{said(best)}; the {'first solve' if best is retry else 'retry'} ended "
+                       f"{said(first if best is retry else retry)})")
+    return best
+
+
+def _initial_guess(prob: Problem, options: SolverOptions, history: list,
+                   iterates: Iterates | None = None) -> tuple[np.ndarray, float]:
+    """Torques (K, n) and payload to start the ILP from (SolverOptions.initial_torque)."""
+    how = options.initial_torque
+    if isinstance(how, str) and how == "auto":
+        flexible = prob.arm.n_coordinates > prob.arm.n_links
+        how = "path" if prob.q_path is not None else (
+            ("smooth" if light_hubs(prob) else "best") if flexible else "zero")
+    if not (isinstance(how, str) and how in ("rigid", "best")):
+        return initial_torques(prob, how, options.initial_payload), options.initial_payload
+    dT, dm = options.torque_move_limit, options.payload_move_limit
+    candidates = [(initial_torques(prob, "zero"), options.initial_payload),
+                  (initial_torques(prob, "smooth", options.initial_payload), options.initial_payload)]
+    if prob.torque_limits:
+        T_r, mp_r, rigid = _rigid_start(prob, options, iterates)
+        history.extend(rigid.history)
+        if rigid.status == Status.INTERRUPTED:
+            raise _Interrupted
+        if how == "rigid":
+            return T_r, mp_r
+        candidates.append((T_r, mp_r))
+    # 'best': a short probe ILP from each guess; go on from the best merit reached (the merit
+    # of the guesses themselves says little: a guess that stops short of the goal looks
+    # better than one that arrives ringing).
+    ev = Merit(prob, options)
+    core = prob.arm.core
+    probe_opt = replace(options, max_iterations=options.probe_iterations, verify=False)
+    best = None
+    for start, (T_c, mp_c) in zip(("zero", "smooth", "rigid"), candidates):
+        try:
+            with Progress.stage(f"probe ({start} start)"):
+                r = _run(prob, probe_opt, T_c, mp_c, dT, dm, 0, False, None, iterates)
+        except RolloutError:
+            continue
+        for h in r.history:
+            h.phase = "probe"
+        history.extend(r.history)
+        if r.status == "interrupted":
+            raise _Interrupted
+        X = core.rollout(prob.scheme_used, prob.n_sub_used, prob.interval, prob.X_initial, r.torques,
+                         r.payload_mass, r.payload_inertia)
+        score = ev.merit(X, r.torques, r.payload_mass, r.payload_inertia)[0]
+        if best is None or score > best[0]:
+            best = (score, r.torques, r.payload_mass)
+    if best is None:
+        raise RolloutError("the nonlinear rollout of every initial guess failed (zero, smooth, rigid): "
+                           "the discrete map is unstable for this arm"
+                           + (f"; {prob.step_warning}" if prob.step_warning else ""))
+    return best[1], best[2]
+
+
+def _rigid_start(problem: Problem, options: SolverOptions,
+                 iterates: Iterates | None = None) -> tuple[np.ndarray, float, Result]:
+    """Initial guess from the rigid counterpart solved from zero torque: its torques, and
+    95% of its payload (flexibility costs capacity; the margin keeps the first LP feasible).
+    Solved once per grid and solve (the penalty-stage cap and the initial guess both ask);
+    a repeated call returns the Result with an empty history (its iterations are counted once)."""
+    if iterates is not None and problem.set_points in iterates.rigid:
+        T, mp, r = iterates.rigid[problem.set_points]
+        return T, mp, replace(r, history=[])
+    rigid = rigid_counterpart(problem)
+    opt = replace(options, initial_torque="zero", mesh=[], verify=False, callback=options.callback)
+    with Progress.stage("rigid counterpart"):
+        r = _run(rigid, opt, np.zeros((rigid.torque_nodes, rigid.arm.n_links)), options.initial_payload,
+                        options.torque_move_limit, options.payload_move_limit, 0, False, None, iterates)
+    for h in r.history:
+        h.phase = "rigid"
+    if r.status != "converged":
+        out = np.zeros((problem.torque_nodes, problem.arm.n_links)), options.initial_payload, r
+    else:
+        T = r.torques
+        if rigid.torque_nodes != problem.torque_nodes:
+            T = interpolate_torques(r, problem)
+        out = T, 0.95 * r.payload_mass, r
+    if iterates is not None and r.status != "interrupted":
+        iterates.rigid[problem.set_points] = out
+    return out
+
+
+def _interrupted_result(problem: Problem, opt: SolverOptions, iterates: Iterates, history: list) -> Result:
+    """Ctrl-C: the best iterate so far, judged by the merit on the user's own problem (the
+    last accepted iterate of each run, on the problem's grid), verified, flagged 'interrupted'."""
+    t_start = time.perf_counter()
+    core, ev = problem.arm.core, Merit(problem, opt)
+    best = None
+    for prob, T, mp, Ip, it in iterates.runs:
+        if T.shape[0] != problem.torque_nodes:
+            T = torques_on_grid(prob.t, T, problem)
+        if problem.inertia_weight is None:
+            Ip = problem.payload_inertia
+        try:
+            X = core.rollout(problem.scheme_used, problem.n_sub_used, problem.interval, problem.X_initial,
+                             T, mp, Ip)
+        except (RuntimeError, ValueError):
+            continue
+        merit = ev.merit(X, T, mp, Ip)[0]
+        if best is None or merit > best[0]:
+            best = (merit, T, mp, Ip, X, it)
+    if best is None:  # interrupted before any run started: the zero-torque trajectory
+        T = np.zeros((problem.torque_nodes, problem.arm.n_links))
+        mp, Ip = 0.0, problem.payload_inertia
+        X = core.rollout(problem.scheme_used, problem.n_sub_used, problem.interval, problem.X_initial, T, mp, Ip)
+        best = (None, T, mp, Ip, X, None)
+    _, T, mp, Ip, X, it = best
+    event = Event("interrupted", history[-1].iteration if history else None,
+                  {"returned_iteration": it, "payload_mass": float(mp)})
+    return finish_run(problem, opt, Status.INTERRUPTED, [event], T, mp, Ip, X, history, [], t_start, opt.verify, it)

@@ -1,0 +1,130 @@
+"""Initial guesses of the torques (SolverOptions.initial_torque) and the moves between
+grids: torques interpolated from a coarser grid, and the rigid counterpart of an arm."""
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import numpy as np
+
+from .. import _validate as V
+from ..problem import Problem
+from ..result import Result
+
+__all__ = ["initial_torques", "track_path", "rigid_counterpart", "interpolate_torques", "torques_on_grid",
+           "RANDOM_TORQUE_FRACTION"]
+
+def initial_torques(problem: Problem, how: Any, payload_mass: float = 0.0) -> np.ndarray:
+    """Initial torque guess (K, n) [N m]: 'zero'; 'path': the discrete inverse dynamics of
+    the flexible arm along the prescribed joint path (`track_path`: the discrete map's joint
+    angles hit the path at every grid point); 'smooth': rigid-pose inverse dynamics
+    (deflections zero) of a quintic rest-to-rest joint motion from start to goal, at the
+    interval midpoints (held torque) or at the nodes (linear torque); or a given array."""
+    n, n1, K = problem.arm.n_links, problem.arm.n_coordinates, problem.torque_nodes
+    if isinstance(how, str):
+        if how == "auto":
+            how = "path" if problem.q_path is not None else "zero"
+        if how == "zero":
+            return np.zeros((K, n))
+        if how == "random" or how.startswith("random:"):
+            return _random_torques(problem, how)
+        t = problem.t
+        tt = t if problem.linear_torque else 0.5 * (t[:-1] + t[1:])
+        if how == "smooth":
+            # Quintic rest-to-rest joint motion from start to goal (zero end speeds and accelerations).
+            T = problem.t_final - problem.t_start
+            s = (tt - problem.t_start) / T
+            dq = problem.q_goal - problem.q_start
+            h = 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
+            hd = (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) / T
+            hdd = (60 * s - 180 * s ** 2 + 120 * s ** 3) / T ** 2
+            q = problem.q_start + np.outer(h, dq)
+            qd, qdd = np.outer(hd, dq), np.outer(hdd, dq)
+        elif how == "path":
+            if problem.q_path is None:
+                raise ValueError("initial_torque='path' needs a problem with a prescribed path")
+            # Joint path derivatives by a cubic spline through the grid points.
+            from scipy.interpolate import CubicSpline
+            sp = CubicSpline(t, problem.q_path, axis=0, bc_type="clamped")
+            q, qd, qdd = sp(tt), sp(tt, 1), sp(tt, 2)
+        else:
+            raise ValueError(f"initial_torque must be 'auto', 'zero', 'smooth', 'path', 'rigid', 'best', "
+                             f"'random' ('random:SEED'), or an array (K, n) [N m], got {how!r}")
+        out = np.empty((K, n))
+        z, zd, zdd = (np.zeros(n1) for _ in range(3))
+        for k in range(K):  # once per solve, not per iteration
+            z[:n], zd[:n], zdd[:n] = q[k], qd[k], qdd[k]
+            out[k] = problem.arm.inverse_dynamics(z, zd, zdd, payload_mass, problem.payload_inertia)[:n]
+        if how == "path":
+            out = track_path(problem, out, payload_mass)
+        return out
+    return V.array(how, "initial_torque", (K, n))
+
+
+#: Spread of the 'random' initial torques: uniform within this fraction of each stall torque.
+RANDOM_TORQUE_FRACTION = 0.5
+
+
+def _random_torques(problem: Problem, how: str) -> np.ndarray:
+    """'random' or 'random:SEED' (default seed 0): torques uniform in +-RANDOM_TORQUE_FRACTION
+    x the stall torque (1 N m without torque limits), the same for the same seed."""
+    text = how.partition(":")[2]
+    try:
+        seed = int(text) if text else 0
+    except ValueError:
+        raise ValueError(f"initial_torque {how!r}: the seed after 'random:' must be an integer") from None
+    if seed < 0:
+        raise ValueError(f"initial_torque {how!r}: the seed must be >= 0")
+    K1 = np.where(np.isfinite(problem.K1) & (problem.K1 > 0), problem.K1, 1.0) if problem.torque_limits \
+        else np.ones(problem.arm.n_links)
+    rng = np.random.default_rng(seed)
+    return RANDOM_TORQUE_FRACTION * K1 * rng.uniform(-1.0, 1.0, (problem.torque_nodes, problem.arm.n_links))
+
+
+def track_path(problem: Problem, T_guess: np.ndarray, payload_mass: float = 0.0) -> np.ndarray:
+    """Torques (K, n) [N m] under which the discrete map's joint angles follow the prescribed
+    path at every grid point (Newton per interval from T_guess). The rigid-pose inverse
+    dynamics alone is no start for a light flexible arm: on the paper arm its rollout leaves
+    the path by 0.041 rad (400 x eps_path), while these torques stay on it (to 1e-12 rad)
+    within the motor bounds. Where a Newton solve fails, the guess is kept from that interval
+    on (a warning says where)."""
+    try:
+        T, _, _, failed = problem.arm.core.track_joint_path(
+            problem.scheme_used, problem.n_sub_used, problem.interval, problem.X_initial, problem.q_path,
+            T_guess, payload_mass, problem.payload_inertia)
+    except (RuntimeError, ValueError) as exc:
+        warnings.warn(f"initial_torque='path': the discrete inverse dynamics failed ({exc}); "
+                      "starting from the rigid-pose inverse dynamics", RuntimeWarning, stacklevel=3)
+        return T_guess
+    if failed >= 0:
+        warnings.warn(f"initial_torque='path': the path is tracked up to t = {problem.t[failed]:.4g} s only "
+                      "(Newton failed there); the rigid-pose inverse dynamics from there on",
+                      RuntimeWarning, stacklevel=3)
+    return np.asarray(T)
+
+
+def rigid_counterpart(problem: Problem) -> Problem:
+    """The same task for the arm with every link rigid (modes = 0) and no deflection
+    constraints."""
+    from ..model import Arm, Link
+    arm = problem.arm
+    links = [Link(l.length, l.mass_per_length, l.EI, 0, l.hub_mass, l.hub_inertia, 0.0) for l in arm.links]
+    kw = {f: getattr(problem, f) for f in problem.__dataclass_fields__}
+    kw.update(arm=Arm(links, arm.tip_mass, arm.tip_inertia, arm.gravity), d_max=None, deflection_max=None,
+              scheme=None if problem.scheme_used == "rk4" else problem.scheme_used, n_sub=None,
+              start=problem.q_start, goal=problem.q_goal)
+    kw["name"] = (problem.name or "problem") + " (rigid counterpart)"
+    return Problem(**kw)
+
+
+def interpolate_torques(coarse: Result, fine: Problem) -> np.ndarray:
+    """Coarse torques on a finer grid (mesh refinement): held values at interval midpoints,
+    linear values at nodes, interpolated linearly in time."""
+    return torques_on_grid(coarse.t, coarse.torques, fine)
+
+
+def torques_on_grid(t: np.ndarray, torques: np.ndarray, fine: Problem) -> np.ndarray:
+    """Torques (held on the intervals of grid t, or linear at its nodes) on fine's grid."""
+    tc = t if torques.shape[0] == len(t) else 0.5 * (t[:-1] + t[1:])
+    tf = fine.t if fine.linear_torque else 0.5 * (fine.t[:-1] + fine.t[1:])
+    return np.column_stack([np.interp(tf, tc, torques[:, a]) for a in range(torques.shape[1])])

@@ -1,0 +1,111 @@
+"""The l1 merit of a trajectory (docs/method.md §5): payload minus rho times the scaled
+final-state slacks and the violation of the LP's hard rows by the nonlinear rollout."""
+from __future__ import annotations
+
+import numpy as np
+
+from ..problem import Problem
+from .options import SolverOptions
+
+__all__ = ["Merit"]
+
+class Merit:
+    """Nonlinear measures of a trajectory: the l1 merit and its parts."""
+
+    def __init__(self, problem: Problem, opt: SolverOptions) -> None:
+        self.p = problem
+        self.opt = opt
+        n, n1 = problem.arm.n_links, problem.arm.n_coordinates
+        self.n, self.n1 = n, n1
+        self.tol = opt.lp_tolerance_fraction * problem.tolerance_vector()
+        g = np.concatenate([np.zeros(n), np.full(n1 - n, 2), np.ones(n), np.full(n1 - n, 3)]).astype(int)
+        self.group = g
+        self.scale = np.asarray(opt.slack_scale)[g]
+        self.w_I = problem.inertia_weight or 0.0
+
+    def final_slacks(self, X: np.ndarray) -> np.ndarray:
+        """The four scaled slacks the final state needs (zeta of the LP)."""
+        e = np.maximum(np.abs(X[-1] - self.p.X_final) - self.tol, 0.0) / self.scale
+        return np.array([e[self.group == k].max() if np.any(self.group == k) else 0.0 for k in range(4)])
+
+    def substep_points(self, points: int) -> np.ndarray:
+        """Interior sub-step indices k (1..n_sub-1) of each interval where the LP imposes a
+        bound with `points` points per interval (the assembly's evenly spread stride)."""
+        S = self.p.n_sub_used - 1
+        if points <= 0 or S <= 0:
+            return np.zeros(0, dtype=int)
+        stride = max(1, (S + points - 1) // points)
+        return np.arange(stride, S + 1, stride)
+
+    def substep_states(self, T: np.ndarray, mp: float, Ip: float) -> np.ndarray:
+        """States at every sub-step (m n_sub + 1, 2 n1): the same discrete map, one sub-step
+        per interval of length Omega / n_sub (torques held, or interpolated at the sub-step
+        nodes when linear)."""
+        p = self.p
+        ns = p.n_sub_used
+        if p.linear_torque:
+            lam = np.arange(ns) / ns
+            Tf = ((1 - lam)[None, :, None] * T[:-1, None, :] + lam[None, :, None] * T[1:, None, :]).reshape(-1, self.n)
+            Tf = np.vstack([Tf, T[-1:]])
+        else:
+            Tf = np.repeat(T, ns, axis=0)
+        return p.arm.core.rollout(p.scheme_used, 1, p.interval / ns, p.X_initial, Tf, mp, Ip)
+
+    def path_violation(self, X: np.ndarray, T: np.ndarray, mp: float, Ip: float) -> float:
+        """Scaled violation of the LP's hard constraints by the nonlinear trajectory, at the
+        grid points and at the sub-step points where the LP imposes the motor bounds and the
+        tip polygon (a step whose sub-steps break a bound the LP holds would be accepted and
+        then leave the next LP infeasible inside its move limits)."""
+        p, n, n1, opt = self.p, self.n, self.n1, self.opt
+        v = 0.0
+        qd = X[:, n1:n1 + n]
+        ns = p.n_sub_used
+        k_torque = self.substep_points(ns if opt.substep_points is None else opt.substep_points) if p.torque_limits else []
+        k_tip = self.substep_points(opt.tip_substep_points) if p.d_max is not None and n1 > n else []
+        Xf = self.substep_states(T, mp, Ip) if len(k_torque) or len(k_tip) else None
+        if p.torque_limits:
+            if p.linear_torque:
+                viol = np.abs(T + p.K2 * qd) - p.K1
+            else:
+                viol = np.maximum(np.abs(T + p.K2 * qd[:-1]), np.abs(T + p.K2 * qd[1:])) - p.K1
+            v_T = float(np.maximum(viol / p.K1, 0.0).max())
+            if len(k_torque):
+                idx = (np.arange(p.set_points)[:, None] * ns + k_torque[None, :])  # (m, points)
+                qd_s = Xf[idx, n1:n1 + n]                                          # (m, points, n)
+                if p.linear_torque:
+                    lam = (k_torque / ns)[None, :, None]
+                    tau = (1 - lam) * T[:-1, None, :] + lam * T[1:, None, :]
+                else:
+                    tau = T[:, None, :]
+                v_T = max(v_T, float(np.maximum((np.abs(tau + p.K2 * qd_s) - p.K1) / p.K1, 0.0).max()))
+            v += v_T
+        q = X[1:, :n]
+        v += float(np.maximum(np.maximum(p.q_lower - q, q - p.q_upper), 0.0).max())
+        if np.any(np.isfinite(p.qd_max)):
+            v += float(np.maximum(np.abs(qd[1:]) - p.qd_max, 0.0).max())
+        if np.any(np.isfinite(p.delta_max)):
+            v += float(np.maximum(np.abs(X[1:, n:n1]) - p.delta_max, 0.0).max() / 1e-3)
+        if p.d_max is not None and n1 > n:
+            Xd = X if not len(k_tip) else np.vstack([X, Xf[(np.arange(p.set_points)[:, None] * ns + k_tip[None, :]).ravel()]])
+            tip, rigid = p.arm.tip_paths(Xd)
+            d = np.linalg.norm(tip - rigid, axis=1)
+            v += float(np.maximum(d - p.d_max, 0.0).max() / p.d_max)
+        if p.q_path is not None:
+            v += float(np.maximum(np.abs(X[1:, :n] - p.q_path[1:]) - p.eps_path, 0.0).max())
+        return v
+
+    def merit(self, X: np.ndarray, T: np.ndarray, mp: float, Ip: float) -> tuple[float, float]:
+        slack = self.final_slacks(X)
+        # Violations below slack_tol count as met, like the LP's own feasibility tolerance: an
+        # active bound that the rollout breaks by 1e-8 would otherwise keep rejecting steps
+        # that gain 1e-7 kg until the trust region collapses (given path, paper arm).
+        viol = float(slack.sum()) + max(self.path_violation(X, T, mp, Ip) - self.opt.slack_tol, 0.0)
+        return mp + self.w_I * Ip - self.opt.rho * viol, float(slack.max())
+
+    def breaks_rows(self, X: np.ndarray, mp: float, Ip: float, merit: float) -> bool:
+        """Whether the trajectory whose merit is `merit` breaks the LP's hard rows by more than
+        slack_tol: read off the merit (its part beyond the final-state slacks), without the
+        sub-step rollout that path_violation makes."""
+        slack = float(self.final_slacks(X).sum())
+        excess = (mp + self.w_I * Ip - merit) / self.opt.rho - slack
+        return excess > 1e-12 * (1.0 + slack)

@@ -1,0 +1,274 @@
+"""SolverOptions: every setting of a solve, validated, with the measurement behind its default."""
+from __future__ import annotations
+
+import re
+from dataclasses import asdict, dataclass
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from .. import _validate as V
+from ..result import IterationRecord
+
+__all__ = ["SolverOptions", "START_NAMES", "CORRECTIONS", "STEPS", "MAX_ITERATIONS", "start_label", "solve_arguments"]
+
+#: The named initial guesses (SolverOptions.initial_torque, .starts).
+START_NAMES = ("auto", "zero", "smooth", "path", "rigid", "best", "random")
+
+
+#: How a step whose rollout misses the linear model is corrected (SolverOptions.correction).
+CORRECTIONS = ("projection", "lp", "none")
+
+
+#: The subproblem of an iteration (SolverOptions.step).
+STEPS = ("auto", "lp", "proximal")
+
+
+#: Default iteration budget per stage: with the projection a solve is one stage, and 2000 is
+#: what the five stages of 400 of the other corrections add up to (the paper case converges
+#: in 795 with the projection).
+MAX_ITERATIONS = {"projection": 2000, "lp": 400, "none": 400}
+
+
+@dataclass
+class SolverOptions:
+    """Settings of the ILP iteration.
+
+    form: 'sparse' (states as LP variables) or 'condensed' (transition recursion).
+    max_iterations (per stage; None: MAX_ITERATIONS, 2000 with the projection, 400 with the
+      other corrections, whose continuation stages add up to the same); the stopping tests: slack_tol e1 (max scaled final-state slack), state_tol e2
+    (max change of any state between iterates), payload_tol e3 [kg] (change of the payload).
+    rho: penalty per unit of scaled slack (and of scaled nonlinear violation in the merit).
+    slack_scale: units of the four slacks (joint position [rad], joint velocity [rad/s],
+      deflection [m], deflection rate [m/s]).
+    initial_torque: 'auto' (given path: 'path'; free path, flexible arm with light hubs (see
+      penalty_continuation): 'smooth', other flexible arms: 'best'; rigid arm: 'zero'),
+      'zero', 'smooth' (inverse dynamics of a quintic rest-to-rest joint motion),
+      'path' (inverse dynamics of the prescribed path), 'rigid' (solve the rigid counterpart of
+      the arm, same task, from zero torque, and start from its torques and 95% of its payload),
+      'best' (probe_iterations ILP iterations from each of zero, smooth and rigid, then on
+      from the one that reached the best merit), or an
+      array (K, n) [N m]; initial_payload [kg] (replaced by the rigid payload for 'rigid').
+    torque_move_limit [N m] (default: each motor's stall torque), payload_move_limit [kg]
+      (default: a rigid bang-bang estimate of the capacity): initial move limits.
+    min_move_limit: relative size at which the trust region counts as collapsed.
+    step_smoothing: if given, each LP step's jump between consecutive torque nodes is bounded
+      by this fraction of the torque move limit (a trust-region shape; None: off).
+    step_cost: the LP pays step_cost x the rough capacity [kg] (`payload_scale`) for the
+      mean torque step over the nodes, per stall torque (the l1 length of the step, scaled),
+      so that where the merit is flat it takes the shortest step, not a vertex of the optimal
+      face at the move limit; the payload an LP gives up for it is at most 2 n_joints
+      step_cost x the rough capacity. Those vertex steps move the states by more than
+      state_tol without changing the payload, and the trust region cycles around them
+      (accept, double, reject, quarter). Measured: the two-link vertical_gravity arm
+      (max_iterations 60 a stage, 300 iterations) reaches 0.0150 kg with 0, 0.0912 kg with
+      1e-3, verified; but the paper case ends max_iterations, 0.327 kg, not verified (goal
+      missed by 0.012 rad; with 0: converged, verified 0.1928 kg), so it is off by default.
+    correction: what is done with an LP step whose rollout gains less than expand_ratio of the
+      merit it predicted: 'projection' (default): project it back onto the final state the LP
+      predicted, the rows it held active and the rows the rollout breaks, by up to
+      projection_passes chord iterations (`flexdlcc.projection`); 'lp': solve the LP again
+      aimed at the final state minus the step's final-state error (a step to another vertex,
+      not a correction of this one); 'none': judge the step as it is (the paper's ILP).
+      Measured on the paper case: at the 0.1928 kg trajectory where the ILP with 'lp' stops
+      (converged), an LP step of 1e-3 N m that loses 664 in merit unprojected gains the
+      predicted 1.0e-3 kg after five projections (docs/design.md). projection_passes: chord
+      passes at most (6: the passes that converge on the paper case take 3 to 6).
+    step: the subproblem of an iteration: 'lp' (the paper's: an LP, whose step goes to a vertex
+      of the move limits), 'proximal' (a QP, solved by PIQP: the LP's objective less 1/2 mu dm0
+      times the squared step, torques in units of the initial move limits dT0, the payload in
+      dm0; mu, the proximal weight, is the trust region, x PROXIMAL_INCREASE after a rejected
+      step and / PROXIMAL_DECREASE after a good one, the move limits stay at their initial
+      size), or 'auto' (default): 'proximal' on a flexible arm with correction 'projection',
+      else 'lp'. A flexible arm's optimum is no vertex of the LP (paper case: 43 active rows for
+      61 torques and payload), so the LP step reaches it only by shrinking its move limits, and
+      its vertex steps chatter the torques and ring the fast modes. Measured on the paper case
+      (threads=1, loaded machine): 92 iterations, 41 s to 0.25327 kg, against 744 and 189 s
+      with the LP step (749 and 485 s before the projection read its rows off rollout_values);
+      from zero torque 202 iterations. A rigid arm's bang-bang optimum is a vertex: its LP step
+      converges in 9 iterations on the paper's rigid counterpart, the proximal one in 66.
+      proximal_weight: mu at the start (0.01). proximal_time_scale tau [s]: the squared step
+      of the torques also counts their second differences between nodes, x (tau / Omega)^4 (a
+      step's component at frequency w costs ~1 + (tau w)^4 times its mean square), so that
+      the steps are smooth over tau and leave the fast modes alone; None: PROXIMAL_TIME_FRACTION
+      (0.19) x the motion time on an arm with light hubs (see penalty_continuation), 0 on others
+      (measurements at PROXIMAL_TIME_FRACTION).
+    lp_tolerance_fraction: the LP aims at this fraction of the final-state tolerances, leaving
+      the rest for the discretisation error that the verification measures.
+    mesh: grid sizes to solve on first, coarse to fine (the problem's own set_points last);
+      the continuation stages run on the first. None: automatic (`auto_mesh`): a flexible
+      arm on more than AUTO_MESH_ABOVE set points (with n_sub chosen automatically) is solved
+      on 30 set points first, then on x10 finer grids below half of its own; [] for none.
+    path_continuation: given-path mode: path tolerances [rad] solved for first, loosest first
+      (those above the problem's eps_path), each from the previous solution; none by default
+      (initial_torque 'path' starts on the path; e.g. (0.1, 0.01, 0.001) helps a start that
+      is not).
+    tolerance_continuation: flexible arms whose final deflections are imposed (not a given
+      path with path_end 'report'): factors on the final-state tolerances solved for first,
+      loosest first (each stage runs up to max_iterations); None: (100, 10) with correction
+      'lp' or 'none', none with 'projection'.
+    penalty_continuation: smaller penalties rho solved for before everything else, smallest
+      first (each a stage of up to max_iterations); None: with correction 'lp' or 'none',
+      (0.1, 1.0) on a flexible arm whose final deflections are imposed, with light hubs (a hub
+      inertia below LIGHT_HUB_FRACTION = 0.1 of its link's own inertia about the joint, as the
+      paper's massless hubs: fast link-pivoting modes make the end state hypersensitive), else
+      none. Both continuations let the uncorrected ILP take larger steps while the end
+      condition is loose; with the projection they are not needed and cost: the paper case
+      converges to 0.253275 kg without them (795 iterations, 403 s) and had not finished after
+      25 min with them; examples/paper_two_link.toml climbs to 0.5 kg in the loose stages and
+      ends max_iterations at 0.49 kg, 0.04 rad short of the goal, against converged 0.059705 kg
+      without them.
+    expand_ratio: step ratio above which a step at the move limit doubles them.
+    verify: re-simulate the result with the continuous model (rtol verify_rtol).
+    elastic: after an LP that is infeasible beyond its move limits, go on in elastic mode (the
+      path constraints penalised at rho, like the merit) instead of stopping; the result is
+      'lp_infeasible' unless the ILP gets back to a feasible trajectory.
+    substep_points: interior sub-step points per interval (at most, evenly spread) where the
+      LP also imposes the motor bounds and the tip polygon (between the grid points the fast
+      modes of a light arm ring); None: every interior sub-step of the discrete map; 0: grid
+      points only. tip_substep_points: the same for the tip polygon (default 16, not every
+      sub-step: 8 rows a point; measured on the paper case with d_max 0.05 m, proximal step:
+      with 4 it ended first-order optimal at 0.063451 kg, not verified, the continuous tip
+      peaking at 0.05166 m between the points (193 iterations, 78 s); with 16 converged and
+      verified, 0.061352 kg, 73 iterations, 41 s).
+    lp_method: LP engine: 'auto' (HiGHS: interior point with crossover for an LP without a
+      basis to start from, dual simplex from the previous basis otherwise: measured fastest
+      of HiGHS's, see bench/RESULTS.md), 'simplex', 'ipm', 'choose', 'pdlp' (HiGHS), or
+      'piqp' (PIQP's sparse interior point on every LP); max_lp_seconds [s]: a grid whose
+      first LP is estimated (`estimated_lp_seconds`) to take longer than this with a HiGHS
+      method is refused before anything is solved, naming the estimate (inf: accept it);
+      threads: C++ linearisation threads
+      (0: all cores). callback(record) after each iteration.
+    progress: the progress display on stderr, one per ILP run (each stage of the solve, the
+      rigid counterpart and the probes of an initial guess, the retry without the penalty
+      stages), named by its stage, with payload [kg], merit, max slack, trust region and the
+      iteration budget (an ETA): None (default): a tqdm bar when stderr is a terminal or in
+      Jupyter, else (redirected, CI) plain lines when a run starts and ends and every
+      PROGRESS_INTERVAL (15) s in between; True: the bar even where stderr is no terminal;
+      False: nothing. The detail goes to the logger 'flexdlcc' whatever the display (the
+      library adds no handler but a NullHandler; configure logging to see it): a DEBUG
+      record per iteration (every IterationRecord field, the run's name first; the fields
+      as a dict in the record's attribute flexdlcc_iteration), INFO when a run starts and
+      ends and for the retry, WARNING when the final run ends unconverged or unverified or
+      an LP fails.
+    starts: several initial guesses (each an initial_torque value: 'zero', 'smooth',
+      'rigid', 'best', 'random', 'random:SEED', an array), solved independently; the best
+      result is returned (verified first, then converged, then the higher merit on the
+      problem) and `Result.starts` lists every start's outcome. The ILP's answer depends on
+      its start (paper case: 0.053 kg from zero torque, 0.193 kg from the default start).
+      start_workers: processes that solve them (None: one per start up to the number of
+      cores; 1: one after another in this process).
+    """
+
+    form: str = "sparse"
+    max_iterations: int | None = None
+    slack_tol: float = 1e-6
+    state_tol: float = 1e-4
+    payload_tol: float = 1e-4
+    rho: float = 1e3
+    slack_scale: Sequence[float] = (1.0, 1.0, 1e-3, 1e-2)
+    initial_torque: Any = "auto"
+    initial_payload: float = 0.0
+    torque_move_limit: float | None = None
+    payload_move_limit: float | None = None
+    min_move_limit: float = 1e-7
+    step_smoothing: float | None = None
+    step_cost: float = 0.0
+    correction: str = "projection"
+    step: str = "auto"
+    proximal_weight: float = 0.01
+    proximal_time_scale: float | None = None
+    projection_passes: int = 6
+    probe_iterations: int = 20
+    expand_ratio: float = 0.75
+    path_continuation: Sequence[float] = ()
+    penalty_continuation: Sequence[float] | None = None
+    tolerance_continuation: Sequence[float] | None = None
+    lp_tolerance_fraction: float = 0.5
+    mesh: Sequence[int] | None = None
+    verify: bool = True
+    verify_rtol: float = 1e-9
+    substep_points: int | None = None
+    tip_substep_points: int = 16
+    elastic: bool = True
+    lp_method: str = "auto"
+    max_lp_seconds: float = 3600.0
+    threads: int = 0
+    callback: Callable[[IterationRecord], None] | None = None
+    progress: bool | None = None
+    starts: Sequence[Any] | None = None
+    start_workers: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.form not in ("sparse", "condensed"):
+            raise ValueError(f"form must be 'sparse' or 'condensed', got {self.form!r}")
+        if self.max_iterations is None:
+            self.max_iterations = MAX_ITERATIONS[self.correction] if self.correction in CORRECTIONS else 400
+        self.max_iterations = V.integer(self.max_iterations, "max_iterations", 1)
+        if not 0 < self.lp_tolerance_fraction <= 1:
+            raise ValueError(f"lp_tolerance_fraction must be in (0, 1], got {self.lp_tolerance_fraction}")
+        for k in ("slack_tol", "state_tol", "payload_tol", "rho", "min_move_limit", "verify_rtol"):
+            setattr(self, k, V.positive(getattr(self, k), k))
+        self.step_cost = V.non_negative(self.step_cost, "step_cost")
+        if self.correction not in CORRECTIONS:
+            raise ValueError(f"correction must be one of {', '.join(CORRECTIONS)}, got {self.correction!r}")
+        self.projection_passes = V.integer(self.projection_passes, "projection_passes", 1, 100)
+        if self.step not in STEPS:
+            raise ValueError(f"step must be one of {', '.join(STEPS)}, got {self.step!r}")
+        self.proximal_weight = V.positive(self.proximal_weight, "proximal_weight")
+        if self.proximal_time_scale is not None:
+            self.proximal_time_scale = V.non_negative(self.proximal_time_scale, "proximal_time_scale")
+        self.slack_scale = tuple(V.array(self.slack_scale, "slack_scale", (4,)).tolist())
+        if min(self.slack_scale) <= 0:
+            raise ValueError(f"slack_scale must be > 0, got {self.slack_scale}")
+        self.initial_payload = V.non_negative(self.initial_payload, "initial_payload")
+        if self.torque_move_limit is not None:
+            self.torque_move_limit = V.positive(self.torque_move_limit, "torque_move_limit")
+        if self.payload_move_limit is not None:
+            self.payload_move_limit = V.positive(self.payload_move_limit, "payload_move_limit")
+        self.threads = V.integer(self.threads, "threads", 0, 256)
+        if not (isinstance(self.max_lp_seconds, (int, float)) and self.max_lp_seconds > 0):
+            raise ValueError(f"max_lp_seconds must be > 0 [s] (inf: no limit), got {self.max_lp_seconds!r}")
+        if self.penalty_continuation is not None:
+            self.penalty_continuation = tuple(V.positive(r, "penalty_continuation entry")
+                                              for r in self.penalty_continuation)
+        if self.substep_points is not None:
+            self.substep_points = V.integer(self.substep_points, "substep_points", 0, 10**6)
+        self.tip_substep_points = V.integer(self.tip_substep_points, "tip_substep_points", 0, 10**6)
+        if self.starts is not None:
+            if isinstance(self.starts, (str, np.ndarray)) or not isinstance(self.starts, Sequence) or not self.starts:
+                raise ValueError("starts must be a non-empty list of initial guesses (e.g. ['zero', 'smooth', "
+                                 f"'rigid', 'random']), got {self.starts!r}")
+            self.starts = list(self.starts)
+            for i, how in enumerate(self.starts):
+                if isinstance(how, str) and not (how in START_NAMES or re.fullmatch(r"random:\d+", how)):
+                    raise ValueError(f"starts[{i}] must be one of {', '.join(START_NAMES)}, 'random:SEED' or an "
+                                     f"array (K, n) [N m], got {how!r}")
+        if self.start_workers is not None:
+            self.start_workers = V.integer(self.start_workers, "start_workers", 1, 256)
+
+    def describe(self) -> dict:
+        d = asdict(self)
+        d.pop("callback")
+        if not isinstance(d["initial_torque"], str):
+            d["initial_torque"] = "array"
+        if d["starts"] is not None:
+            d["starts"] = [start_label(how) for how in d["starts"]]
+        return d
+
+
+def start_label(how: Any) -> str:
+    return how if isinstance(how, str) else f"array {np.shape(how)}"
+
+
+def solve_arguments(problem: Any, options: SolverOptions | None, kwargs: dict) -> SolverOptions:
+    """The options of solve(problem, options, **kwargs) (SolverOptions, or its fields as keyword
+    arguments, not both), after checking that problem is a flexdlcc.Problem."""
+    from ..problem import Problem
+    if options is None:
+        options = SolverOptions(**kwargs)
+    elif kwargs:
+        raise ValueError("pass either options or keyword arguments, not both")
+    if not isinstance(problem, Problem):
+        raise ValueError(f"problem must be a flexdlcc.Problem, got {type(problem).__name__}")
+    return options

@@ -1,0 +1,85 @@
+"""What an ILP run does when its subproblem has no solution (the recovery policy).
+
+An LP infeasible only because of its move limits is retried with wider ones; one infeasible
+for the constraints themselves switches the run to elastic mode (Sl1QP: the path constraints
+penalised like the merit, so the iteration goes on towards the least-violating trajectory);
+an LP the engine fails on does the same, and, already elastic, is retried with a smaller step.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+from .status import Event
+from .trust_region import TrustRegion
+
+__all__ = ["Recovery", "MAX_WIDENINGS", "WIDEN", "MAX_ELASTIC_SHRINKS", "ELASTIC_SHRINK"]
+
+#: Move limits x WIDEN after an LP infeasible only inside them, at most MAX_WIDENINGS times
+#: between accepted steps (4^6: a region 4096 times wider, beyond which the rows are at fault).
+WIDEN, MAX_WIDENINGS = 4.0, 6
+#: In elastic mode, a failing LP is retried with the move limits x ELASTIC_SHRINK (a smaller
+#: step is a better scaled LP), at most MAX_ELASTIC_SHRINKS times in a row.
+ELASTIC_SHRINK, MAX_ELASTIC_SHRINKS = 0.25, 6
+
+
+class Recovery:
+    """The recovery state of one run: widenings since the last accepted step, failed LPs in a
+    row, and the event that started elastic mode (None: not elastic)."""
+
+    def __init__(self, settings: Any, elastic: bool) -> None:
+        self.settings = settings   # the LP settings whose `elastic` flag it switches
+        self.allow_elastic = elastic
+        self.widenings = 0
+        self.failures = 0
+        self.elastic_cause: Event | None = None  # the lp_infeasible / lp_failed event that started it
+        self.groups: list = []          # the constraint families blamed for the last infeasible LP
+        self.elastic_groups: list = []  # those blamed for the one that started elastic mode
+
+    @property
+    def elastic(self) -> bool:
+        return self.elastic_cause is not None
+
+    def solved(self) -> None:
+        """The subproblem solved."""
+        self.failures = 0
+
+    def accepted(self) -> None:
+        """A step was accepted."""
+        self.widenings = 0
+
+    def _enter_elastic(self, cause: Event) -> bool:
+        if self.allow_elastic and not self.settings.elastic:
+            self.settings.elastic = True
+            self.elastic_cause = cause
+            return True
+        return False
+
+    def after_infeasible(self, iteration: int, groups: list, region: TrustRegion) -> Event | None:
+        """An infeasible LP, blamed on `groups` (LpSolver.diagnose_infeasible): None to try
+        again (widened, or now elastic), else the run's outcome event (lp_infeasible)."""
+        if "move_limits" in groups and self.widenings < MAX_WIDENINGS:
+            self.widenings += 1
+            region.scale(WIDEN)
+            self.groups = []
+            return None
+        cause = Event("lp_infeasible", iteration, {"groups": list(groups)})
+        if self._enter_elastic(cause):
+            self.groups = self.elastic_groups = list(groups)
+            return None
+        self.groups = list(groups)
+        return cause
+
+    def after_failure(self, iteration: int, solver_status: str, region: TrustRegion) -> Event | None:
+        """An LP the engine failed on (not optimal, not infeasible): None to try again, else
+        the run's outcome event (lp_failed)."""
+        cause = Event("lp_failed", iteration, {"solver_status": solver_status})
+        # HiGHS fails this way on nearly infeasible, badly scaled LPs ("excessive dual
+        # values"); the elastic LP is always feasible.
+        if self._enter_elastic(cause):
+            self.groups = []
+            return None
+        if self.settings.elastic and self.failures < MAX_ELASTIC_SHRINKS:
+            self.failures += 1
+            region.scale(ELASTIC_SHRINK)
+            return None
+        return cause

@@ -1,0 +1,176 @@
+"""The continuation plan of a solve (`plan_stages`): which ILP runs, on which grid, with which
+tolerances and penalty, one after the other; and the refusal of grids too large to solve."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from .. import _validate as V
+from ..problem import FinalTolerance, Problem
+from .options import SolverOptions
+from .scales import light_hubs
+
+__all__ = ["Stage", "plan_stages", "auto_mesh", "estimated_lp_seconds", "ProblemTooLargeError",
+           "refuse_hopeless_lps", "AUTO_MESH_ABOVE", "AUTO_MESH_COARSE"]
+
+class ProblemTooLargeError(ValueError):
+    """The problem's LPs are estimated to take longer than SolverOptions.max_lp_seconds."""
+
+
+#: Cold HiGHS interior-point LP time [s] at LP_TIME_COLUMNS columns and its growth exponent,
+#: measured on the paper case (2 cores, motor bounds at every sub-step): 2.0 s at 3006
+#: columns (m = 300), 13.8 s at 10006 (m = 1000), 112 s at 30006 (m = 3000), > 120 s at
+#: 100006. From m = 1000 to 3000 the time grew as columns^1.9.
+LP_TIME_AT_COLUMNS, LP_TIME_COLUMNS, LP_TIME_EXPONENT = 13.8, 10006, 1.9
+
+
+def estimated_lp_seconds(problem: Problem, set_points: int | None = None) -> float:
+    """Estimated wall time [s] of one cold HiGHS LP (interior point) of `problem` on
+    `set_points` intervals (default: its own), from the measured law
+    LP_TIME_AT_COLUMNS x (columns / LP_TIME_COLUMNS)^LP_TIME_EXPONENT (sparse form: the
+    torques, payload, slacks and every state are columns). An order of magnitude, not a
+    promise: it was measured on one arm and one machine."""
+    m = problem.set_points if set_points is None else set_points
+    n, ns = problem.arm.n_links, problem.arm.n_state
+    K = m + 1 if problem.linear_torque else m
+    columns = 2 + n * K + 4 + ns * m
+    return LP_TIME_AT_COLUMNS * (columns / LP_TIME_COLUMNS) ** LP_TIME_EXPONENT
+
+
+def refuse_hopeless_lps(problem: Problem, options: SolverOptions, grids: Sequence[int]) -> None:
+    """Refuse, before any work, a grid whose single HiGHS LP would outlast max_lp_seconds (a
+    user asking for 10^5 set points waited 11 minutes inside the first LP)."""
+    if options.lp_method == "piqp" or not math.isfinite(options.max_lp_seconds):
+        return
+    m = max(grids)  # the problem's own grid (the coarse grids of a mesh come before it)
+    est = estimated_lp_seconds(problem, m)
+    if est > options.max_lp_seconds:
+        fit = [k for k in (10000, 3000, 1000, 300, 100, 30) if estimated_lp_seconds(problem, k) <= options.max_lp_seconds]
+        raise ProblemTooLargeError(
+            f"set_points = {m}: one LP is estimated to take {duration(est)} with HiGHS (cold interior point, "
+            f"{LP_TIME_AT_COLUMNS:g} s x (columns / {LP_TIME_COLUMNS})^{LP_TIME_EXPONENT:g}, measured on the paper "
+            f"case), above max_lp_seconds = {options.max_lp_seconds:g} s, and a solve takes tens to hundreds of "
+            f"them; use set_points <= {fit[0] if fit else 30}, or lp_method='piqp' (its LPs measured 1.4 s at "
+            "10^4 set points, though the ILP converges less reliably with it), or max_lp_seconds=inf "
+            "(CLI: --accept-long) to run it anyway")
+
+
+def duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.0f} h"
+
+
+AUTO_MESH_ABOVE = 100  # set points; on the paper arm a coarse start is measured 4x faster from 300 on
+
+
+AUTO_MESH_COARSE = 30
+
+
+def auto_mesh(problem: Problem) -> list[int]:
+    """The coarse grids (set points, coarse to fine) that `solve` uses with mesh=None.
+
+    A flexible arm's continuation stages take hundreds of iterations; on a coarse grid each
+    costs a fraction of a fine one, and the fine grid then starts from the interpolated coarse
+    torques (paper arm at m = 300: 34 iterations on the fine grid, 153 s in all, against no
+    convergence in 200 fine iterations). Rigid arms and problems with a fixed n_sub (whose
+    coarse step would be longer) get none."""
+    m = problem.set_points
+    flexible = problem.arm.n_coordinates > problem.arm.n_links
+    if not flexible or problem.n_sub is not None or m <= AUTO_MESH_ABOVE:
+        return []
+    grids = [AUTO_MESH_COARSE]
+    while 10 * grids[-1] < m / 2:
+        grids.append(10 * grids[-1])
+    return grids
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One ILP run of a solve: on set_points intervals, with (None: the problem's own) the
+    penalty rho, the path tolerance eps_path [rad] or the final-state tolerances; final: the
+    problem itself (the last stage, whose result is verified and returned)."""
+
+    set_points: int
+    rho: float | None = None
+    eps_path: float | None = None
+    final_tolerance: FinalTolerance | None = None
+    final: bool = False
+
+    def problem(self, problem: Problem, payload_max: float | None = None) -> Problem:
+        """The stage's problem: the user's, on the stage's grid with its tolerances (and the
+        payload bound payload_max [kg], a penalty stage's cap)."""
+        if self.final:
+            return problem
+        changes: dict = {"set_points": self.set_points}
+        if payload_max is not None:
+            changes["payload_max"] = payload_max
+        if self.eps_path is not None:
+            changes["eps_path"] = self.eps_path
+        if self.final_tolerance is not None:
+            changes["final_tolerance"] = self.final_tolerance
+        return problem.replace(**changes)
+
+    def label(self, index: int, count: int, problem: Problem) -> str:
+        """'main' for the final stage, else 'stage k/N (what it changes)' (index from 0)."""
+        if self.final:
+            return "main"
+        notes = []
+        if self.rho is not None:
+            notes.append(f"rho {self.rho:g}")
+        if self.eps_path is not None:
+            notes.append(f"path tolerance {self.eps_path:g} rad")
+        if self.final_tolerance is not None:
+            f = [a / b for a, b in zip(self.final_tolerance.as_tuple(), problem.final_tolerance.as_tuple())
+                 if math.isfinite(a) and math.isfinite(b) and b > 0]
+            notes.append(f"final tolerances x{max(f):g}" if f else "loose final tolerances")
+        if self.set_points != problem.set_points:
+            notes.append(f"{self.set_points} set points")
+        return f"stage {index + 1}/{count}" + (f" ({', '.join(notes)})" if notes else "")
+
+
+def plan_stages(problem: Problem, options: SolverOptions) -> list[Stage]:
+    """The continuation plan of a solve, in order (each stage starts from the previous one's
+    torques and payload):
+
+    1. penalty stages (SolverOptions.penalty_continuation: smaller penalties rho first; by
+       default only with correction 'lp' or 'none' on a flexible arm with light hubs whose
+       final deflections are imposed): the ILP may trade final-state error for payload and
+       climb to a heavier payload than it reaches while the end condition binds every step;
+    2. given path: the path tolerances of SolverOptions.path_continuation above the
+       problem's, loosest first;
+    3. flexible arm whose final deflections are imposed: the final-state tolerances x each
+       factor of SolverOptions.tolerance_continuation above 1 (default (100, 10) with the 'lp'
+       and 'none' corrections, none with the projection): the nonlinearity of the final
+       vibration state limits the ILP's steps, and a loose end condition lets it find the
+       payload first;
+    (all on the first grid) then 4. each coarse grid of SolverOptions.mesh (None: `auto_mesh`)
+    and last the problem itself."""
+    mesh = auto_mesh(problem) if options.mesh is None else options.mesh
+    grids = [V.integer(int(m), "mesh entry", 2) for m in mesh] + [problem.set_points]
+    flexible = problem.arm.n_coordinates > problem.arm.n_links
+    # The continuation stages serve the hypersensitive end state of a flexible arm; along a
+    # given path with path_end 'report' the LP imposes none of it.
+    end_vibration = flexible and math.isfinite(problem.imposed_final_tolerance[2])
+    penalties = options.penalty_continuation
+    if penalties is None:
+        light = end_vibration and light_hubs(problem) and options.correction != "projection"
+        penalties = (0.1, 1.0) if light else ()
+    stages = [Stage(grids[0], rho=r) for r in penalties if r < options.rho]
+    for eps in (options.path_continuation if problem.q_path is not None else ()):
+        if eps > problem.eps_path:
+            stages.append(Stage(grids[0], eps_path=eps))
+    factors = options.tolerance_continuation
+    if factors is None:
+        factors = () if options.correction == "projection" else (100.0, 10.0)
+    base = np.array(problem.final_tolerance.as_tuple())
+    for f in (factors if end_vibration else ()):
+        if f > 1:
+            stages.append(Stage(grids[0], final_tolerance=FinalTolerance(*(f * base))))
+    stages += [Stage(m) for m in grids[:-1]] + [Stage(problem.set_points, final=True)]
+    return stages

@@ -1,0 +1,151 @@
+"""How a solve ended: a Status, and the events that explain it.
+
+A run records what happened as structured `Event`s (the stopping reason, elastic mode, a
+fallback to an earlier iterate, a retry, ...); `Result.message` is rendered from them, so
+the message and the data cannot disagree, and a program reads the data instead of parsing
+the words.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import Any
+
+__all__ = ["Status", "Event", "EVENT_KINDS", "render_message", "is_outcome", "STOPPING_TESTS"]
+
+# The stopping tests (paper eqs. 35-37), as the messages name them.
+STOPPING_TESTS = "the stopping tests (final-state slack, state change, payload change)"
+
+
+class Status(str, Enum):
+    """How a solve (or one ILP run) ended. A str: compares equal to its value, and JSON and
+    the CLI print the value."""
+
+    CONVERGED = "converged"
+    NOT_VERIFIED = "not_verified"            # converged, but the continuous re-simulation breaks a tolerance
+    MAX_ITERATIONS = "max_iterations"
+    TRUST_REGION_COLLAPSED = "trust_region_collapsed"
+    LP_INFEASIBLE = "lp_infeasible"
+    LP_FAILED = "lp_failed"
+    INTERRUPTED = "interrupted"
+
+    def __str__(self) -> str:
+        return self.value
+
+    def __format__(self, spec: str) -> str:
+        return format(self.value, spec)
+
+
+def _groups(groups: list) -> str:
+    return ", ".join(groups) if groups else "no single constraint family (a combination)"
+
+
+def _elastic_note(e: "Event") -> str:
+    return f"elastic mode after the infeasible LP of iteration {e.iteration}"
+
+
+def _said(d: dict) -> str:
+    """'status, payload kg, verified' of an outcome dict (status, payload_mass, verified)."""
+    return f"{d['status']}, {d['payload_mass']:.6g} kg, {'verified' if d['verified'] else 'not verified'}"
+
+
+# kind -> (how it joins the message: '; ' a clause, '(' a parenthetical note, '' the first
+# clause; its text from the event)
+_RENDER: dict[str, tuple[str, Any]] = {
+    "stopping_tests_met": ("", lambda e: f"{STOPPING_TESTS} were met after {e.iteration} iterations"),
+    "first_order_optimal": ("", lambda e: (
+        f"first-order optimal after {e.iteration} iterations: the LP over the initial move limits gains "
+        f"{e.data['gain']:.2g} <= {e.data['fraction']:g} payload_tol")),
+    "max_iterations": ("", lambda e: f"stopped after {e.data['max_iterations']} iterations without meeting {STOPPING_TESTS}"),
+    "trust_region_collapsed": ("", lambda e: (
+        (f"the proximal weight grew above {e.data['factor']:g} times its start" if e.data["cause"] == "proximal_weight"
+         else f"move limits shrank below {e.data['factor']:g} of their initial size")
+        + f" at iteration {e.iteration}: the linearisation does not predict the nonlinear rollout")),
+    "lp_infeasible": ("", lambda e: (f"the LP of iteration {e.iteration} is infeasible; relaxing {_groups(e.data['groups'])} "
+                                     "alone would make it feasible")),
+    "lp_failed": ("", lambda e: (f"iteration {e.iteration}: {e.data['error']}; the linearised dynamics are out of range"
+                                 if "error" in e.data else
+                                 f"HiGHS returned '{e.data['solver_status']}' at iteration {e.iteration}")),
+    "interrupted": ("", lambda e: (
+        f"interrupted by the user after {'the start' if e.iteration is None else f'iteration {e.iteration}'}"
+        + ("" if e.data.get("returned_iteration") is None else
+           f"; returned: the best iterate so far (iteration {e.data['returned_iteration']}, "
+           f"{e.data['payload_mass']:.6g} kg)"))),
+    "interrupted_run": ("", lambda e: (f"interrupted by the user at iteration {e.iteration}; the last accepted "
+                                       "iterate is returned")),
+    # elastic mode: entered after the infeasible (or failed) LP of `iteration`; resolved (a note)
+    # or not (the run's end: the constraints still broken)
+    "elastic_mode": ("(", _elastic_note),
+    "elastic_unresolved": ("", lambda e: (
+        _RENDER[e.data["cause"]["kind"]][1](Event(**e.data["cause"]))
+        + (" (a nearly infeasible LP)" if e.data["cause"]["kind"] == "lp_failed" else "")
+        + (f"; elastic mode from there on converged to a trajectory that still breaks them (largest scaled "
+           f"violation {e.data['violation']:.3g}): no feasible trajectory near this one" if e.data["ended"] == "converged"
+           else f"; elastic mode from there on ended ({e.data['ended']}: {e.data['ended_message']}) with the "
+                f"constraints still broken (scaled violation {e.data['violation']:.3g})"))),
+    "verification_failed": ("; ", lambda e: "but the continuous re-simulation breaks: " + "; ".join(e.data["reasons"])),
+    "earlier_iterate_returned": ("; ", lambda e: (
+        f"the last iterate ({e.data['last_payload_mass']:.6g} kg) does not verify (" + "; ".join(e.data["reasons"])
+        + f"), so iterate {e.iteration} ({e.data['payload_mass']:.6g} kg), the best that does, is returned")),
+    "goal_missed": ("; ", lambda e: (
+        "the goal is not reached (final-state slack, in units of slack_scale: "
+        + ", ".join(f"{k} {v:.3g}" for k, v in e.data["slack"].items())
+        + f"): it may be unreachable in t_final with {e.data['payload_mass']:.4g} kg, or the ILP stalled short of it "
+        "(another initial_torque or more iterations may get there); flexdlcc.minimum_t_final "
+        "(CLI: --min-t-final) finds the shortest t_final that reaches it with a given payload")),
+    "payload_at_cap": ("; ", lambda e: (
+        f"the payload is at the ILP's cap of {e.data['cap']:.4g} kg (PAYLOAD_CAP_FACTOR = {e.data['factor']:g} x "
+        "a rigid bang-bang estimate): the iterates are far from feasible (a Problem.payload_max replaces "
+        "the cap if a payload that heavy is meant)")),
+    "start_diverged": ("; ", lambda e: (f"the automatic initial guess diverged ({e.data['error']}), so the solve "
+                                        "started from zero torque")),
+    "retry_without_penalty_stages": ("(", lambda e: (
+        f"solved again without the penalty stages: with them the solve ended {_said(e.data['other'])}"
+        if e.data["kept"] == "retry" else f"a second solve without the penalty stages ended {_said(e.data['other'])}")),
+    "best_of_starts": ("(", lambda e: (
+        f"best of {e.data['starts']} starts, from {e.data['start']}; "
+        + "; ".join(f"{d['start']}: {_said(d)}" for d in e.data["others"]))),
+}
+
+
+@dataclass
+class Event:
+    """Something that shaped a result: kind (one of EVENT_KINDS), the iteration it refers to
+    (None: none), and its data (plain JSON values: payloads [kg], groups, reasons)."""
+
+    kind: str
+    iteration: int | None = None
+    data: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.kind not in _RENDER:
+            raise ValueError(f"unknown event kind {self.kind!r}; one of {', '.join(_RENDER)}")
+
+    def text(self) -> str:
+        """The event in words, as the message says it."""
+        return _RENDER[self.kind][1](self)
+
+
+#: Every kind of event a result may carry.
+EVENT_KINDS = tuple(_RENDER)
+
+
+def is_outcome(event: Event) -> bool:
+    """The event is how a run ended (the message's main clause; a result carries one)."""
+    return _RENDER[event.kind][0] == ""
+
+
+def render_message(events: list[Event]) -> str:
+    """Result.message: the outcome event first, then the others in order as '; ' clauses or
+    parenthetical notes."""
+    out = ""
+    for e in sorted(events, key=lambda e: not is_outcome(e)):
+        join, _ = _RENDER[e.kind]
+        text = e.text()
+        if not out:
+            out = text
+        elif join == "(":
+            out += f" ({text})"
+        else:
+            out += "; " + text
+    return out

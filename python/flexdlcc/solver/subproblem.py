@@ -1,0 +1,153 @@
+"""The subproblem of an iteration (docs/method.md §5): the LP's settings, what its solution
+predicts, its first-order optimality measure, and the proximal step's quadratic term."""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from .. import _core
+from ..lp import LpSolver
+from ..problem import Problem
+from .options import SolverOptions
+from .scales import light_hubs, payload_cap, payload_scale
+
+__all__ = ["lp_settings", "lp_final_state", "step_cost_paid", "full_radius_gain", "takes_proximal_step",
+           "proximal_terms", "proximal_smoothing", "CRITICALITY_FRACTION", "PROXIMAL_TIME_FRACTION"]
+
+def lp_settings(problem: Problem, opt: SolverOptions) -> Any:
+    s = _core.LpSettings()
+    n = problem.arm.n_links
+    s.form = _core.LpForm.sparse if opt.form == "sparse" else _core.LpForm.condensed
+    s.torque_limits = bool(problem.torque_limits)
+    s.K1 = problem.K1
+    s.K2 = problem.K2
+    s.q_lo = problem.q_lower
+    s.q_hi = problem.q_upper
+    s.qd_max = problem.qd_max
+    s.delta_max = problem.delta_max
+    s.d_max = math.inf if problem.d_max is None else problem.d_max
+    s.polygon_sides = problem.polygon_sides
+    s.X_final = problem.X_final
+    # The LP aims inside the final-state tolerances (lp_tolerance_fraction of them) and leaves
+    # the rest for the gap between the discrete map and the continuous model.
+    s.final_tol = opt.lp_tolerance_fraction * problem.tolerance_vector()
+    s.slack_scale = np.asarray(opt.slack_scale, dtype=float)
+    s.rho = opt.rho
+    s.optimise_inertia = problem.inertia_weight is not None
+    s.w_I = problem.inertia_weight or 0.0
+    s.payload_max = payload_cap(problem)
+    if problem.q_path is not None:
+        s.q_path = np.ascontiguousarray(problem.q_path.T)
+        s.eps_path = problem.eps_path
+    s.Delta_T = np.ones(n)
+    if opt.step_cost > 0:
+        torque_scale = np.where(np.isfinite(problem.K1) & (problem.K1 > 0), problem.K1, 1.0)
+        s.step_cost = opt.step_cost * payload_scale(problem) / (torque_scale * problem.torque_nodes)
+    every = problem.n_sub_used  # more than the interior sub-steps: all of them
+    s.substep_points = every if opt.substep_points is None else opt.substep_points
+    s.tip_substep_points = opt.tip_substep_points
+    s.torque_bound_substeps = s.substep_points > 0
+    s.tip_bound_substeps = s.tip_substep_points > 0
+    return s
+
+
+def lp_final_state(lp: dict, x: np.ndarray, tr: Any, n_state: int, m: int, n: int) -> np.ndarray:
+    """The LP's prediction of X(m+1)."""
+    if lp["col_X"] >= 0:
+        c = int(lp["col_X"]) + n_state * (m - 1)
+        return x[c:c + n_state]
+    a = tr.alpha(m)
+    T = x[int(lp["col_T"]):int(lp["col_T"]) + a.shape[1]]
+    return tr.X0[m] + tr.gamma_m[m] * x[int(lp["col_mp"])] + tr.gamma_I[m] * x[int(lp["col_Ip"])] + a @ T
+
+
+def step_cost_paid(lp: dict, x: np.ndarray) -> float:
+    """The part of the LP objective that is the cost of the torque step (SolverOptions.step_cost)."""
+    c = int(lp["col_step"])
+    if c < 0:
+        return 0.0
+    k = int(lp["n_col"]) - c
+    return float(lp["cost"][c:c + k] @ x[c:c + k])
+
+
+#: Fraction of payload_tol below which the LP's gain over the initial move limits counts as
+#: first-order optimal. Measured on examples/paper_two_link.toml (projection, no tolerance
+#: stages): at 1.0 the run stopped at 0.059477 kg, 2.3e-4 kg below where its steps were still
+#: creeping (0.059705 kg): the linear model's gain underestimates the curved path's.
+CRITICALITY_FRACTION = 0.1
+
+
+def full_radius_gain(lp_solver: LpSolver, core: Any, lin: Any, settings: Any, tr: Any, dT0: np.ndarray,
+                      dm0: float, dI0: float, merit: float) -> float | None:
+    """The merit the LP predicts to gain within the initial move limits (None: no optimal LP):
+    the first-order optimality measure of trust-region SLP (zero exactly at a KKT point)."""
+    saved = (np.array(settings.Delta_T), settings.Delta_m, settings.Delta_I)
+    settings.Delta_T, settings.Delta_m, settings.Delta_I = dT0, dm0, dI0
+    try:
+        lp = _core.assemble_lp(core, lin, settings, tr)
+        sol = lp_solver.solve(lp)
+    except RuntimeError:
+        return None
+    finally:
+        settings.Delta_T, settings.Delta_m, settings.Delta_I = saved
+    if sol.status != "optimal":
+        return None
+    return -sol.objective + step_cost_paid(lp, sol.x) - merit
+
+
+#: The proximal step's smoothing time tau (SolverOptions.proximal_time_scale) on an arm with
+#: light hubs (`light_hubs`), as a fraction of the motion time. Measured on the paper case
+#: (m = 30, the weights written there as alpha I + (1 - alpha) D' D, tau / Omega =
+#: (1 / alpha)^(1/4)): iterations to the optimum 347 without smoothing; with first differences
+#: D 165 (alpha 0.1), 157 (0.01), 135 (1e-4); with second differences 128 (alpha 0.01: tau =
+#: 0.105 s), 97 (alpha 1e-3: tau = 0.187 s). On arms with heavier hubs it costs: the one-link
+#: examples/vertical_gravity.toml took 378 iterations with it and 60 without (the LP step:
+#: 59), examples/paper_two_link.toml (hub rotors) 302 with it, 390 without (LP step: 464), so
+#: those arms get none.
+PROXIMAL_TIME_FRACTION = 0.19
+
+
+def takes_proximal_step(problem: Problem, opt: SolverOptions) -> bool:
+    """SolverOptions.step: 'auto' takes the proximal step on a flexible arm with the projection
+    (its optimum is no vertex of the LP) and the LP step otherwise (a rigid arm's bang-bang
+    optimum is a vertex; the 'lp' and 'none' corrections are the baselines)."""
+    if opt.step != "auto":
+        return opt.step == "proximal"
+    return opt.correction == "projection" and problem.arm.n_coordinates > problem.arm.n_links
+
+
+def proximal_terms(lp: dict, T: np.ndarray, mp: float, Ip: float, weights: tuple, smoothing: float) -> tuple:
+    """P and q of the proximal step's term 1/2 u' W^1/2 (I + smoothing D2' D2) W^1/2 u + 1/2 w_m
+    (m_p - m_p^k)^2 + 1/2 w_I (I_p - I_p^k)^2 over the LP's columns, u = T - T^k node by node;
+    weights: (W per joint [kg per (N m)^2], w_m [1/kg], w_I [kg per (kg m^2)^2]); D2 the second
+    difference between consecutive nodes of one joint (smoothing: (tau / Omega)^4): a torque
+    step's component at frequency w costs about 1 + (tau w)^4 times its mean square."""
+    import scipy.sparse as sp
+    n_col, c_T, c_mp, c_Ip = int(lp["n_col"]), int(lp["col_T"]), int(lp["col_mp"]), int(lp["col_Ip"])
+    K, n = T.shape
+    root = sp.diags(np.sqrt(np.tile(weights[0], K)))
+    P_T = root @ root
+    if K >= 3 and smoothing > 0:
+        rows = n * (K - 2)
+        D2 = sp.diags([np.ones(rows), -2.0 * np.ones(rows), np.ones(rows)], [0, n, 2 * n], shape=(rows, n * K))
+        P_T = P_T + smoothing * (root @ D2.T @ D2 @ root)
+    P_T = P_T.tocoo()
+    rows = np.r_[P_T.row + c_T, c_mp, c_Ip]
+    cols = np.r_[P_T.col + c_T, c_mp, c_Ip]
+    P = sp.csc_matrix((np.r_[P_T.data, weights[1], weights[2]], (rows, cols)), shape=(n_col, n_col))
+    q = np.zeros(n_col)
+    q[c_T:c_T + T.size] = -(P_T @ T.ravel())
+    q[c_mp], q[c_Ip] = -weights[1] * mp, -weights[2] * Ip
+    return P, q
+
+
+def proximal_smoothing(problem: Problem, opt: SolverOptions) -> float:
+    """(tau / Omega)^4, the weight of the second differences in the proximal term (tau:
+    SolverOptions.proximal_time_scale; None: PROXIMAL_TIME_FRACTION x the motion time on an
+    arm with light hubs, 0 on others)."""
+    tau = opt.proximal_time_scale
+    if tau is None:
+        tau = PROXIMAL_TIME_FRACTION * (problem.t_final - problem.t_start) if light_hubs(problem) else 0.0
+    return (tau / problem.interval) ** 4

@@ -1,0 +1,223 @@
+"""The solver object: the stage plan, the trust region, the recovery policy, Status and events
+(flexdlcc.solver), through its public classes."""
+import json
+import math
+import types
+
+import numpy as np
+import pytest
+
+import flexdlcc
+from flexdlcc.cases import paper_two_link, paper_two_link_path
+from flexdlcc.solver import (EVENT_KINDS, Event, GridSolver, Solver, SolverOptions, Stage, Status, TrustRegion,
+                             plan_stages)
+from flexdlcc.solver.recovery import ELASTIC_SHRINK, MAX_ELASTIC_SHRINKS, MAX_WIDENINGS, WIDEN, Recovery
+from flexdlcc.solver.status import is_outcome, render_message
+from flexdlcc.solver.trust_region import (MIN_PROXIMAL_WEIGHT, PROXIMAL_DECREASE, PROXIMAL_FAST_DECREASE,
+                                          PROXIMAL_INCREASE)
+
+from test_ilp import T_F, THETA_F, J_ARM, L, rigid_problem
+
+
+# -- the stage plan ------------------------------------------------------------------------
+
+def test_default_plan_of_the_paper_case_is_the_problem_alone():
+    """With the proximal step and the projection no continuation is needed: one stage, the
+    problem itself, labelled 'main'."""
+    p = paper_two_link()
+    stages = Solver(p).stages
+    assert stages == [Stage(30, final=True)]
+    assert stages[0].problem(p) is p and stages[0].label(0, 1, p) == "main"
+
+
+def test_baseline_plan_has_penalty_and_tolerance_stages_before_the_problem():
+    """The 'lp' correction on the light-hubbed paper arm: penalties 0.1 and 1 first, then the
+    final tolerances x100 and x10, then the problem; each stage's problem carries its change."""
+    p = paper_two_link()
+    stages = plan_stages(p, SolverOptions(correction="lp"))
+    assert [s.rho for s in stages] == [0.1, 1.0, None, None, None]
+    assert [s.final for s in stages] == [False] * 4 + [True]
+    base = np.array(p.final_tolerance.as_tuple())
+    for s, f in zip(stages[2:4], (100.0, 10.0)):
+        assert np.allclose(s.final_tolerance.as_tuple(), f * base)
+        assert np.allclose(s.problem(p).final_tolerance.as_tuple(), f * base)
+    assert stages[0].label(0, 5, p) == "stage 1/5 (rho 0.1)"
+    assert stages[2].label(2, 5, p) == "stage 3/5 (final tolerances x100)"
+    # a heavy-hubbed arm gets no penalty stages, a rigid one no continuation at all
+    assert [s.rho for s in plan_stages(paper_two_link(hub_inertia=0.01), SolverOptions(correction="lp"))] == [None] * 3
+    assert plan_stages(rigid_problem(4.0, 3.0, 20), SolverOptions(correction="lp")) == [Stage(20, final=True)]
+
+
+def test_plan_on_a_fine_grid_goes_through_the_coarse_ones():
+    """m = 3000 on the paper arm: the automatic mesh solves on 30 and 300 set points first;
+    an explicit mesh replaces it, and mesh=[] removes it."""
+    p = paper_two_link(set_points=3000)
+    assert [(s.set_points, s.final) for s in plan_stages(p, SolverOptions())] == [(30, False), (300, False),
+                                                                                   (3000, True)]
+    assert [s.set_points for s in plan_stages(p, SolverOptions(mesh=[100]))] == [100, 3000]
+    assert plan_stages(p, SolverOptions(mesh=[])) == [Stage(3000, final=True)]
+    coarse = plan_stages(p, SolverOptions())[0]
+    assert coarse.problem(p).set_points == 30 and coarse.label(0, 3, p) == "stage 1/3 (30 set points)"
+
+
+def test_plan_of_a_given_path_tightens_its_tolerance_first():
+    """path_continuation: the path tolerances above the problem's, loosest first, on the first
+    grid; the one not above eps_path is dropped."""
+    p = paper_two_link_path()
+    stages = plan_stages(p, SolverOptions(path_continuation=(0.1, 0.01, p.eps_path)))
+    assert [s.eps_path for s in stages] == [0.1, 0.01, None]
+    assert stages[1].problem(p).eps_path == 0.01
+    assert stages[0].label(0, 3, p) == "stage 1/3 (path tolerance 0.1 rad)"
+
+
+def test_plan_needs_no_solve_and_a_penalty_stage_caps_the_payload():
+    p = paper_two_link()
+    stage = plan_stages(p, SolverOptions(penalty_continuation=(0.5,)))[0]
+    assert stage.rho == 0.5 and stage.problem(p, payload_max=1.5).payload_max == 1.5
+
+
+# -- the trust region ----------------------------------------------------------------------
+
+def _region(proximal=False):
+    return TrustRegion(np.array([1.0, 2.0]), 0.1, 0.4, proximal=proximal, weight=0.01, expand_ratio=0.75,
+                       min_move_limit=1e-3)
+
+
+def test_lp_step_trust_region_shrinks_on_poor_steps_and_grows_at_its_limit():
+    r = _region()
+    r.update(-1.0, False)                   # rejected: a quarter
+    assert np.allclose(r.dT, [0.25, 0.5]) and math.isclose(r.dm, 0.025) and math.isclose(r.dI, 0.1)
+    r.update(0.2, True)                     # accepted but poor: a half
+    assert np.allclose(r.dT, [0.125, 0.25])
+    r.update(0.9, True, at_limit=False)     # good, inside the limits: unchanged
+    assert np.allclose(r.dT, [0.125, 0.25])
+    for _ in range(10):                     # good at the limit: doubles, up to 4 x its start
+        r.update(0.9, True, at_limit=True)
+    assert np.allclose(r.dT, [4.0, 8.0]) and math.isclose(r.dm, 2 ** 10 * 0.0125)
+    assert r.relative_step(np.array([2.0, -8.0]), 0.0, 0.0) == 1.0
+    assert r.collapsed() is None
+
+
+def test_lp_step_trust_region_collapses_below_min_move_limit():
+    r = _region()
+    for _ in range(4):
+        r.update(-1.0, False)
+    assert r.collapsed() is None            # 4^-4 = 3.9e-3: not yet below 1e-3
+    r.update(-1.0, False)                   # 4^-5 = 9.8e-4
+    assert r.collapsed() == {"cause": "move_limits", "factor": 1e-3}
+    e = Event("trust_region_collapsed", 5, r.collapsed())
+    assert e.text().startswith("move limits shrank below 0.001 of their initial size at iteration 5")
+
+
+def test_proximal_weight_is_the_trust_region_of_the_proximal_step():
+    """Rejected: mu x PROXIMAL_INCREASE, the move limits stay; good: mu / PROXIMAL_DECREASE, or
+    / PROXIMAL_FAST_DECREASE when the step needed no correction, never below the floor; while
+    the iterate breaks the subproblem's rows a poor step shortens the move limits instead, and
+    a good one brings them back to their initial size."""
+    r = _region(proximal=True)
+    w0 = r.proximal_weights()
+    assert np.allclose(w0[0], 0.01 * 0.1 / np.array([1.0, 4.0])) and math.isclose(w0[1], 0.01 / 0.1)
+    r.update(-1.0, False)
+    assert math.isclose(r.mu, 0.01 * PROXIMAL_INCREASE) and np.allclose(r.dT, [1.0, 2.0])
+    r.update(0.9, True)
+    assert math.isclose(r.mu, 0.01 * PROXIMAL_INCREASE / PROXIMAL_DECREASE)
+    r.update(0.9, True, linear_enough=True)
+    assert math.isclose(r.mu, 0.01 * PROXIMAL_INCREASE / PROXIMAL_DECREASE / PROXIMAL_FAST_DECREASE)
+    for _ in range(40):
+        r.update(1.0, True, linear_enough=True)
+    assert r.mu == MIN_PROXIMAL_WEIGHT
+    mu = r.mu
+    r.update(-1.0, False, iterate_breaks_rows=True)
+    assert r.mu == mu and np.allclose(r.dT, [0.25, 0.5])
+    r.update(1.0, True)
+    assert np.allclose(r.dT, [0.5, 1.0])
+    r.update(1.0, True)
+    r.update(1.0, True)
+    assert np.allclose(r.dT, [1.0, 2.0]) and r.dm == 0.1   # back to, not beyond, the start
+    r.mu = 0.011 / 1e-3
+    assert r.collapsed() == {"cause": "proximal_weight", "factor": 1e3}
+
+
+# -- the recovery policy -------------------------------------------------------------------
+
+def test_recovery_widens_then_goes_elastic_and_shrinks_failing_lps():
+    settings = types.SimpleNamespace(elastic=False)
+    region = _region()
+    rec = Recovery(settings, elastic=True)
+    for _ in range(MAX_WIDENINGS):          # infeasible only inside the move limits: widen
+        assert rec.after_infeasible(3, ["move_limits"], region) is None
+    assert np.allclose(region.dT, WIDEN ** MAX_WIDENINGS * np.array([1.0, 2.0])) and not rec.elastic
+    assert rec.after_infeasible(4, ["move_limits", "torque_speed"], region) is None   # then elastic
+    assert settings.elastic and rec.elastic and rec.elastic_cause.iteration == 4
+    assert rec.elastic_groups == ["move_limits", "torque_speed"]
+    dT = region.dT.copy()
+    for _ in range(MAX_ELASTIC_SHRINKS):    # elastic, still failing: smaller steps
+        assert rec.after_failure(5, "unknown", region) is None
+    assert np.allclose(region.dT, dT * ELASTIC_SHRINK ** MAX_ELASTIC_SHRINKS)
+    stop = rec.after_failure(5, "unknown", region)
+    assert stop.kind == "lp_failed" and stop.text() == "HiGHS returned 'unknown' at iteration 5"
+    # without elastic mode an infeasible LP ends the run, named by its families
+    rec = Recovery(types.SimpleNamespace(elastic=False), elastic=False)
+    stop = rec.after_infeasible(1, ["path"], region)
+    assert stop.kind == "lp_infeasible" and "relaxing path alone" in stop.text()
+
+
+# -- one run, Status and events ------------------------------------------------------------
+
+def test_grid_solver_is_the_run_that_solve_makes():
+    """On a rigid arm a solve is one run from zero torque: the GridSolver of the plan's final
+    stage, stepped by hand, records the same iterations and ends where solve() does, with a
+    callback called once per iteration."""
+    p = rigid_problem(4.0, 3.0, 20)
+    full = flexdlcc.solve(p, progress=False)
+    seen = []
+    solver = Solver(p, progress=False).grid_solver(final_level=True, callbacks=[seen.append])
+    assert isinstance(solver, GridSolver) and not solver.proximal
+    r = solver.solve(np.zeros((p.torque_nodes, 1)), 0.0)
+    assert r.status == full.status == Status.CONVERGED
+    assert r.payload_mass == full.payload_mass and len(seen) == r.iterations == full.iterations
+    assert [h.merit_new for h in r.history] == [h.merit_new for h in full.history]
+    assert r.events[0].kind == "stopping_tests_met" and r.message == render_message(r.events)
+    assert solver.trust_region.dm > 0 and solver.recovery.widenings == 0
+
+
+def test_status_is_a_str_and_events_round_trip(tmp_path):
+    """Result.status is a Status that compares, formats and serialises as its value; the
+    events serialise to JSON and load back; the message is rendered from them, outcome first."""
+    p = rigid_problem(4.0, 3.0, 20)
+    r = flexdlcc.solve(p, progress=False, max_iterations=3)
+    assert r.status is Status.MAX_ITERATIONS and r.status == "max_iterations" and f"{r.status}" == "max_iterations"
+    assert [e.kind for e in r.events if is_outcome(e)] == ["max_iterations"]
+    assert r.message.startswith("stopped after 3 iterations") and r.message == render_message(r.events)
+    d = json.loads(r.to_json())
+    assert d["status"] == "max_iterations" and d["events"][0]["kind"] == "max_iterations"
+    r.save(str(tmp_path / "res"))
+    back = flexdlcc.Result.load(str(tmp_path / "res"))
+    assert back.status is Status.MAX_ITERATIONS and back.events == r.events
+    with pytest.raises(ValueError, match="unknown event kind"):
+        Event("no_such_kind")
+    assert {"elastic_mode", "earlier_iterate_returned", "retry_without_penalty_stages"} <= set(EVENT_KINDS)
+
+
+def test_elastic_outcome_is_an_event_with_its_cause():
+    """The infeasible given path of test_ilp: the run ends lp_infeasible, its outcome event is
+    elastic_unresolved, which carries the infeasible LP that started elastic mode."""
+    def path(t):
+        s = np.clip(np.asarray(t, float) / T_F, 0, 1)
+        q = THETA_F * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
+        return np.column_stack([L * np.cos(q), L * np.sin(q)])
+    p = rigid_problem(0.5, 1e12, 20, path=path)
+    r = flexdlcc.solve(p, max_iterations=40, path_continuation=(), progress=False)
+    assert r.status == Status.LP_INFEASIBLE
+    outcome = [e for e in r.events if is_outcome(e)]
+    assert len(outcome) == 1 and outcome[0].kind == "elastic_unresolved"
+    assert outcome[0].data["cause"]["kind"] == "lp_infeasible" and outcome[0].data["violation"] > 0
+    assert r.infeasible_groups == outcome[0].data["cause"]["data"]["groups"]
+
+
+def test_closed_form_payload_through_the_solver_object():
+    """The rigid bang-bang capacity K1 t_f^2 / (4 theta_f) - J_arm (over L^2) by Solver.solve."""
+    p = rigid_problem(4.0, 1e12, 20)
+    r = Solver(p, progress=False).solve()
+    exact = (4.0 * T_F ** 2 / (4 * THETA_F) - J_ARM) / L ** 2
+    assert r.converged and r.verified and abs(r.payload_mass - exact) / exact < 2e-2
