@@ -75,25 +75,23 @@ class PiqpEngine:
         {"max_iter": 500},
     )
 
-    def __init__(self, eps_abs: float = 1e-9, eps_rel: float = 1e-10) -> None:
+    def __init__(self, eps_abs: float = 1e-9, eps_rel: float = 1e-10, screen_rows: bool = False) -> None:
         try:
             import piqp
         except ImportError as exc:  # pragma: no cover (a dependency)
             raise RuntimeError("lp_method='piqp' needs the piqp package: pip install piqp") from exc
         self._piqp = piqp
         self.eps_abs, self.eps_rel = eps_abs, eps_rel
+        self.screen_rows = screen_rows
+        self._working: np.ndarray | None = None  # the rows carried into the next solve (screen_rows)
+        self.rows_solved = 0                     # rows of the last solve's final round (screen_rows)
 
-    def solve(self, lp: dict, P: "Any" = None, q: np.ndarray | None = None) -> QpSolution:
-        import scipy.sparse as sp
+    def _solve_rows(self, P_upper: Any, c: np.ndarray, A: Any, lo: np.ndarray, hi: np.ndarray, eq: np.ndarray,
+                    rows: np.ndarray, lp: dict) -> tuple[str, Any, int]:
+        """PIQP over the rows `rows` (a mask): (status, the solver, interior-point iterations)."""
         piqp = self._piqp
-        n_col, n_row = int(lp["n_col"]), int(lp["n_row"])
-        A = sp.csc_matrix((lp["a_value"], lp["a_index"], lp["a_start"]), shape=(n_row, n_col)).tocsr()
-        lo, hi = np.asarray(lp["row_lower"]), np.asarray(lp["row_upper"])
-        eq = lo == hi  # the dynamics rows (and any other equality)
-        A_eq, G = A[eq].tocsc(), A[~eq].tocsc()
-        c = np.asarray(lp["cost"], dtype=float) + (0.0 if q is None else q)
-        P_upper = sp.csc_matrix((n_col, n_col)) if P is None else sp.triu(P, format="csc")
-        t0 = time.perf_counter()
+        A_eq, G = A[eq & rows].tocsc(), A[~eq & rows].tocsc()
+        ineq = ~eq & rows
         iterations, status, solver = 0, "failed", None
         for settings in self.CHAIN:
             solver = piqp.SparseSolver()
@@ -102,7 +100,7 @@ class PiqpEngine:
                 setattr(solver.settings, k, v)
             for k, v in settings.items():
                 setattr(solver.settings, k, getattr(piqp, v) if k == "kkt_solver" else v)
-            solver.setup(P_upper, c, A_eq, lo[eq], G, lo[~eq], hi[~eq], lp["col_lower"], lp["col_upper"])
+            solver.setup(P_upper, c, A_eq, lo[eq & rows], G, lo[ineq], hi[ineq], lp["col_lower"], lp["col_upper"])
             st = solver.solve()
             iterations += int(solver.result.info.iter)
             if st == piqp.PIQP_SOLVED:
@@ -111,16 +109,65 @@ class PiqpEngine:
             if st == piqp.PIQP_PRIMAL_INFEASIBLE:
                 status = "infeasible"
                 break
+        return status, solver, iterations
+
+    def solve(self, lp: dict, P: "Any" = None, q: np.ndarray | None = None) -> QpSolution:
+        """The LP (or with P, q the QP). With screen_rows, the inequality rows are screened
+        lazily: the solve carries the equality rows and the rows near-active at the last
+        solution (within SCREEN_MARGIN (1 + |row value|)); rows the solution then breaks are
+        added and it is solved again, up to MAX_SCREEN_ROUNDS times, then over every row. A
+        solution that meets every row is that of the whole problem (the rows left out are
+        inactive at it: their multipliers are zero), and a screened problem that is
+        infeasible proves the whole one infeasible (it is a relaxation)."""
+        import scipy.sparse as sp
+        n_col, n_row = int(lp["n_col"]), int(lp["n_row"])
+        A = sp.csc_matrix((lp["a_value"], lp["a_index"], lp["a_start"]), shape=(n_row, n_col)).tocsr()
+        lo, hi = np.asarray(lp["row_lower"]), np.asarray(lp["row_upper"])
+        eq = lo == hi  # the dynamics rows (and any other equality)
+        c = np.asarray(lp["cost"], dtype=float) + (0.0 if q is None else q)
+        P_upper = sp.csc_matrix((n_col, n_col)) if P is None else sp.triu(P, format="csc")
+        every = np.ones(n_row, dtype=bool)
+        rows = every
+        if self.screen_rows and self._working is not None and self._working.shape[0] == n_row:
+            rows = self._working | eq
+        t0 = time.perf_counter()
+        iterations = 0
+        for round_ in range(MAX_SCREEN_ROUNDS + 1):
+            status, solver, its = self._solve_rows(P_upper, c, A, lo, hi, eq, rows, lp)
+            iterations += its
+            if status == "failed" and not rows.all():
+                rows = every  # a screened QP PIQP cannot solve: the whole one
+                continue
+            if status != "optimal" or rows.all():
+                break
+            value = A @ np.asarray(solver.result.x)
+            tol = 10 * self.eps_abs * (1.0 + np.abs(value))
+            broken = (value < lo - tol) | (value > hi + tol)
+            if not broken.any():
+                break
+            rows = (rows | broken) if round_ < MAX_SCREEN_ROUNDS - 1 else every
         seconds = time.perf_counter() - t0
+        self.rows_solved = int(rows.sum())
         if status != "optimal":
+            self._working = None
             return QpSolution(status, None, None, math.nan, seconds, iterations)
         r = solver.result
         x = np.array(r.x)
-        y = np.empty(n_row)
-        y[eq] = r.y
-        y[~eq] = np.asarray(r.z_u) - np.asarray(r.z_l)
+        y = np.zeros(n_row)
+        y[eq & rows] = r.y
+        y[~eq & rows] = np.asarray(r.z_u) - np.asarray(r.z_l)
+        if self.screen_rows:
+            value = A @ x
+            near = SCREEN_MARGIN * (1.0 + np.abs(value))
+            self._working = ~eq & ((value - lo <= near) | (hi - value <= near))
         objective = float(c @ x) + (0.0 if P is None else 0.5 * float(x @ (P @ x)))
         return QpSolution(status, x, y, objective, seconds, iterations)
+
+
+#: PiqpEngine(screen_rows=True): an inequality row is carried into the next solve when the last
+#: solution is within SCREEN_MARGIN (1 + |row value|) of its bound; a solve is repeated with
+#: the rows its solution breaks at most MAX_SCREEN_ROUNDS times before it takes every row.
+SCREEN_MARGIN, MAX_SCREEN_ROUNDS = 0.01, 4
 
 
 #: HiGHS's default simplex_iteration_limit (no limit in practice).
@@ -136,11 +183,12 @@ class LpSolver:
     large grids solve several times faster by ipm, warm ones faster by simplex, and Devex
     skips the initial steepest-edge weights that dominate a warm start on a large LP)."""
 
-    def __init__(self, method: str = "simplex", time_limit: float | None = None) -> None:
+    def __init__(self, method: str = "simplex", time_limit: float | None = None, screen_rows: bool = False) -> None:
         if method not in ("simplex", "ipm", "choose", "pdlp", "auto", "piqp"):
             raise ValueError(f"lp_method must be 'simplex', 'ipm', 'choose', 'pdlp', 'piqp' or 'auto', got {method!r}")
         self._piqp = PiqpEngine() if method == "piqp" else None
         self._qp: PiqpEngine | None = None  # the engine of QP subproblems, made when first asked
+        self._screen_rows = screen_rows     # ... with its inequality rows screened lazily
         self._h = _quiet_highs()
         h = self._h
         h.setOptionValue("output_flag", False)
@@ -232,7 +280,7 @@ class LpSolver:
         PIQP fails on (neither solved nor infeasible) is solved as the LP."""
         if P is not None:
             if self._qp is None:
-                self._qp = self._piqp or PiqpEngine()
+                self._qp = self._piqp or PiqpEngine(screen_rows=self._screen_rows)
             r = self._qp.solve(lp, P, q)
             if r.status != "failed":
                 objective = float(np.asarray(lp["cost"]) @ r.x) if r.x is not None else math.nan

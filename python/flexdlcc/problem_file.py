@@ -434,7 +434,7 @@ def _solver(c: _Checker, sd: Any) -> dict:
             out[k] = c.real(v, key, 0.0, True)
         elif k == "proximal_time_scale":
             out[k] = c.real(v, key, 0.0, unit="s")
-        elif k in ("verify", "elastic"):
+        elif k in ("verify", "elastic", "screen_rows"):
             out[k] = c.boolean(v, key)
         elif k == "initial_torque":
             out[k] = _initial_guess(c, v, key)

@@ -118,3 +118,35 @@ def test_the_proximal_step_reaches_the_lp_steps_optimum_from_two_starts(hub_solv
     h = [x for x in r[("proximal", "zero")].history if x.phase == "main"]
     assert h and all(x.proximal_weight > 0 for x in h)
     assert all(x.proximal_weight == 0 for x in r[("lp", "auto")].history)
+
+
+def test_screened_rows_give_the_whole_qps_solution():
+    """PiqpEngine(screen_rows=True) carries only the rows near-active at its last solution.
+    Solving a sequence of QPs whose active rows change (weights from small to large, then a
+    motor bound tightened so that rows inactive before become active) it returns the solution
+    of the whole QP each time, from fewer rows once it has a solution to screen by."""
+    from flexdlcc.lp import PiqpEngine
+    p = _short_paper_move()
+    lp, T0 = _lp_at_smooth_start(p)
+    whole, screened = PiqpEngine(), PiqpEngine(screen_rows=True)
+    tight = dict(lp)
+    motor = np.asarray(lp["row_group"]) == list(_core.ROW_GROUPS).index("torque_speed")
+    tight["row_upper"] = np.where(motor, 0.3 * np.asarray(lp["row_upper"]), lp["row_upper"])
+    tight["row_lower"] = np.where(motor, 0.3 * np.asarray(lp["row_lower"]), lp["row_lower"])
+    import scipy.sparse as sp
+    A = sp.csc_matrix((lp["a_value"], lp["a_index"], lp["a_start"]), shape=(lp["n_row"], lp["n_col"]))
+    c_T = int(lp["col_T"])
+    rows = []
+    for this, mu in ((lp, 1e-2), (lp, 1e-3), (lp, 1.0), (tight, 1.0), (tight, 1e-3)):
+        P, q = proximal_terms(this, T0, 0.0, 0.0, (mu / p.K1 ** 2, mu, 0.0), 0.0)
+        a, b = whole.solve(this, P, q), screened.solve(this, P, q)
+        assert a.status == b.status == "optimal"
+        # the same optimum (the states follow the torques through the light arm's fast mode,
+        # so they agree to the engine's tolerance times that sensitivity), every row met
+        assert b.objective == pytest.approx(a.objective, rel=1e-8, abs=1e-10)
+        T_a, T_b = (s.x[c_T:c_T + T0.size] for s in (a, b))
+        assert np.abs(T_a - T_b).max() <= 1e-5 * p.K1.max()
+        value = A @ b.x
+        assert np.all(value >= np.asarray(this["row_lower"]) - 1e-8) and np.all(value <= np.asarray(this["row_upper"]) + 1e-8)
+        rows.append(screened.rows_solved)
+    assert rows[0] == int(lp["n_row"]) and max(rows[1:]) < 0.5 * int(lp["n_row"])

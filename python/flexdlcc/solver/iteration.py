@@ -161,7 +161,7 @@ class GridSolver:
         # the motor bounds a little at rho 0.1 is what lets those stages climb: 0.166 kg on the
         # paper case, 0.055 kg with the path part at the full penalty.)
         self.settings.rho_elastic = options.rho if elastic_rho is None else elastic_rho
-        self.lp_solver = LpSolver(options.lp_method)
+        self.lp_solver = LpSolver(options.lp_method, screen_rows=options.screen_rows)
         # The proximal step: the subproblem pays 1/2 mu dm0 (|(T - T^k) / dT0|^2 (smoothed, see
         # proximal_terms) + ((m_p - m_p^k) / dm0)^2), mu the trust region (Levenberg-Marquardt).
         self.proximal = takes_proximal_step(problem, options)

@@ -93,6 +93,10 @@ class SolverOptions:
       the steps are smooth over tau and leave the fast modes alone; None: PROXIMAL_TIME_FRACTION
       (0.19) x the motion time on an arm with light hubs (see penalty_continuation), 0 on others
       (measurements at PROXIMAL_TIME_FRACTION).
+      screen_rows: the proximal step's QP carries only the rows near-active at the last QP's
+      solution and those its solution breaks, solved again (`flexdlcc.lp.PiqpEngine`): the
+      same solution from a few hundred of the 8476 rows on the paper case, whose QPs then
+      took 1.6 s of a 25 s solve instead of 11.1 s of 38.5 s (docs/design.md, LP solver).
     lp_tolerance_fraction: the LP aims at this fraction of the final-state tolerances, leaving
       the rest for the discretisation error that the verification measures.
     mesh: grid sizes to solve on first, coarse to fine (the problem's own set_points last);
@@ -178,6 +182,7 @@ class SolverOptions:
     step: str = "auto"
     proximal_weight: float = 0.01
     proximal_time_scale: float | None = None
+    screen_rows: bool = True
     projection_passes: int = 6
     probe_iterations: int = 20
     expand_ratio: float = 0.75
