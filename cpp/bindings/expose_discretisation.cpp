@@ -151,7 +151,10 @@ void expose_discretisation_types(py::module_& mod) {
                              "Psi_x,j stacked (m, 2n1, 2n1) (a copy).")
       .def_property_readonly("psi_p", [](const Linearisation& l) { return stack_blocks(l.Psi_p, 2 * l.n1, l.np(), l.m); },
                              "Psi_p,j stacked (m, 2n1, np) (a copy): columns [T(j) (, T(j+1)), m_p, I_p].")
-      .def_property_readonly("next_states", [](const Linearisation& l) { return to_series(l.F); }, "F_j(X(j)) (m, 2n1).");
+      .def_property_readonly("next_states", [](const Linearisation& l) { return to_series(l.F); }, "F_j(X(j)) (m, 2n1).")
+      .def_property_readonly("substep_values", [](const Linearisation& l) { return to_series(l.sub_x); },
+                             "The interior sub-steps' [z, thetadot] (m, (n_sub - 1) (n1 + n)): row j holds interval "
+                             "j's sub-steps 1 .. n_sub - 1 one after the other (a copy; reshape to (m, n_sub - 1, n1 + n)).");
 
   py::class_<Transition>(mod, "Transition")
       .def_readonly("m", &Transition::m)

@@ -30,7 +30,7 @@ Memory and time are O(m): the correction is one sparse KKT solve over the LP's o
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 import scipy.sparse as sp
@@ -54,13 +54,15 @@ _NOT_TARGETS = {_DYNAMICS, _GROUPS.index("move_limits")} | {
 @dataclass
 class Projection:
     """A projected step: torques (K, n) [N m], payload mass [kg] and inertia [kg m^2], its
-    rollout states (m+1, 2 n1), the passes it took and whether it reached the constraints."""
+    rollout states (m+1, 2 n1), the passes it took and whether it reached the constraints;
+    values: what the caller's evaluate rolled out with it (set by the caller)."""
     T: np.ndarray
     mp: float
     Ip: float
     X: np.ndarray
     passes: int
     converged: bool
+    values: Any = None
 
 
 def project_step(lp: dict, x: np.ndarray, x_iterate: np.ndarray, *, final_state: np.ndarray,

@@ -537,8 +537,20 @@ def test_merit_checks_the_motor_bounds_where_the_lp_does(scheme):
     mp = 0.1
     X = arm.core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, mp, 0.0)
     ev = flexdlcc.solver.merit.Merit(p, SolverOptions())
-    Xf = ev.substep_states(T, mp, 0.0)
+    # every sub-step by brute force: the same map on a grid n_sub times finer, one sub-step an
+    # interval, torques held (or interpolated at the fine nodes when linear)
+    if p.linear_torque:
+        lam_f = np.arange(n_sub) / n_sub
+        Tf = ((1 - lam_f)[None, :, None] * T[:-1, None, :] + lam_f[None, :, None] * T[1:, None, :]).reshape(-1, 2)
+        Tf = np.vstack([Tf, T[-1:]])
+    else:
+        Tf = np.repeat(T, n_sub, axis=0)
+    Xf = arm.core.rollout(p.scheme_used, 1, p.interval / n_sub, p.X_initial, Tf, mp, 0.0)
     np.testing.assert_allclose(Xf[::n_sub], X, rtol=0, atol=1e-12)
+    sub = ev.substep_values(T, mp, 0.0)  # the map's own sub-steps, as the merit reads them
+    inner = np.delete(Xf[:-1].reshape(6, n_sub, -1), 0, axis=1)
+    n1 = arm.n_coordinates
+    np.testing.assert_allclose(sub, np.concatenate([inner[..., :n1], inner[..., n1:n1 + 2]], axis=2), rtol=0, atol=1e-12)
     lam = np.arange(n_sub * 6 + 1) / n_sub
     j = np.minimum(lam.astype(int), 5)
     frac = lam - j

@@ -36,7 +36,7 @@ def second_order_correction(problem: Problem, lin: Any, tr: Any, settings: Any, 
     T2 = x2[c_T:c_T + n * problem.torque_nodes].reshape(problem.torque_nodes, n)
     mp2, Ip2 = max(0.0, float(x2[lp2["col_mp"]])), max(0.0, float(x2[lp2["col_Ip"]]))
     try:
-        T2, X2 = step_rollout(problem, T2, mp2, Ip2)
+        T2, X2, _ = step_rollout(problem, T2, mp2, Ip2)
     except (RuntimeError, ValueError):
         return None
     merit2, slack2 = evaluator.merit(X2, T2, mp2, Ip2)
@@ -44,10 +44,12 @@ def second_order_correction(problem: Problem, lin: Any, tr: Any, settings: Any, 
 
 
 def project(problem: Problem, opt: SolverOptions, tr: Any, settings: Any, lp: dict, x: np.ndarray,
-             iterate: tuple, units: tuple, evaluator: Merit):
+            iterate: tuple, units: tuple, evaluator: Merit, rolled: tuple | None = None):
     """The LP solution x projected back onto the rows it relies on (`flexdlcc.projection`):
     iterate is (T, X, m_p, I_p); units the initial move limits (N m per joint, kg), which scale
-    the corrections and the step they are measured against."""
+    the corrections and the step they are measured against; rolled: (X, values) of x's own
+    rollout when it was made already (`step_rollout`), for the first pass. The Projection's
+    `values` are those of its rollout (None along a given path, whose rollout is re-made)."""
     import scipy.sparse as sp
     from ..projection import project_step
     core, n, m, ns = problem.arm.core, problem.arm.n_links, problem.set_points, problem.arm.n_state
@@ -75,11 +77,17 @@ def project(problem: Problem, opt: SolverOptions, tr: Any, settings: Any, lp: di
         T = v[c_T:c_T + n * K].reshape(K, n)
         return T, max(0.0, float(v[c_mp])), (max(0.0, float(v[c_Ip])) if inertia else iterate[3])
 
+    last: dict = {}
+
     def evaluate(v: np.ndarray) -> tuple:
         # the rollout and the rows assembled about its values (no derivatives: a fifth of a
         # linearisation's cost; the condensed form expands them by their own recursion)
         T, mp, Ip = unpack(v)
-        X, values = core.rollout_values(*args, problem.X_initial, T, mp, Ip)
+        if rolled is not None and not last and np.array_equal(v, x):
+            X, values = rolled  # the step's own rollout, made already
+        else:
+            X, values = core.rollout_values(*args, problem.X_initial, T, mp, Ip)
+        last["values"] = values
         return (T, X, mp, Ip), _core.assemble_lp(core, values, settings, values.transition() if tr is not None else None)
 
     if c_X >= 0:
@@ -94,14 +102,17 @@ def project(problem: Problem, opt: SolverOptions, tr: Any, settings: Any, lp: di
     proj = project_step(lp, x, columns(*iterate), final_state=lp_final_state(lp, x, tr, ns, m, n), final_jacobian=J,
                         variable_scale=scale, step_scale=step_scale, state_scale=evaluator.scale, evaluate=evaluate,
                         max_passes=opt.projection_passes, n_states=ns * m if c_X >= 0 else 0)
-    if proj is not None and problem.q_path is not None:
-        # the path rows are met to first order: grid points just outside the band go back in
-        proj.T, proj.X = step_rollout(problem, proj.T, proj.mp, proj.Ip)
+    if proj is not None:
+        proj.values = last["values"]
+        if problem.q_path is not None:
+            # the path rows are met to first order: grid points just outside the band go back in
+            proj.T, proj.X, proj.values = step_rollout(problem, proj.T, proj.mp, proj.Ip)
     return proj
 
 
-def step_rollout(problem: Problem, T: np.ndarray, mp: float, Ip: float) -> tuple[np.ndarray, np.ndarray]:
-    """The nonlinear rollout of an LP step (torques, states). Along a given path, grid points
+def step_rollout(problem: Problem, T: np.ndarray, mp: float, Ip: float) -> tuple[np.ndarray, np.ndarray, Any]:
+    """The nonlinear rollout of an LP step: (torques, states, its `rollout_values`
+    Linearisation, None when the torques were changed). Along a given path, grid points
     that the rollout takes out of the band q_path +- eps_path are pulled back to its edge by
     re-solving the torques (`track_joint_path` from the step's torques): the LP meets the path
     rows to first order only, and its vertex steps chatter the torques, so the second-order
@@ -110,7 +121,7 @@ def step_rollout(problem: Problem, T: np.ndarray, mp: float, Ip: float) -> tuple
     keep their angles, so the step keeps the room the LP found in it."""
     core = problem.arm.core
     args = (problem.scheme_used, problem.n_sub_used, problem.interval, problem.X_initial)
-    X = core.rollout(*args, T, mp, Ip)
+    X, values = core.rollout_values(*args, T, mp, Ip)
     if problem.q_path is not None:
         band = problem.eps_path * (1 - 1e-6)  # inside, not on, the edge
         q = X[:, :problem.arm.n_links]
@@ -118,5 +129,5 @@ def step_rollout(problem: Problem, T: np.ndarray, mp: float, Ip: float) -> tuple
         if np.any(target != q):
             T_p, X_p, _, failed = core.track_joint_path(*args, target, T, mp, Ip)
             if failed < 0:
-                return np.asarray(T_p), np.asarray(X_p)
-    return T, X
+                return np.asarray(T_p), np.asarray(X_p), None
+    return T, X, values

@@ -318,11 +318,12 @@ class GridSolver:
         mp_new, Ip_new = d.payload
         zeta = d.final_slack
         t_roll = time.perf_counter()
+        x_step = T_new
         try:
-            T_new, X_new = step_rollout(p, T_new, mp_new, Ip_new)
-            merit_new, slack_new = self.merit.merit(X_new, T_new, mp_new, Ip_new)
+            T_new, X_new, values = step_rollout(p, T_new, mp_new, Ip_new)
+            merit_new, slack_new = self.merit.merit(X_new, T_new, mp_new, Ip_new, self._substeps(values))
         except (RuntimeError, ValueError):  # the step left the model's domain
-            X_new, merit_new, slack_new = None, -math.inf, math.inf
+            X_new, values, merit_new, slack_new = None, None, -math.inf, math.inf
         gain_pred = d.predicted - it.merit
         gain = merit_new - it.merit
         # Merit changes below rho times 1e-8 are LP round-off: HiGHS meets rows to 1e-9, and
@@ -334,10 +335,11 @@ class GridSolver:
         linear_enough = ratio >= opt.expand_ratio  # the rollout of the step itself matches the model
         if X_new is not None and opt.correction == "projection" and ratio < opt.expand_ratio:
             region = self.trust_region
+            rolled = (X_new, values) if values is not None and T_new is x_step else None
             proj = project(p, opt, d.transition, self.settings, d.lp, d.x, (it.T, it.X, it.mp, it.Ip),
-                           (region.dT0, region.dm0), self.merit)
+                           (region.dT0, region.dm0), self.merit, rolled)
             if proj is not None:
-                merit2, slack2 = self.merit.merit(proj.X, proj.T, proj.mp, proj.Ip)
+                merit2, slack2 = self.merit.merit(proj.X, proj.T, proj.mp, proj.Ip, self._substeps(proj.values))
                 if merit2 - it.merit > max(gain, -tiny):
                     T_new, mp_new, Ip_new, X_new = proj.T, proj.mp, proj.Ip, proj.X
                     merit_new, slack_new = merit2, slack2
@@ -354,6 +356,10 @@ class GridSolver:
                 accepted = ratio > ACCEPT_RATIO
         return Trial(T_new, X_new, mp_new, Ip_new, merit_new, slack_new, zeta, gain_pred, float(ratio),
                      bool(accepted), linear_enough, t_soc - t_roll, time.perf_counter() - t_soc)
+
+    def _substeps(self, values: Any) -> np.ndarray | None:
+        """The sub-step values of a rollout_values Linearisation for the merit (None: none)."""
+        return None if values is None else self.merit.reshape_substeps(values.substep_values)
 
     def record(self, k: int, d: Direction, trial: Trial, relative: float, t_start: float,
                times: tuple[float, float]) -> IterationRecord:

@@ -37,32 +37,32 @@ class Merit:
         stride = max(1, (S + points - 1) // points)
         return np.arange(stride, S + 1, stride)
 
-    def substep_states(self, T: np.ndarray, mp: float, Ip: float) -> np.ndarray:
-        """States at every sub-step (m n_sub + 1, 2 n1): the same discrete map, one sub-step
-        per interval of length Omega / n_sub (torques held, or interpolated at the sub-step
-        nodes when linear)."""
+    def substep_values(self, T: np.ndarray, mp: float, Ip: float) -> np.ndarray:
+        """The discrete map's interior sub-step values [z, thetadot] (m, n_sub - 1, n1 + n)
+        under torques T [N m] and payload mp [kg] (`rollout_values`)."""
         p = self.p
-        ns = p.n_sub_used
-        if p.linear_torque:
-            lam = np.arange(ns) / ns
-            Tf = ((1 - lam)[None, :, None] * T[:-1, None, :] + lam[None, :, None] * T[1:, None, :]).reshape(-1, self.n)
-            Tf = np.vstack([Tf, T[-1:]])
-        else:
-            Tf = np.repeat(T, ns, axis=0)
-        return p.arm.core.rollout(p.scheme_used, 1, p.interval / ns, p.X_initial, Tf, mp, Ip)
+        _, values = p.arm.core.rollout_values(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, mp, Ip)
+        return self.reshape_substeps(values.substep_values)
 
-    def path_violation(self, X: np.ndarray, T: np.ndarray, mp: float, Ip: float) -> float:
+    def reshape_substeps(self, flat: np.ndarray) -> np.ndarray:
+        """Linearisation.substep_values (m, (n_sub - 1)(n1 + n)) as (m, n_sub - 1, n1 + n)."""
+        return flat.reshape(self.p.set_points, self.p.n_sub_used - 1, self.n1 + self.n)
+
+    def path_violation(self, X: np.ndarray, T: np.ndarray, mp: float, Ip: float,
+                       substeps: np.ndarray | None = None) -> float:
         """Scaled violation of the LP's hard constraints by the nonlinear trajectory, at the
         grid points and at the sub-step points where the LP imposes the motor bounds and the
         tip polygon (a step whose sub-steps break a bound the LP holds would be accepted and
-        then leave the next LP infeasible inside its move limits)."""
+        then leave the next LP infeasible inside its move limits). substeps: the trajectory's
+        sub-step values (`substep_values`; None: rolled out here)."""
         p, n, n1, opt = self.p, self.n, self.n1, self.opt
         v = 0.0
         qd = X[:, n1:n1 + n]
         ns = p.n_sub_used
         k_torque = self.substep_points(ns if opt.substep_points is None else opt.substep_points) if p.torque_limits else []
         k_tip = self.substep_points(opt.tip_substep_points) if p.d_max is not None and n1 > n else []
-        Xf = self.substep_states(T, mp, Ip) if len(k_torque) or len(k_tip) else None
+        if substeps is None and (len(k_torque) or len(k_tip)):
+            substeps = self.substep_values(T, mp, Ip)
         if p.torque_limits:
             if p.linear_torque:
                 viol = np.abs(T + p.K2 * qd) - p.K1
@@ -70,8 +70,7 @@ class Merit:
                 viol = np.maximum(np.abs(T + p.K2 * qd[:-1]), np.abs(T + p.K2 * qd[1:])) - p.K1
             v_T = float(np.maximum(viol / p.K1, 0.0).max())
             if len(k_torque):
-                idx = (np.arange(p.set_points)[:, None] * ns + k_torque[None, :])  # (m, points)
-                qd_s = Xf[idx, n1:n1 + n]                                          # (m, points, n)
+                qd_s = substeps[:, k_torque - 1, n1:n1 + n]  # (m, points, n)
                 if p.linear_torque:
                     lam = (k_torque / ns)[None, :, None]
                     tau = (1 - lam) * T[:-1, None, :] + lam * T[1:, None, :]
@@ -86,7 +85,10 @@ class Merit:
         if np.any(np.isfinite(p.delta_max)):
             v += float(np.maximum(np.abs(X[1:, n:n1]) - p.delta_max, 0.0).max() / 1e-3)
         if p.d_max is not None and n1 > n:
-            Xd = X if not len(k_tip) else np.vstack([X, Xf[(np.arange(p.set_points)[:, None] * ns + k_tip[None, :]).ravel()]])
+            Xd = X
+            if len(k_tip):  # the sub-steps' coordinates z (the tip depends on no speed)
+                z = substeps[:, k_tip - 1, :n1].reshape(-1, n1)
+                Xd = np.vstack([X, np.hstack([z, np.zeros_like(z)])])
             tip, rigid = p.arm.tip_paths(Xd)
             d = np.linalg.norm(tip - rigid, axis=1)
             v += float(np.maximum(d - p.d_max, 0.0).max() / p.d_max)
@@ -94,12 +96,15 @@ class Merit:
             v += float(np.maximum(np.abs(X[1:, :n] - p.q_path[1:]) - p.eps_path, 0.0).max())
         return v
 
-    def merit(self, X: np.ndarray, T: np.ndarray, mp: float, Ip: float) -> tuple[float, float]:
+    def merit(self, X: np.ndarray, T: np.ndarray, mp: float, Ip: float,
+              substeps: np.ndarray | None = None) -> tuple[float, float]:
+        """(The l1 merit, the largest scaled final-state slack) of the trajectory X under T, mp,
+        Ip (substeps: its sub-step values, see path_violation)."""
         slack = self.final_slacks(X)
         # Violations below slack_tol count as met, like the LP's own feasibility tolerance: an
         # active bound that the rollout breaks by 1e-8 would otherwise keep rejecting steps
         # that gain 1e-7 kg until the trust region collapses (given path, paper arm).
-        viol = float(slack.sum()) + max(self.path_violation(X, T, mp, Ip) - self.opt.slack_tol, 0.0)
+        viol = float(slack.sum()) + max(self.path_violation(X, T, mp, Ip, substeps) - self.opt.slack_tol, 0.0)
         return mp + self.w_I * Ip - self.opt.rho * viol, float(slack.max())
 
     def breaks_rows(self, X: np.ndarray, mp: float, Ip: float, merit: float) -> bool:
