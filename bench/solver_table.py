@@ -78,7 +78,8 @@ print(json.dumps(dict(payload=mp, status=str(out.get("status")), verified=bool(v
 
 
 def run(code: str, timeout: float) -> dict:
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "python"), OMP_NUM_THREADS="1")
+    # the flexdlcc this interpreter imports (an install, or the tree on the caller's PYTHONPATH)
+    env = dict(os.environ, OMP_NUM_THREADS="1")
     t = time.perf_counter()
     try:
         cp = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=timeout, env=env)
