@@ -156,6 +156,16 @@ def test_recovery_widens_then_goes_elastic_and_shrinks_failing_lps():
     assert np.allclose(region.dT, dT * ELASTIC_SHRINK ** MAX_ELASTIC_SHRINKS)
     stop = rec.after_failure(5, "unknown", region)
     assert stop.kind == "lp_failed" and stop.text() == "HiGHS returned 'unknown' at iteration 5"
+    # a region that shrank after a rejected step is not widened back: elastic mode instead
+    rec = Recovery(types.SimpleNamespace(elastic=False), elastic=True)
+    rec.rejected()
+    dT = region.dT.copy()
+    assert rec.after_infeasible(7, ["move_limits"], region) is None
+    assert rec.elastic and np.array_equal(region.dT, dT)
+    rec = Recovery(types.SimpleNamespace(elastic=False), elastic=True)
+    rec.rejected()
+    rec.accepted()                          # an accepted step ends that
+    assert rec.after_infeasible(8, ["move_limits"], region) is None and not rec.elastic
     # without elastic mode an infeasible LP ends the run, named by its families
     rec = Recovery(types.SimpleNamespace(elastic=False), elastic=False)
     stop = rec.after_infeasible(1, ["path"], region)
@@ -221,3 +231,31 @@ def test_closed_form_payload_through_the_solver_object():
     r = Solver(p, progress=False).solve()
     exact = (4.0 * T_F ** 2 / (4 * THETA_F) - J_ARM) / L ** 2
     assert r.converged and r.verified and abs(r.payload_mass - exact) / exact < 2e-2
+
+
+def test_merit_measures_the_tip_by_the_lps_own_polygon():
+    """The merit's tip violation is that of the LP's tip rows at the same trajectory (the LP
+    linearised there holds each row's nonlinear value at it), not the d_max circle's."""
+    from flexdlcc import _core
+    from flexdlcc.solver import initial_torques
+    from flexdlcc.solver.merit import Merit
+    from flexdlcc.solver.subproblem import lp_settings
+    p = paper_two_link(d_max=0.02)
+    opt = SolverOptions(tip_substep_points=0)  # rows at the grid points only
+    core, args = p.arm.core, (p.scheme_used, p.n_sub_used, p.interval)
+    T = initial_torques(p, "smooth")
+    X = core.rollout(*args, p.X_initial, T, 0.0, 0.0)
+    lp = _core.assemble_lp(core, core.linearise(*args, X, T, 0.0, 0.0), lp_settings(p, opt), None)
+    x = np.zeros(int(lp["n_col"]))
+    c_T, c_X = int(lp["col_T"]), int(lp["col_X"])
+    x[c_T:c_T + T.size] = T.ravel()
+    x[c_X:c_X + X[1:].size] = X[1:].ravel()
+    import scipy.sparse as sp
+    A = sp.csc_matrix((lp["a_value"], lp["a_index"], lp["a_start"]), shape=(lp["n_row"], lp["n_col"]))
+    tip = np.asarray(lp["row_group"]) == list(_core.ROW_GROUPS).index("tip_deflection")
+    value = (A @ x)[tip]
+    rows = max(float((value - np.asarray(lp["row_upper"])[tip]).max()),
+               float((np.asarray(lp["row_lower"])[tip] - value).max()), 0.0) / p.d_max
+    merit = Merit(p, opt)
+    assert rows > 0.1                       # the smooth start swings the tip far out
+    assert merit.tip_violation(X) == pytest.approx(rows, rel=1e-9)

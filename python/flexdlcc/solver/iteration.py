@@ -234,7 +234,9 @@ class GridSolver:
                 self.trust_region.update(trial.ratio, trial.accepted, at_limit=relative > AT_LIMIT,
                                          linear_enough=trial.linear_enough,
                                          iterate_breaks_rows=self.iterate_breaks_rows)
-                if trial.accepted and self.accept(k, direction, trial, relative):
+                if not trial.accepted:
+                    self.recovery.rejected()
+                elif self.accept(k, direction, trial, relative):
                     break
                 collapse = self.trust_region.collapsed()
                 if collapse is not None:

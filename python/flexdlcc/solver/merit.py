@@ -89,12 +89,25 @@ class Merit:
             if len(k_tip):  # the sub-steps' coordinates z (the tip depends on no speed)
                 z = substeps[:, k_tip - 1, :n1].reshape(-1, n1)
                 Xd = np.vstack([X, np.hstack([z, np.zeros_like(z)])])
-            tip, rigid = p.arm.tip_paths(Xd)
-            d = np.linalg.norm(tip - rigid, axis=1)
-            v += float(np.maximum(d - p.d_max, 0.0).max() / p.d_max)
+            v += self.tip_violation(Xd)
         if p.q_path is not None:
             v += float(np.maximum(np.abs(X[1:, :n] - p.q_path[1:]) - p.eps_path, 0.0).max())
         return v
+
+    def tip_violation(self, X: np.ndarray) -> float:
+        """The largest violation of the LP's tip polygon along the states X (K, 2 n1), in units
+        of d_max: max over the sides of n_side . (tip - rigid tip) - apothem, the polygon of
+        polygon_sides sides inscribed in the d_max circle, as the LP's rows hold it. (The
+        circle itself, which the verification judges, would let an iterate between the two
+        count as feasible where the LP's rows are broken: the LP's model and the merit would
+        then disagree at the iterate itself, and in elastic mode every ratio tends to 0 as the
+        step shrinks; paper case, d_max 0.02 m: the trust region collapsed in elastic mode.)"""
+        p = self.p
+        tip, rigid = p.arm.tip_paths(X)
+        angle = 2 * np.pi * np.arange(p.polygon_sides) / p.polygon_sides
+        reach = (tip - rigid) @ np.vstack([np.cos(angle), np.sin(angle)])
+        apothem = p.d_max * np.cos(np.pi / p.polygon_sides)
+        return float(np.maximum(reach.max(axis=1) - apothem, 0.0).max() / p.d_max)
 
     def merit(self, X: np.ndarray, T: np.ndarray, mp: float, Ip: float,
               substeps: np.ndarray | None = None) -> tuple[float, float]:

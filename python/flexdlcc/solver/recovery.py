@@ -1,6 +1,7 @@
 """What an ILP run does when its subproblem has no solution (the recovery policy).
 
-An LP infeasible only because of its move limits is retried with wider ones; one infeasible
+An LP infeasible only because of its move limits is retried with wider ones (unless the
+step at the wider ones was just rejected); one infeasible
 for the constraints themselves switches the run to elastic mode (Sl1QP: the path constraints
 penalised like the merit, so the iteration goes on towards the least-violating trajectory);
 an LP the engine fails on does the same, and, already elastic, is retried with a smaller step.
@@ -30,6 +31,7 @@ class Recovery:
         self.settings = settings   # the LP settings whose `elastic` flag it switches
         self.allow_elastic = elastic
         self.widenings = 0
+        self.after_rejection = False  # the last step was rejected (and the region shrunk)
         self.failures = 0
         self.elastic_cause: Event | None = None  # the lp_infeasible / lp_failed event that started it
         self.groups: list = []          # the constraint families blamed for the last infeasible LP
@@ -46,6 +48,13 @@ class Recovery:
     def accepted(self) -> None:
         """A step was accepted."""
         self.widenings = 0
+        self.after_rejection = False
+
+    def rejected(self) -> None:
+        """A step was rejected: the region shrank because the wider one's step failed, so an LP
+        infeasible inside the smaller one is not widened back to it (that would only repeat
+        the rejected step: paper case, d_max 0.02 m, 12 of the first 15 iterations went so)."""
+        self.after_rejection = True
 
     def _enter_elastic(self, cause: Event) -> bool:
         if self.allow_elastic and not self.settings.elastic:
@@ -57,7 +66,7 @@ class Recovery:
     def after_infeasible(self, iteration: int, groups: list, region: TrustRegion) -> Event | None:
         """An infeasible LP, blamed on `groups` (LpSolver.diagnose_infeasible): None to try
         again (widened, or now elastic), else the run's outcome event (lp_infeasible)."""
-        if "move_limits" in groups and self.widenings < MAX_WIDENINGS:
+        if "move_limits" in groups and self.widenings < MAX_WIDENINGS and not self.after_rejection:
             self.widenings += 1
             region.scale(WIDEN)
             self.groups = []
