@@ -175,6 +175,8 @@ class GridSolver:
         self.check_critical = False       # the last step settled the payload: test first-order optimality
         self.status: Status = Status.MAX_ITERATIONS
         self.outcome: Event | None = None
+        self.assembled_at = 0.0                    # when the last subproblem was assembled [s]
+        self._progress: Callable[[IterationRecord], None] = lambda record: None
 
     # -- set-up --------------------------------------------------------------------------
     def start(self, T: np.ndarray, mp: float, dT: float | None = None, dm: float | None = None,
@@ -230,7 +232,7 @@ class GridSolver:
                 trial = self.try_step(direction)
                 relative = self.trust_region.relative_step(trial.T - self.iterate.T, trial.mp - self.iterate.mp,
                                                            trial.Ip - self.iterate.Ip)
-                self.record(k, direction, trial, relative, t_start, (t_lin - t_it, t_asm - t_lin))
+                self.record(k, direction, trial, t_start, (t_lin - t_it, t_asm - t_lin))
                 self.trust_region.update(trial.ratio, trial.accepted, at_limit=relative > AT_LIMIT,
                                          linear_enough=trial.linear_enough,
                                          iterate_breaks_rows=self.iterate_breaks_rows)
@@ -363,7 +365,7 @@ class GridSolver:
         """The sub-step values of a rollout_values Linearisation for the merit (None: none)."""
         return None if values is None else self.merit.reshape_substeps(values.substep_values)
 
-    def record(self, k: int, d: Direction, trial: Trial, relative: float, t_start: float,
+    def record(self, k: int, d: Direction, trial: Trial, t_start: float,
                times: tuple[float, float]) -> IterationRecord:
         """The iteration's IterationRecord, to the history and the callbacks."""
         it, region = self.iterate, self.trust_region
