@@ -53,7 +53,6 @@ def project(problem: Problem, opt: SolverOptions, tr: Any, settings: Any, lp: di
     import scipy.sparse as sp
     from ..projection import project_step
     core, n, m, ns = problem.arm.core, problem.arm.n_links, problem.set_points, problem.arm.n_state
-    args = (problem.scheme_used, problem.n_sub_used, problem.interval)
     K = problem.torque_nodes
     c_T, c_mp, c_Ip, c_X = int(lp["col_T"]), int(lp["col_mp"]), int(lp["col_Ip"]), int(lp["col_X"])
     n_col = int(lp["n_col"])
@@ -86,7 +85,7 @@ def project(problem: Problem, opt: SolverOptions, tr: Any, settings: Any, lp: di
         if rolled is not None and not last and np.array_equal(v, x):
             X, values = rolled  # the step's own rollout, made already
         else:
-            X, values = core.rollout_values(*args, problem.X_initial, T, mp, Ip)
+            X, values = problem.rollout_values(T, mp, Ip)
         last["values"] = values
         return (T, X, mp, Ip), _core.assemble_lp(core, values, settings, values.transition() if tr is not None else None)
 
@@ -119,15 +118,13 @@ def step_rollout(problem: Problem, T: np.ndarray, mp: float, Ip: float) -> tuple
     path error would outweigh the payload gained unless the move limit were tiny (paper arm:
     115 rad per (N m)^2; 0.0065 kg after 370 iterations at 4e-5 N m). Points inside the band
     keep their angles, so the step keeps the room the LP found in it."""
-    core = problem.arm.core
-    args = (problem.scheme_used, problem.n_sub_used, problem.interval, problem.X_initial)
-    X, values = core.rollout_values(*args, T, mp, Ip)
+    X, values = problem.rollout_values(T, mp, Ip)
     if problem.q_path is not None:
         band = problem.eps_path * (1 - 1e-6)  # inside, not on, the edge
         q = X[:, :problem.arm.n_links]
         target = np.clip(q, problem.q_path - band, problem.q_path + band)
         if np.any(target != q):
-            T_p, X_p, _, failed = core.track_joint_path(*args, target, T, mp, Ip)
+            T_p, X_p, _, failed = problem.track_joint_path(target, T, mp, Ip)
             if failed < 0:
                 return np.asarray(T_p), np.asarray(X_p), None
     return T, X, values

@@ -273,7 +273,6 @@ def _initial_guess(prob: Problem, options: SolverOptions, history: list,
     # of the guesses themselves says little: a guess that stops short of the goal looks
     # better than one that arrives ringing).
     ev = Merit(prob, options)
-    core = prob.arm.core
     probe_opt = replace(options, max_iterations=options.probe_iterations, verify=False)
     best = None
     for start, (T_c, mp_c) in zip(("zero", "smooth", "rigid"), candidates):
@@ -287,8 +286,7 @@ def _initial_guess(prob: Problem, options: SolverOptions, history: list,
         history.extend(r.history)
         if r.status == "interrupted":
             raise _Interrupted
-        X = core.rollout(prob.scheme_used, prob.n_sub_used, prob.interval, prob.X_initial, r.torques,
-                         r.payload_mass, r.payload_inertia)
+        X = prob.rollout(r.torques, r.payload_mass, r.payload_inertia)
         score = ev.merit(X, r.torques, r.payload_mass, r.payload_inertia)[0]
         if best is None or score > best[0]:
             best = (score, r.torques, r.payload_mass)
@@ -331,7 +329,7 @@ def _interrupted_result(problem: Problem, opt: SolverOptions, iterates: Iterates
     """Ctrl-C: the best iterate so far, judged by the merit on the user's own problem (the
     last accepted iterate of each run, on the problem's grid), verified, flagged 'interrupted'."""
     t_start = time.perf_counter()
-    core, ev = problem.arm.core, Merit(problem, opt)
+    ev = Merit(problem, opt)
     best = None
     for prob, T, mp, Ip, it in iterates.runs:
         if T.shape[0] != problem.torque_nodes:
@@ -339,8 +337,7 @@ def _interrupted_result(problem: Problem, opt: SolverOptions, iterates: Iterates
         if problem.inertia_weight is None:
             Ip = problem.payload_inertia
         try:
-            X = core.rollout(problem.scheme_used, problem.n_sub_used, problem.interval, problem.X_initial,
-                             T, mp, Ip)
+            X = problem.rollout(T, mp, Ip)
         except (RuntimeError, ValueError):
             continue
         merit = ev.merit(X, T, mp, Ip)[0]
@@ -349,7 +346,7 @@ def _interrupted_result(problem: Problem, opt: SolverOptions, iterates: Iterates
     if best is None:  # interrupted before any run started: the zero-torque trajectory
         T = np.zeros((problem.torque_nodes, problem.arm.n_links))
         mp, Ip = 0.0, problem.payload_inertia
-        X = core.rollout(problem.scheme_used, problem.n_sub_used, problem.interval, problem.X_initial, T, mp, Ip)
+        X = problem.rollout(T, mp, Ip)
         best = (None, T, mp, Ip, X, None)
     _, T, mp, Ip, X, it = best
     event = Event("interrupted", history[-1].iteration if history else None,

@@ -89,9 +89,7 @@ def track_path(problem: Problem, T_guess: np.ndarray, payload_mass: float = 0.0)
     within the motor bounds. Where a Newton solve fails, the guess is kept from that interval
     on (a warning says where)."""
     try:
-        T, _, _, failed = problem.arm.core.track_joint_path(
-            problem.scheme_used, problem.n_sub_used, problem.interval, problem.X_initial, problem.q_path,
-            T_guess, payload_mass, problem.payload_inertia)
+        T, _, _, failed = problem.track_joint_path(problem.q_path, T_guess, payload_mass, problem.payload_inertia)
     except (RuntimeError, ValueError) as exc:
         warnings.warn(f"initial_torque='path': the discrete inverse dynamics failed ({exc}); "
                       "starting from the rigid-pose inverse dynamics", RuntimeWarning, stacklevel=3)

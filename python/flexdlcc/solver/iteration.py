@@ -194,7 +194,7 @@ class GridSolver:
         self.trust_region = TrustRegion(dT0, dm0, dI0, proximal=self.proximal, weight=self.opt.proximal_weight,
                                         expand_ratio=self.opt.expand_ratio, min_move_limit=self.opt.min_move_limit)
         try:
-            X = arm.core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, mp, Ip)
+            X = p.rollout(T, mp, Ip)
         except (RuntimeError, ValueError) as exc:
             raise RolloutError(f"the nonlinear rollout of the initial guess failed ({exc}); with scheme "
                                f"{p.scheme_used}, n_sub = {p.n_sub_used} at w_max = {p.w_max:.4g} rad/s the discrete "
@@ -258,8 +258,7 @@ class GridSolver:
         if self.lin is not None:
             return
         p, it = self.problem, self.iterate
-        self.lin = p.arm.core.linearise(p.scheme_used, p.n_sub_used, p.interval, it.X, it.T, it.mp, it.Ip,
-                                        self.opt.threads)
+        self.lin = p.linearise(it.X, it.T, it.mp, it.Ip, self.opt.threads)
         if self.proximal:
             self.iterate_breaks_rows = self.merit.breaks_rows(it.X, it.mp, it.Ip, it.merit)
 

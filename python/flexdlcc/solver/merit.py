@@ -41,7 +41,7 @@ class Merit:
         """The discrete map's interior sub-step values [z, thetadot] (m, n_sub - 1, n1 + n)
         under torques T [N m] and payload mp [kg] (`rollout_values`)."""
         p = self.p
-        _, values = p.arm.core.rollout_values(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, mp, Ip)
+        _, values = p.rollout_values(T, mp, Ip)
         return self.reshape_substeps(values.substep_values)
 
     def reshape_substeps(self, flat: np.ndarray) -> np.ndarray:
