@@ -71,7 +71,7 @@ import peer_casadi as pc
 p = {expr}
 out = pc.solve_ipopt(p, torque_points="all", max_wall=900.0)
 T, mp = np.asarray(out["torques"]), float(out["payload"])
-v = verify(p, T, mp, p.payload_inertia)
+v = verify(p, T, mp, p.payload_inertia, p.rollout(T, mp, p.payload_inertia))
 print(json.dumps(dict(payload=mp, status=str(out.get("status")), verified=bool(v.verified),
                       iterations=int(out.get("iterations", -1)), seconds=float(out["wall_seconds"]), message="")))
 """
