@@ -315,7 +315,17 @@ def solve_ipopt(prob, hessian: str = "exact", max_wall: float = 600.0, tol_fract
     points; X(m+1) within tol_fraction (default SolverOptions.lp_tolerance_fraction) times the
     final tolerances; m_p >= 0; maximise m_p.
     torque_points='all' (substep shooting only): the motor bounds at every sub-step point
-      instead (a stricter problem than flexdlcc's)."""
+      instead (a stricter problem than flexdlcc's).
+    Not modelled (a ValueError rather than a silently different problem): the tip-deflection
+    bound d_max, joint-angle, speed and deflection bounds, a given path."""
+    unmodelled = [name for name, given in (
+        ("d_max", prob.d_max is not None), ("a given path", prob.q_path is not None),
+        ("joint-angle bounds", bool(np.any(np.isfinite(prob.q_lower)) or np.any(np.isfinite(prob.q_upper)))),
+        ("joint-speed bounds", bool(np.any(np.isfinite(prob.qd_max)))),
+        ("deflection bounds", bool(np.any(np.isfinite(prob.delta_max))))) if given]
+    if unmodelled:
+        raise ValueError(f"solve_ipopt does not model {', '.join(unmodelled)}: its answer would be that of another "
+                         "problem")
     arm = prob.arm
     n, n1, ns, m = arm.n_links, arm.n_coordinates, arm.n_state, prob.set_points
     n_sub, h = prob.n_sub_used, prob.interval / prob.n_sub_used
