@@ -206,8 +206,12 @@ void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& 
   }
 }
 
-Mat rollout(const ArmModel& model, const DiscreteMap& map, const CRefVec& X1,
-            const Eigen::Ref<const Mat>& T, const Payload& pl, int m) {
+namespace {
+
+// The rollout from X1 under T over m intervals into Xs (2n1 x (m+1)); with `values`, also each
+// interval's F_j and interior sub-step values into it (sized by sized_linearisation).
+void roll(const ArmModel& model, const DiscreteMap& map, const CRefVec& X1, const Eigen::Ref<const Mat>& T,
+          const Payload& pl, int m, Mat& Xs, Linearisation* values) {
   const int n = model.n_links(), ns = model.n_state();
   const bool linear = torque_is_linear(map.scheme);
   if (m < 1) throw std::invalid_argument("number of intervals m must be >= 1");
@@ -215,14 +219,28 @@ Mat rollout(const ArmModel& model, const DiscreteMap& map, const CRefVec& X1,
   require_size(X1, ns, "X1");
   require_finite(X1, "X1");
   DynamicsData data(model);
-  Mat Xs(ns, m + 1);
+  IntervalJacobian J;
+  J.values_only = true;
+  const int ni = values != nullptr ? static_cast<int>(values->sub_x.rows()) : 0;
+  Xs.resize(ns, m + 1);
   Xs.col(0) = X1;
+  Vec next(ns);
   for (int j = 0; j < m; ++j) {
-    Vec next(ns);
-    interval_map(model, data, map, Xs.col(j), T.col(j), linear ? Vec(T.col(j + 1)) : Vec(T.col(j)),
-                 pl, next, nullptr);
+    interval_map(model, data, map, Xs.col(j), T.col(j), linear ? Vec(T.col(j + 1)) : Vec(T.col(j)), pl, next,
+                 values != nullptr ? &J : nullptr);
     Xs.col(j + 1) = next;
+    if (values == nullptr) continue;
+    values->F.col(j) = next;
+    if (ni > 0) values->sub_x.col(j) = Eigen::Map<const Vec>(J.sub_x.data(), ni);
   }
+}
+
+}  // namespace
+
+Mat rollout(const ArmModel& model, const DiscreteMap& map, const CRefVec& X1,
+            const Eigen::Ref<const Mat>& T, const Payload& pl, int m) {
+  Mat Xs;
+  roll(model, map, X1, T, pl, m, Xs, nullptr);
   return Xs;
 }
 
@@ -365,32 +383,14 @@ Linearisation linearise(const ArmModel& model, const DiscreteMap& map,
 Linearisation rollout_values(const ArmModel& model, const DiscreteMap& map, const CRefVec& X1,
                              const Eigen::Ref<const Mat>& T, const Payload& pl, int m) {
   map.validate();
-  const int n = model.n_links(), n1 = model.n_coordinates(), ns = 2 * n1;
-  const bool linear = torque_is_linear(map.scheme);
-  if (m < 1) throw std::invalid_argument("number of intervals m must be >= 1");
-  check_torques(n, map, T, m);
-  require_size(X1, ns, "X1");
-  require_finite(X1, "X1");
+  if (m < 1) throw std::invalid_argument("number of intervals m must be >= 1");  // before sizing by m
   Linearisation lin = sized_linearisation(model, map, T, pl, m);
   lin.has_jacobians = false;
   lin.Psi_x.setZero();
   lin.Psi_p.setZero();
   lin.sub_Jx.setZero();
   lin.sub_Jp.setZero();
-  const int ni = static_cast<int>(lin.sub_x.rows());
-  lin.Xs.resize(ns, m + 1);
-  lin.Xs.col(0) = X1;
-  DynamicsData data(model);
-  IntervalJacobian J;
-  J.values_only = true;
-  Vec next(ns);
-  for (int j = 0; j < m; ++j) {
-    interval_map(model, data, map, lin.Xs.col(j), T.col(j), linear ? Vec(T.col(j + 1)) : Vec(T.col(j)), pl,
-                 next, &J);
-    lin.F.col(j) = next;
-    lin.Xs.col(j + 1) = next;
-    if (ni > 0) lin.sub_x.col(j) = Eigen::Map<const Vec>(J.sub_x.data(), ni);
-  }
+  roll(model, map, X1, T, pl, m, lin.Xs, &lin);
   return lin;
 }
 
