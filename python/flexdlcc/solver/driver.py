@@ -286,8 +286,7 @@ def _initial_guess(prob: Problem, options: SolverOptions, history: list,
         history.extend(r.history)
         if r.status == "interrupted":
             raise _Interrupted
-        X = prob.rollout(r.torques, r.payload_mass, r.payload_inertia)
-        score = ev.merit(X, r.torques, r.payload_mass, r.payload_inertia)[0]
+        score = ev.merit(r.states, r.torques, r.payload_mass, r.payload_inertia)[0]  # its states: the rollout
         if best is None or score > best[0]:
             best = (score, r.torques, r.payload_mass)
     if best is None:

@@ -194,12 +194,12 @@ class GridSolver:
         self.trust_region = TrustRegion(dT0, dm0, dI0, proximal=self.proximal, weight=self.opt.proximal_weight,
                                         expand_ratio=self.opt.expand_ratio, min_move_limit=self.opt.min_move_limit)
         try:
-            X = p.rollout(T, mp, Ip)
+            X, values = p.rollout_values(T, mp, Ip)
         except (RuntimeError, ValueError) as exc:
             raise RolloutError(f"the nonlinear rollout of the initial guess failed ({exc}); with scheme "
                                f"{p.scheme_used}, n_sub = {p.n_sub_used} at w_max = {p.w_max:.4g} rad/s the discrete "
                                f"map is likely unstable" + (f": {p.step_warning}" if p.step_warning else "")) from None
-        self.iterate = Iterate(T, X, mp, Ip, self.merit.merit(X, T, mp, Ip)[0])
+        self.iterate = Iterate(T, X, mp, Ip, self.merit.merit(X, T, mp, Ip, values)[0])
         self.iterates.start_run(p, T, mp, Ip, self.first_iteration)
         return self.iterate
 
@@ -321,10 +321,9 @@ class GridSolver:
         mp_new, Ip_new = d.payload
         zeta = d.final_slack
         t_roll = time.perf_counter()
-        x_step = T_new
         try:
             T_new, X_new, values = step_rollout(p, T_new, mp_new, Ip_new)
-            merit_new, slack_new = self.merit.merit(X_new, T_new, mp_new, Ip_new, self._substeps(values))
+            merit_new, slack_new = self.merit.merit(X_new, T_new, mp_new, Ip_new, values)
         except (RuntimeError, ValueError):  # the step left the model's domain
             X_new, values, merit_new, slack_new = None, None, -math.inf, math.inf
         gain_pred = d.predicted - it.merit
@@ -338,11 +337,11 @@ class GridSolver:
         linear_enough = ratio >= opt.expand_ratio  # the rollout of the step itself matches the model
         if X_new is not None and opt.correction == "projection" and ratio < opt.expand_ratio:
             region = self.trust_region
-            rolled = (X_new, values) if values is not None and T_new is x_step else None
+            rolled = (X_new, values) if values is not None else None  # None: the path moved the torques
             proj = project(p, opt, d.transition, self.settings, d.lp, d.x, (it.T, it.X, it.mp, it.Ip),
                            (region.dT0, region.dm0), self.merit, rolled)
             if proj is not None:
-                merit2, slack2 = self.merit.merit(proj.X, proj.T, proj.mp, proj.Ip, self._substeps(proj.values))
+                merit2, slack2 = self.merit.merit(proj.X, proj.T, proj.mp, proj.Ip, proj.values)
                 if merit2 - it.merit > max(gain, -tiny):
                     T_new, mp_new, Ip_new, X_new = proj.T, proj.mp, proj.Ip, proj.X
                     merit_new, slack_new = merit2, slack2
@@ -359,10 +358,6 @@ class GridSolver:
                 accepted = ratio > ACCEPT_RATIO
         return Trial(T_new, X_new, mp_new, Ip_new, merit_new, slack_new, zeta, gain_pred, float(ratio),
                      bool(accepted), linear_enough, t_soc - t_roll, time.perf_counter() - t_soc)
-
-    def _substeps(self, values: Any) -> np.ndarray | None:
-        """The sub-step values of a rollout_values Linearisation for the merit (None: none)."""
-        return None if values is None else self.merit.reshape_substeps(values.substep_values)
 
     def record(self, k: int, d: Direction, trial: Trial, t_start: float,
                times: tuple[float, float]) -> IterationRecord:

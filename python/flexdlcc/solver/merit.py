@@ -2,6 +2,8 @@
 final-state slacks and the violation of the LP's hard rows by the nonlinear rollout."""
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from ..problem import Problem
@@ -37,32 +39,28 @@ class Merit:
         stride = max(1, (S + points - 1) // points)
         return np.arange(stride, S + 1, stride)
 
-    def substep_values(self, T: np.ndarray, mp: float, Ip: float) -> np.ndarray:
+    def substep_values(self, T: np.ndarray, mp: float, Ip: float, values: Any = None) -> np.ndarray:
         """The discrete map's interior sub-step values [z, thetadot] (m, n_sub - 1, n1 + n)
-        under torques T [N m] and payload mp [kg] (`rollout_values`)."""
-        p = self.p
-        _, values = p.rollout_values(T, mp, Ip)
-        return self.reshape_substeps(values.substep_values)
-
-    def reshape_substeps(self, flat: np.ndarray) -> np.ndarray:
-        """Linearisation.substep_values (m, (n_sub - 1)(n1 + n)) as (m, n_sub - 1, n1 + n)."""
-        return flat.reshape(self.p.set_points, self.p.n_sub_used - 1, self.n1 + self.n)
+        under torques T [N m] and payload mp [kg]: those of `values`, the rollout_values
+        Linearisation of that trajectory when the caller has it, else rolled out here."""
+        if values is None:
+            _, values = self.p.rollout_values(T, mp, Ip)
+        return values.substep_values.reshape(self.p.set_points, self.p.n_sub_used - 1, self.n1 + self.n)
 
     def path_violation(self, X: np.ndarray, T: np.ndarray, mp: float, Ip: float,
-                       substeps: np.ndarray | None = None) -> float:
+                       values: Any = None) -> float:
         """Scaled violation of the LP's hard constraints by the nonlinear trajectory, at the
         grid points and at the sub-step points where the LP imposes the motor bounds and the
         tip polygon (a step whose sub-steps break a bound the LP holds would be accepted and
-        then leave the next LP infeasible inside its move limits). substeps: the trajectory's
-        sub-step values (`substep_values`; None: rolled out here)."""
+        then leave the next LP infeasible inside its move limits). values: the trajectory's
+        rollout_values Linearisation, for its sub-steps (None: rolled out here)."""
         p, n, n1, opt = self.p, self.n, self.n1, self.opt
         v = 0.0
         qd = X[:, n1:n1 + n]
         ns = p.n_sub_used
         k_torque = self.substep_points(ns if opt.substep_points is None else opt.substep_points) if p.torque_limits else []
         k_tip = self.substep_points(opt.tip_substep_points) if p.d_max is not None and n1 > n else []
-        if substeps is None and (len(k_torque) or len(k_tip)):
-            substeps = self.substep_values(T, mp, Ip)
+        substeps = self.substep_values(T, mp, Ip, values) if len(k_torque) or len(k_tip) else None
         if p.torque_limits:
             if p.linear_torque:
                 viol = np.abs(T + p.K2 * qd) - p.K1
@@ -110,14 +108,14 @@ class Merit:
         return float(np.maximum(reach.max(axis=1) - apothem, 0.0).max() / p.d_max)
 
     def merit(self, X: np.ndarray, T: np.ndarray, mp: float, Ip: float,
-              substeps: np.ndarray | None = None) -> tuple[float, float]:
+              values: Any = None) -> tuple[float, float]:
         """(The l1 merit, the largest scaled final-state slack) of the trajectory X under T, mp,
-        Ip (substeps: its sub-step values, see path_violation)."""
+        Ip (values: its rollout_values Linearisation, see path_violation)."""
         slack = self.final_slacks(X)
         # Violations below slack_tol count as met, like the LP's own feasibility tolerance: an
         # active bound that the rollout breaks by 1e-8 would otherwise keep rejecting steps
         # that gain 1e-7 kg until the trust region collapses (given path, paper arm).
-        viol = float(slack.sum()) + max(self.path_violation(X, T, mp, Ip, substeps) - self.opt.slack_tol, 0.0)
+        viol = float(slack.sum()) + max(self.path_violation(X, T, mp, Ip, values) - self.opt.slack_tol, 0.0)
         return mp + self.w_I * Ip - self.opt.rho * viol, float(slack.max())
 
     def breaks_rows(self, X: np.ndarray, mp: float, Ip: float, merit: float) -> bool:
