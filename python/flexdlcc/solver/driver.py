@@ -140,6 +140,17 @@ def _solve(problem: Problem, options: SolverOptions) -> Result:
     return result
 
 
+def _ranking(problem: Problem, options: SolverOptions) -> Any:
+    """The order of two results of the same problem (the higher the better): verified first,
+    then converged, then the merit on the problem itself (rho = options.rho)."""
+    ev = Merit(problem, options)
+
+    def rank(r: Result) -> tuple:
+        merit = ev.merit(r.states, r.torques, r.payload_mass, r.payload_inertia)[0] if r.states.size else -math.inf
+        return r.verified, r.converged, merit
+    return rank
+
+
 def _solve_one_start(problem: Problem, options: SolverOptions, how: Any) -> Result:
     """One of the starts: a whole solve from initial_torque = how (in a worker process)."""
     return _solve(problem, replace(options, starts=None, start_workers=None, initial_torque=how))
@@ -168,12 +179,7 @@ def _solve_from_starts(problem: Problem, options: SolverOptions) -> Result:
                     f.cancel()
                 pool.shutdown(wait=False, cancel_futures=True)
                 raise
-    ev = Merit(problem, options)
-
-    def rank(r: Result) -> tuple:
-        merit = ev.merit(r.states, r.torques, r.payload_mass, r.payload_inertia)[0] if r.states.size else -math.inf
-        return r.verified, r.converged, merit
-
+    rank = _ranking(problem, options)
     best_i = max(range(len(results)), key=lambda i: rank(results[i]))
     best = results[best_i]
     best.starts = [{"start": start_label(how), "status": r.status, "verified": r.verified,
@@ -228,12 +234,7 @@ def _retry_without_penalty_stages(problem: Problem, options: SolverOptions, firs
         h.phase = "retry: " + h.phase
     if retry.returned_iteration is not None:
         retry.returned_iteration += offset
-    ev = Merit(problem, options)
-
-    def rank(r: Result) -> tuple:
-        # verified first, then converged, then the merit on the problem itself (rho = options.rho)
-        return r.verified, r.converged, ev.merit(r.states, r.torques, r.payload_mass, r.payload_inertia)[0]
-
+    rank = _ranking(problem, options)
     best, other = (retry, first) if rank(retry) > rank(first) else (first, retry)
     best.events.append(Event("retry_without_penalty_stages", data={
         "kept": "retry" if best is retry else "first",
