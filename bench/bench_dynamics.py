@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 import flexdlcc
+from flexdlcc import _core
 from flexdlcc import Arm, Link
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -139,7 +140,7 @@ def bench_arm(name: str, arm: Arm, rng, repeats: int, quick: bool) -> dict:
         fc = arm.state_derivative(X[k], tau[k], mp, Ip)
         fn = ref.state_derivative(X[k], tau[k], mp, Ip)
         rel = max(rel, np.abs(fn - fc).max() / np.abs(fc).max())
-    fb = flexdlcc._core.bench.state_derivative_batch(core, X[:n_chk], tau[:n_chk], mp, Ip, False)
+    fb = _core.bench.state_derivative_batch(core, X[:n_chk], tau[:n_chk], mp, Ip, False)
     fs = np.array([arm.state_derivative(X[k], tau[k], mp, Ip) for k in range(n_chk)])
     assert np.abs(fb - fs).max() <= 1e-12 * np.abs(fs).max(), "state_derivative_batch differs from state_derivative"
     conds = [np.linalg.cond(arm.mass_matrix(X[k, :n1], mp, Ip)) for k in range(20)]
@@ -181,15 +182,15 @@ def bench_arm(name: str, arm: Arm, rng, repeats: int, quick: bool) -> dict:
     row("jac_single_core", "C++ f + exact Jacobians, single call (core)",
         median_time(single(core.state_derivative_jacobians), repeats, 1) / n_single)
     row("f_batch", f"C++ f, batched ({K_BATCH} states)",
-        median_time(lambda: flexdlcc._core.bench.state_derivative_batch(core, X, tau, mp, Ip, False), repeats, 1) / K_BATCH)
+        median_time(lambda: _core.bench.state_derivative_batch(core, X, tau, mp, Ip, False), repeats, 1) / K_BATCH)
     row("jac_batch", f"C++ f + exact Jacobians, batched ({K_BATCH})",
-        median_time(lambda: flexdlcc._core.bench.state_derivative_batch(core, X, tau, mp, Ip, True), repeats, 1) / K_BATCH)
+        median_time(lambda: _core.bench.state_derivative_batch(core, X, tau, mp, Ip, True), repeats, 1) / K_BATCH)
 
     m = M_INTERVALS
     Xs, Ts = X[:m + 1], tau[:m + 1]
     for th in (1, 2):
         row(f"lin_rk4_t{th}", f"C++ linearise rk4 n_sub=1, per interval, threads={th}",
-            median_time(lambda: core.linearise("rk4", 1, OMEGA, Xs, Ts[:m], mp, Ip, th), repeats, 1) / m)
+            median_time(lambda: _core.linearise(core, _core.DiscreteMap("rk4", 1, OMEGA), Xs, Ts[:m], mp, Ip, th), repeats, 1) / m)
 
     # trapezoid: its Newton (tolerance 1e-12) does not converge from many of these states (the
     # round-off floor of the residual, ~ h/2 cond(M) eps |f|, is above the tolerance), and
@@ -209,7 +210,7 @@ def bench_arm(name: str, arm: Arm, rng, repeats: int, quick: bool) -> dict:
     for s in (1.0, 0.1, 1e-2, 1e-3, 1e-4, 1e-5):
         Xq, Tq = random_states(arm, m + 1, np.random.default_rng(7), scale=s)
         try:
-            core.linearise("trapezoid", 1, OMEGA, Xq, Tq, mp, Ip, 2)
+            _core.linearise(core, _core.DiscreteMap("trapezoid", 1, OMEGA), Xq, Tq, mp, Ip, 2)
         except RuntimeError:
             continue
         trap_scale = s
@@ -225,7 +226,7 @@ def bench_arm(name: str, arm: Arm, rng, repeats: int, quick: bool) -> dict:
               f"Newton iterations per interval (Python replica, 10 samples): mean {np.mean(its):.1f}")
         for th in (1, 2):
             row(f"lin_trap_t{th}", f"C++ linearise trapezoid n_sub=1, per interval, threads={th}",
-                median_time(lambda: core.linearise("trapezoid", 1, OMEGA, Xq, Tq, mp, Ip, th), repeats, 1) / m)
+                median_time(lambda: _core.linearise(core, _core.DiscreteMap("trapezoid", 1, OMEGA), Xq, Tq, mp, Ip, th), repeats, 1) / m)
 
     # ---- numpy reference ---------------------------------------------------------------------
     n_np = 300 if n1 < 10 else 100

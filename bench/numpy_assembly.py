@@ -470,8 +470,7 @@ def loop_linearise_intervals(narm, n_sub, Omega, Xs, T, mp, Ip, intervals):
 # helpers
 # ------------------------------------------------------------------------------------------
 def cpp_csc(lp):
-    return sp.csc_matrix((np.asarray(lp["a_value"]), np.asarray(lp["a_index"]), np.asarray(lp["a_start"])),
-                         shape=(int(lp["n_row"]), int(lp["n_col"])))
+    return lp.A
 
 
 def linprog_solve(A, lo, hi, cost, cl, cu, method="highs"):
@@ -516,7 +515,7 @@ def setup(m):
     scheme, n_sub, Omega = p.scheme_used, p.n_sub_used, p.interval
     assert scheme == "rk4", scheme
     T = initial_torques(p, "smooth", PAYLOAD)
-    Xs = np.asarray(core.rollout(scheme, n_sub, Omega, p.X_initial, T, PAYLOAD, 0.0))
+    Xs = np.asarray(_core.rollout(core, _core.DiscreteMap(scheme, n_sub, Omega), p.X_initial, T, PAYLOAD, 0.0))
     s = lp_settings(p, SolverOptions())
     s.Delta_T = p.K1.copy()                      # the ILP's first-iteration move limits
     # Payload move limit: 10x the ILP's first-iteration one, so that the LP optimum is decided by
@@ -542,7 +541,7 @@ def checks(c, barm, narm):
     nf = barm.f(Xs[:-1], T, np.full(m, PAYLOAD), np.full(m, Ip))
     cf = np.array([p.arm.state_derivative(Xs[j], T[j], PAYLOAD, Ip) for j in range(m)])
     out["f_rel"] = rel(nf, cf)
-    lin_c = core.linearise(c["scheme"], c["n_sub"], c["Omega"], Xs, T, PAYLOAD, Ip, 1)
+    lin_c = _core.linearise(core, _core.DiscreteMap(c["scheme"], c["n_sub"], c["Omega"]), Xs, T, PAYLOAD, Ip, 1)
     lin_n = numpy_linearise(barm, c["n_sub"], c["Omega"], Xs, T, PAYLOAD, Ip)
     Pp_c = np.asarray(lin_c.psi_p)
     n = p.arm.n_links
@@ -567,32 +566,32 @@ def checks(c, barm, narm):
     assert A_n.shape == A_c.shape, (A_n.shape, A_c.shape)
     for k in ("col_mp", "col_Ip", "col_T", "col_zeta", "col_X"):
         assert lay[k] == lp[k], k
-    out["n_row"], out["n_col"], out["nnz_cpp"], out["nnz_numpy"] = int(lp["n_row"]), int(lp["n_col"]), int(A_c.nnz), int(A_n.nnz)
-    out["rows_by_group"] = {_core.ROW_GROUPS[g]: int(k) for g, k in enumerate(np.bincount(lp["row_group"])) if k}
+    out["n_row"], out["n_col"], out["nnz_cpp"], out["nnz_numpy"] = int(lp.n_row), int(lp.n_col), int(A_c.nnz), int(A_n.nnz)
+    out["rows_by_group"] = {_core.ROW_GROUPS[g]: int(k) for g, k in enumerate(np.bincount(lp.row_group)) if k}
     D = (A_n - A_c).tocoo()
     out["A_rel"] = float(np.abs(D.data).max() / np.abs(A_c.data).max()) if D.nnz else 0.0
     out["pattern_equal"] = bool(((A_n != 0) != (A_c != 0)).nnz == 0)
-    fin_c = np.isfinite(lp["row_lower"]), np.isfinite(lp["row_upper"])
+    fin_c = np.isfinite(lp.row_lower), np.isfinite(lp.row_upper)
     assert np.array_equal(fin_c[0], np.isfinite(lo_n)) and np.array_equal(fin_c[1], np.isfinite(hi_n))
     rb = np.concatenate([lo_n[fin_c[0]], hi_n[fin_c[1]]])
-    rc = np.concatenate([lp["row_lower"][fin_c[0]], lp["row_upper"][fin_c[1]]])
+    rc = np.concatenate([lp.row_lower[fin_c[0]], lp.row_upper[fin_c[1]]])
     out["row_bounds_abs"] = float(np.max(np.abs(rb - rc)))
     out["row_bounds_rel"] = rel(rb, rc)
-    out["col_bounds_equal"] = bool(np.array_equal(cl_n, lp["col_lower"]) and np.array_equal(cu_n, lp["col_upper"]))
-    out["cost_equal"] = bool(np.array_equal(cost_n, lp["cost"]))
+    out["col_bounds_equal"] = bool(np.array_equal(cl_n, lp.col_lower) and np.array_equal(cu_n, lp.col_upper))
+    out["cost_equal"] = bool(np.array_equal(cost_n, lp.cost))
     # LP optima
     lp0 = _core.assemble_lp(core, lin_c, c["s_nosub"], None)
     A0 = numpy_assemble(lin_n, Xs, T, PAYLOAD, Ip, c["cfg"], substeps=False)[0]
-    out["nosub_n_row"], out["nosub_nnz_cpp"] = int(lp0["n_row"]), int(len(lp0["a_value"]))
-    out["nosub_A_rel"] = float(abs(A0 - cpp_csc(lp0)).max() / np.abs(lp0["a_value"]).max())
+    out["nosub_n_row"], out["nosub_nnz_cpp"] = int(lp0.n_row), int(len(lp0.a_value))
+    out["nosub_A_rel"] = float(abs(A0 - cpp_csc(lp0)).max() / np.abs(lp0.a_value).max())
     # numpy-only entries: FD noise where the C++ Jacobian is exactly zero
     extra = ((A_n != 0) > (A_c != 0))
     ex = extra.tocoo()
     out["numpy_only_entries"] = int(ex.nnz)
     out["numpy_only_max_abs"] = float(np.abs(np.asarray(A_n[ex.row, ex.col])).max()) if ex.nnz else 0.0
     out["cpp_only_entries"] = int(((A_c != 0) > (A_n != 0)).nnz)
-    out["numpy_only_cols"] = sorted({int((cc - lp["col_X"]) % (2 * p.arm.n_coordinates)) for cc in ex.col
-                                     if cc >= lp["col_X"]})
+    out["numpy_only_cols"] = sorted({int((cc - lp.col_X) % (2 * p.arm.n_coordinates)) for cc in ex.col
+                                     if cc >= lp.col_X})
     A_l, lo_l, hi_l, cost_l, cl_l, cu_l, _ = numpy_assemble_loop(lin_n, Xs, T, PAYLOAD, Ip, c["cfg"])
     out["loop_assembly_identical"] = bool((A_l != A_n).nnz == 0 and np.array_equal(np.isfinite(lo_l), np.isfinite(lo_n))
                                           and np.array_equal(np.isfinite(hi_l), np.isfinite(hi_n))
@@ -605,8 +604,8 @@ def checks(c, barm, narm):
     out["lp_methods"] = dict(LpSolver=meth, linprog=lmeth)
     sol = LpSolver(meth).solve(lp)
     assert sol.status == "optimal", sol.status
-    res_c, t_c = linprog_solve(A_c, np.asarray(lp["row_lower"]), np.asarray(lp["row_upper"]), np.asarray(lp["cost"]),
-                               np.asarray(lp["col_lower"]), np.asarray(lp["col_upper"]), lmeth)
+    res_c, t_c = linprog_solve(A_c, np.asarray(lp.row_lower), np.asarray(lp.row_upper), np.asarray(lp.cost),
+                               np.asarray(lp.col_lower), np.asarray(lp.col_upper), lmeth)
     res_n, t_n = linprog_solve(A_n, lo_n, hi_n, cost_n, cl_n, cu_n, lmeth)
     assert res_c.status == 0 and res_n.status == 0, (res_c.message, res_n.message)
     zc = slice(lay["col_zeta"], lay["col_zeta"] + 4)
@@ -634,9 +633,9 @@ def timings(cases, barm, narm, repeats):
         for m, c in cases.items():
             core, Xs, T, Ip = c["core"], c["Xs"], c["T"], c["Ip"]
             t0 = time.perf_counter()
-            lin = core.linearise(c["scheme"], c["n_sub"], c["Omega"], Xs, T, PAYLOAD, Ip, 1)
+            lin = _core.linearise(core, _core.DiscreteMap(c["scheme"], c["n_sub"], c["Omega"]), Xs, T, PAYLOAD, Ip, 1)
             t1 = time.perf_counter()
-            core.linearise(c["scheme"], c["n_sub"], c["Omega"], Xs, T, PAYLOAD, Ip, 2)
+            _core.linearise(core, _core.DiscreteMap(c["scheme"], c["n_sub"], c["Omega"]), Xs, T, PAYLOAD, Ip, 2)
             t2 = time.perf_counter()
             _core.assemble_lp(core, lin, c["s"], None)
             t3 = time.perf_counter()
@@ -739,9 +738,9 @@ def markdown(res):
              "`flexdlcc.solver.subproblem.lp_settings(problem, SolverOptions())`, sparse form, Delta_T = K1 (the ILP's first torque move "
              f"limit) and Delta_m = {res['dm_factor']:g} x the ILP's first payload move limit (so that the LP optimum is "
              "set by the constraints, not by the payload's column bound).\n")
-    L.append("**C++.** `arm.core.linearise(scheme, n_sub, Omega, X, T, m_p, I_p, threads)` (exact AutoDiff "
+    L.append("**C++.** `_core.linearise(arm.core, _core.DiscreteMap(scheme, n_sub, Omega), X, T, m_p, I_p, threads)` (exact AutoDiff "
              "Jacobians of f, chain rule through the rk4 stages) and `flexdlcc._core.assemble_lp(core, lin, settings, "
-             "None)` (Eigen triplets -> compressed column matrix, copied into numpy arrays), both timed from Python.\n")
+             "None)` (Eigen triplets -> compressed column matrix, handed to numpy as read-only views of the `LpData`), both timed from Python.\n")
     L.append("**numpy.** `bench/numpy_assembly.py`: f is `NumpyArm`'s formulas (bench/numpy_reference.py) with a "
              "leading batch axis (einsum/matmul, batched `np.linalg.solve`); the Jacobians of f are central "
              "differences (step 6e-6 max(1, |p|) as `NumpyArm.fd_jacobians`, except 6e-6 max(I_char, |I_p|) for I_p with "

@@ -50,6 +50,7 @@ sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(os.path.dirname(HERE), "python"))
 
 import flexdlcc  # noqa: E402
+from flexdlcc import _core  # noqa: E402
 from flexdlcc import cases  # noqa: E402
 from flexdlcc.solver import SolverOptions, initial_torques, rigid_counterpart  # noqa: E402
 from flexdlcc.verify import verify, GROUPS  # noqa: E402
@@ -427,8 +428,7 @@ def yardstick(prob, T: np.ndarray, mp: float) -> dict:
     """flexdlcc's discrete rollout and continuous verification of torques T and payload mp."""
     arm = prob.arm
     n, n1 = arm.n_links, arm.n_coordinates
-    X = arm.core.rollout(prob.scheme_used, prob.n_sub_used, prob.interval, prob.X_initial, T, mp,
-                         prob.payload_inertia)
+    X = _core.rollout(arm.core, prob.discrete_map, prob.X_initial, T, mp, prob.payload_inertia)
     e = np.abs(X[-1] - prob.X_final)
     disc = {"joint_position": float(e[:n].max()), "joint_velocity": float(e[n1:n1 + n].max()),
             "deflection": float(e[n:n1].max()) if n1 > n else 0.0,
@@ -551,9 +551,10 @@ def run_case(label: str, prob, hessian: str, max_wall: float, log, strict: bool 
         flex_y = yardstick(prob, fr["torques"], fr["payload"])
         Xsub_flex = None
         if prob.n_sub_used > 1:  # flexdlcc's trajectory at every sub-step (rollout on the fine grid)
-            Xsub_flex = prob.arm.core.rollout(prob.scheme_used, 1, prob.interval / prob.n_sub_used, prob.X_initial,
-                                              np.repeat(fr["torques"], prob.n_sub_used, axis=0), fr["payload"],
-                                              prob.payload_inertia)
+            one_substep = _core.DiscreteMap(prob.scheme_used, 1, prob.interval / prob.n_sub_used)
+            Xsub_flex = _core.rollout(prob.arm.core, one_substep, prob.X_initial,
+                                      np.repeat(fr["torques"], prob.n_sub_used, axis=0), fr["payload"],
+                                      prob.payload_inertia)
         flex |= {"yardstick": {k: v for k, v in flex_y.items() if k != "states"},
                  "torque_profile": torque_profile(prob, fr["torques"], flex_y["states"], Xsub_flex)}
     else:

@@ -148,9 +148,9 @@ def child_components(m: int, form: str, repeats: int) -> dict:
     solver = LpSolver("simplex")
     for _ in range(repeats):
         t0 = time.perf_counter()
-        X = core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.0, 0.0)
+        X = _core.rollout(core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), p.X_initial, T, 0.0, 0.0)
         t1 = time.perf_counter()
-        lin = core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, 0.0, 0.0, 0)
+        lin = _core.linearise(core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), X, T, 0.0, 0.0, 0)
         t2 = time.perf_counter()
         tr = lin.transition() if form == "condensed" else None
         t3 = time.perf_counter()
@@ -160,7 +160,7 @@ def child_components(m: int, form: str, repeats: int) -> dict:
         t5 = time.perf_counter()
         for k, v in zip(times, (t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4)):
             times[k].append(v)
-        out.update(n_col=int(lp["n_col"]), n_row=int(lp["n_row"]), nnz=int(len(lp["a_value"])),
+        out.update(n_col=int(lp.n_col), n_row=int(lp.n_row), nnz=int(len(lp.a_value)),
                    transition_bytes=int(tr.nbytes) if tr is not None else 0)
         del lp, tr, lin
     out.update({k: _median(v) for k, v in times.items()})
@@ -249,8 +249,8 @@ def child_lp_options(m: int, time_limit: float, which: list[int] | None = None) 
     opt = flexdlcc.solver.SolverOptions()
     core = p.arm.core
     T = np.zeros((p.torque_nodes, p.arm.n_links))
-    X = core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.0, 0.0)
-    lin = core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, 0.0, 0.0, 0)
+    X = _core.rollout(core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), p.X_initial, T, 0.0, 0.0)
+    lin = _core.linearise(core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), X, T, 0.0, 0.0, 0)
     s = flexdlcc.solver.subproblem.lp_settings(p, opt)
     s.Delta_T = p.K1.copy()
     s.Delta_m = flexdlcc.solver.scales.payload_scale(p)
@@ -272,7 +272,7 @@ def child_lp_options(m: int, time_limit: float, which: list[int] | None = None) 
         sol = sv.solve(lp)
         rows.append({"label": label, "status": sol.status, "seconds": time.perf_counter() - t0,
                      "objective": sol.objective, "simplex_iterations": sol.simplex_iterations})
-    return {"m": m, "n_col": int(lp["n_col"]), "n_row": int(lp["n_row"]), "nnz": int(len(lp["a_value"])),
+    return {"m": m, "n_col": int(lp.n_col), "n_row": int(lp.n_row), "nnz": int(len(lp.a_value)),
             "time_limit": time_limit, "rows": rows}
 
 

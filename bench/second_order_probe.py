@@ -3,7 +3,7 @@
 n_sub = 136, motor bounds at every sub-step), with the building blocks in the core:
 multiple shooting (`shoot`), the Hessian of the Lagrangian's dynamics part
 (`lagrangian_hessian`, central differences of the exact Jacobians) and the rows' curvature
-map (`assemble_lp(...)["curvature_*"]`), solved by PIQP (`flexdlcc.lp.PiqpEngine`).
+map (`LpData.curvature`), solved by PIQP (`flexdlcc.lp.PiqpEngine`).
 
 1. Cost per call of linearise, shoot and lagrangian_hessian.
 2. At the CasADi/IPOPT optimum (bench/results/peer_solutions.npz, 0.25327 kg): the LP with
@@ -44,21 +44,20 @@ def lp_at(p, Xs, T, mp, move):
     s.Delta_T = np.full(p.arm.n_links, move)
     s.Delta_m = move
     s.Delta_I = move
-    lin = core.linearise(p.scheme_used, p.n_sub_used, p.interval, Xs, T, mp, 0.0)
+    lin = _core.linearise(core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), Xs, T, mp, 0.0)
     return lin, _core.assemble_lp(core, lin, s, None)
 
 
 def matrices(lp):
-    A = sp.csc_matrix((lp["a_value"], lp["a_index"], lp["a_start"]), shape=(lp["n_row"], lp["n_col"]))
-    C = sp.csc_matrix((lp["curvature_value"], lp["curvature_index"], lp["curvature_start"]),
-                      shape=tuple(lp["curvature_shape"]))
+    A = lp.A
+    C = lp.curvature
     return A, C
 
 
 def unpack(p, lp, x):
-    T = x[lp["col_T"]:lp["col_T"] + 2 * p.torque_nodes].reshape(p.torque_nodes, 2)
-    Xs = np.vstack([p.X_initial, x[lp["col_X"]:lp["col_X"] + 8 * p.set_points].reshape(p.set_points, 8)])
-    return Xs, T, float(x[lp["col_mp"]])
+    T = x[lp.col_T:lp.col_T + 2 * p.torque_nodes].reshape(p.torque_nodes, 2)
+    Xs = np.vstack([p.X_initial, x[lp.col_X:lp.col_X + 8 * p.set_points].reshape(p.set_points, 8)])
+    return Xs, T, float(x[lp.col_mp])
 
 
 def main() -> None:
@@ -84,33 +83,33 @@ def main() -> None:
     A, C = matrices(lp)
     W = np.random.default_rng(0).standard_normal((p.set_points, C.shape[1] // p.set_points))
     step = 1e-5 * np.concatenate([SCALE, [0.63, 0.63], [max(mp, 0.1), 1.0]])
-    t_lin = best(lambda: core.linearise(*args, Xs, T, mp, 0.0))
-    t_shoot = best(lambda: _core.bench.shoot(core, *args, Xs, T, mp, 0.0))
-    t_hess = best(lambda: _core.bench.lagrangian_hessian(core, *args, Xs, T, mp, 0.0, W, step), 2)
+    t_lin = best(lambda: _core.linearise(core, _core.DiscreteMap(*args), Xs, T, mp, 0.0))
+    t_shoot = best(lambda: _core.bench.shoot(core, _core.DiscreteMap(*args), Xs, T, mp, 0.0))
+    t_hess = best(lambda: _core.bench.lagrangian_hessian(core, _core.DiscreteMap(*args), Xs, T, mp, 0.0, W, step), 2)
     out += ["## Cost per call (2 cores)", "", "| linearise | shoot | lagrangian_hessian |", "|---|---|---|",
             f"| {t_lin:.3f} s | {t_shoot:.3f} s | {t_hess:.3f} s |", ""]
 
     # 2. at the IPOPT optimum
     sol = PiqpEngine().solve(lp)
-    g = lp["cost"] + A.T @ sol.y
-    free = (sol.x > lp["col_lower"] + 1e-7) & (sol.x < lp["col_upper"] - 1e-7)
+    g = lp.cost + A.T @ sol.y
+    free = (sol.x > lp.col_lower + 1e-7) & (sol.x < lp.col_upper - 1e-7)
     Wy = (C.T @ sol.y).reshape(p.set_points, -1)
-    H = _core.bench.lagrangian_hessian(core, *args, Xs, T, mp, 0.0, Wy, step)
+    H = _core.bench.lagrangian_hessian(core, _core.DiscreteMap(*args), Xs, T, mp, 0.0, Wy, step)
     ev = np.linalg.eigvalsh(H)
     neg = (ev < -1e-9 * np.abs(ev).max()).sum(axis=1)
-    n_col, ns = int(lp["n_col"]), 8
+    n_col, ns = int(lp.n_col), 8
     size = H.shape[1]
     idx = np.full((p.set_points, size), -1)
     j = np.arange(p.set_points)
-    idx[1:, :ns] = lp["col_X"] + ns * (j[1:, None] - 1) + np.arange(ns)
-    idx[:, ns:ns + 2] = lp["col_T"] + 2 * j[:, None] + np.arange(2)
-    idx[:, ns + 2], idx[:, ns + 3] = lp["col_mp"], lp["col_Ip"]
+    idx[1:, :ns] = lp.col_X + ns * (j[1:, None] - 1) + np.arange(ns)
+    idx[:, ns:ns + 2] = lp.col_T + 2 * j[:, None] + np.arange(2)
+    idx[:, ns + 2], idx[:, ns + 3] = lp.col_mp, lp.col_Ip
     r, c = np.broadcast_to(idx[:, :, None], H.shape), np.broadcast_to(idx[:, None, :], H.shape)
     keep = (r >= 0) & (c >= 0)
     P = sp.csc_matrix((H[keep], (r[keep], c[keep])), shape=(n_col, n_col)).toarray()
-    lo, hi = lp["row_lower"], lp["row_upper"]
+    lo, hi = lp.row_lower, lp.row_upper
     eq = lo == hi
-    cols = np.r_[lp["col_mp"], np.arange(lp["col_T"], lp["col_T"] + 60), np.arange(lp["col_X"], n_col)]
+    cols = np.r_[lp.col_mp, np.arange(lp.col_T, lp.col_T + 60), np.arange(lp.col_X, n_col)]
     Z = sla.null_space(A.toarray()[eq][:, cols])
     er = np.linalg.eigvalsh(Z.T @ P[np.ix_(cols, cols)] @ Z)
     Ax = A @ sol.x
@@ -133,7 +132,7 @@ def main() -> None:
 
     # 3. linear model validity from the smooth start
     T0 = initial_torques(p, "smooth")
-    X0 = core.rollout(*args, p.X_initial, T0, 0.0, 0.0)
+    X0 = _core.rollout(core, _core.DiscreteMap(*args), p.X_initial, T0, 0.0, 0.0)
     out += ["## The LP step from the smooth start: predicted node-state change and nonlinear defects", "",
             "| move limit | payload kg | max node change: q1, q2 rad | dq1, dq2 rad/s | delta rates m/s | "
             "defects (scaled sum) |", "|---|---|---|---|---|---|"]
@@ -141,7 +140,7 @@ def main() -> None:
         _, lpm = lp_at(p, X0, T0, 0.0, move)
         s = PiqpEngine().solve(lpm)
         Xn, Tn, mpn = unpack(p, lpm, s.x)
-        F, _ = _core.bench.shoot(core, *args, Xn, Tn, max(mpn, 0.0), 0.0)
+        F, _ = _core.bench.shoot(core, _core.DiscreteMap(*args), Xn, Tn, max(mpn, 0.0), 0.0)
         defect = float((np.abs(F - Xn[1:]) / SCALE).sum())
         dX = np.abs(Xn - X0).max(axis=0)
         out.append(f"| {move:g} | {mpn:.3g} | {dX[0]:.2g}, {dX[1]:.2g} | {dX[4]:.2g}, {dX[5]:.2g} | "

@@ -26,10 +26,9 @@ namespace flexdlcc::bindings {
 namespace py = pybind11;
 
 void expose_model(py::module_& mod, py::class_<ArmModel>& arm);
-void expose_dynamics(py::class_<ArmModel>& arm, py::module_& bench);
-void expose_discretisation_methods(py::class_<ArmModel>& arm, py::module_& bench);
-void expose_discretisation_types(py::module_& mod);
-void expose_simulation(py::class_<ArmModel>& arm);
+void expose_dynamics(py::module_& mod, py::module_& bench);
+void expose_discretisation(py::module_& mod, py::module_& bench);
+void expose_simulation(py::module_& mod);
 void expose_lp(py::module_& mod);
 
 using CArray = py::array_t<double, py::array::c_style | py::array::forcecast>;
@@ -111,6 +110,13 @@ inline CArray stack_blocks(const Mat& blocks, int rows, int cols, int m) {
 
 inline Payload payload(double m, double I) { return Payload{m, I}; }
 
+// A DynamicsData passed from Python must be the workspace of a model of the same size.
+inline void check_data(const ArmModel& a, const DynamicsData& d) {
+  if (d.M.rows() != a.n_coordinates())
+    throw std::invalid_argument("data was created for a model with " + std::to_string(d.M.rows()) +
+                                " coordinates, this model has " + std::to_string(a.n_coordinates()));
+}
+
 // An iterate from Python: states (m+1, 2n1) and torques (K, n), held as C-contiguous arrays
 // and viewed as Eigen matrices (2n1 x (m+1), n x K).
 struct Trajectory {
@@ -132,13 +138,13 @@ struct TorqueSeries {
         m(static_cast<int>(Tv.cols()) - (torque_is_linear(dm.scheme) ? 1 : 0)) {}
 };
 
-inline DiscreteMap make_map(const std::string& scheme, int n_sub, double Omega) {
-  DiscreteMap dm;
-  dm.scheme = scheme_from_string(scheme);
-  dm.n_sub = n_sub;
-  dm.Omega = Omega;
-  dm.validate();
-  return dm;
+// A read-only numpy view of n values owned by the Python object `owner`, which the view keeps
+// alive: results cross without copies and cannot be changed behind the core's back.
+template <class T>
+py::array_t<T> readonly_view(const T* data, py::ssize_t n, py::handle owner) {
+  py::array_t<T> a({n}, {static_cast<py::ssize_t>(sizeof(T))}, data, owner);
+  py::detail::array_proxy(a.ptr())->flags &= ~py::detail::npy_api::NPY_ARRAY_WRITEABLE_;
+  return a;
 }
 
 // A vector setting, converted and checked by as_vec on assignment.

@@ -1,6 +1,7 @@
-// The discrete map (scheme, n_sub, Omega) as ArmModel methods: one interval, rollouts, path
-// tracking, linearisation; the Linearisation and Transition results; and the second-order
-// building blocks measured by bench/second_order_probe.py (in _core.bench).
+// The discrete map: the DiscreteMap (scheme, n_sub, Omega) and the core's functions of
+// (model, map, ...): one interval, rollouts, path tracking, linearisation; the Linearisation
+// and Transition results; and the second-order building blocks measured by
+// bench/second_order_probe.py (in _core.bench).
 #include "common.hpp"
 
 #include "flexdlcc/hessian.hpp"
@@ -8,97 +9,116 @@
 
 namespace flexdlcc::bindings {
 
-void expose_discretisation_methods(py::class_<ArmModel>& arm, py::module_& bench) {
-  arm.def("max_natural_frequency",
+void expose_discretisation(py::module_& mod, py::module_& bench) {
+  py::class_<DiscreteMap>(mod, "DiscreteMap",
+                          "The discrete map of one interval: scheme ('euler', 'trapezoid' (torque linear "
+                          "between nodes), 'rk4'), n_sub sub-steps, interval length Omega [s].")
+      .def(py::init([](const std::string& scheme, int n_sub, double Omega) {
+             DiscreteMap dm;
+             dm.scheme = scheme_from_string(scheme);
+             dm.n_sub = n_sub;
+             dm.Omega = Omega;
+             dm.validate();
+             return dm;
+           }),
+           py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"))
+      .def_property_readonly("scheme", [](const DiscreteMap& dm) { return scheme_name(dm.scheme); })
+      .def_readonly("n_sub", &DiscreteMap::n_sub)
+      .def_readonly("Omega", &DiscreteMap::Omega, "interval length [s]")
+      .def_property_readonly("linear_torque", [](const DiscreteMap& dm) { return torque_is_linear(dm.scheme); },
+                             "True: torques are nodes T(1..m+1), linear between; False: held T(1..m).")
+      .def("torque_params", &DiscreteMap::torque_params, py::arg("n"),
+           "Torque parameters of one interval of an arm with n joints: n (held) or 2n (linear).")
+      .def("__repr__", [](const DiscreteMap& dm) {
+        return "DiscreteMap('" + scheme_name(dm.scheme) + "', n_sub=" + std::to_string(dm.n_sub) +
+               ", Omega=" + py::str(py::float_(dm.Omega)).cast<std::string>() + ")";
+      });
+
+  mod.def("max_natural_frequency",
           convert_call(+[](const ArmModel& a, const Vec& z, double mp, double Ip) {
             return max_natural_frequency(a, z, payload(mp, Ip)); }, "z"),
-          py::arg("z"), py::arg("payload_mass"), py::arg("payload_inertia"))
-      .def("interval_map",
-           convert_call(+[](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const Vec& X,
-                            const Vec& Ta, const Vec& Tb, double mp, double Ip, bool jacobians) -> py::object {
-             DiscreteMap dm = make_map(scheme, n_sub, Omega);
-             DynamicsData d(a);
-             Vec next(a.n_state());
-             if (!jacobians) {
-               interval_map(a, d, dm, X, Ta, Tb, payload(mp, Ip), next, nullptr);
-               return py::cast(next);
-             }
-             IntervalJacobian J;
-             interval_map(a, d, dm, X, Ta, Tb, payload(mp, Ip), next, &J);
-             return py::make_tuple(next, J.Px, J.Pp);
-           }, "X", "Ta", "Tb"),
-           py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("X"), py::arg("Ta"),
-           py::arg("Tb"), py::arg("payload_mass"), py::arg("payload_inertia"), py::arg("jacobians") = true,
-           "One interval of the discrete map; with jacobians, (X_next, Psi_x, Psi_p) where the "
-           "columns of Psi_p are [T(j) (, T(j+1)), m_p, I_p].")
-      .def("rollout",
-           convert_call(+[](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const Vec& X1,
-                            const py::object& T_, double mp, double Ip) {
-             DiscreteMap dm = make_map(scheme, n_sub, Omega);
-             const TorqueSeries T(a, T_, dm);
-             CArray out = new_series(T.m + 1, a.n_state());
-             auto O = series_out(out);
-             {
-               py::gil_scoped_release release;
-               O = rollout(a, dm, X1, T.Tv, payload(mp, Ip), T.m);
-             }
-             return out;
-           }, "X1"),
-           py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("X1"), py::arg("T"),
-           py::arg("payload_mass"), py::arg("payload_inertia"),
-           "Nonlinear discrete rollout: T (m or m+1, n) -> states (m+1, 2 n1).")
-      .def("rollout_values",
-           convert_call(+[](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const Vec& X1,
-                            const py::object& T_, double mp, double Ip) {
-             DiscreteMap dm = make_map(scheme, n_sub, Omega);
-             const TorqueSeries T(a, T_, dm);
-             Linearisation lin;
-             {
-               py::gil_scoped_release release;
-               lin = rollout_values(a, dm, X1, T.Tv, payload(mp, Ip), T.m);
-             }
-             CArray states = to_series(lin.Xs);
-             return py::make_tuple(states, std::move(lin));
-           }, "X1"),
-           py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("X1"), py::arg("T"),
-           py::arg("payload_mass"), py::arg("payload_inertia"),
-           "The rollout (states (m+1, 2 n1), as `rollout`) and its values as a Linearisation without "
-           "derivatives (has_jacobians False): assembled, its rows are the constraint values there.")
-      .def("track_joint_path",
-           convert_call(+[](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const Vec& X1,
-                            const py::object& q_path_, const py::object& T_, double mp, double Ip) {
-             const CArray qp = as_carray(q_path_, "q_path"); const CArray T = as_carray(T_, "T");
-             DiscreteMap dm = make_map(scheme, n_sub, Omega);
-             auto Qv = series_view(qp, a.n_links(), "q_path");
-             auto Tv = series_view(T, a.n_links(), "T");
-             PathTracking tr;
-             {
-               py::gil_scoped_release release;
-               tr = track_joint_path(a, dm, X1, Qv, Tv, payload(mp, Ip));
-             }
-             return py::make_tuple(to_series(tr.T), to_series(tr.Xs), tr.max_residual, tr.failed_interval);
-           }, "X1"),
-           py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("X1"), py::arg("q_path"), py::arg("T"),
-           py::arg("payload_mass"), py::arg("payload_inertia"),
-           "Discrete inverse dynamics along a joint path: q_path (m+1, n) [rad], torque guess T "
-           "(m or m+1, n) [N m] -> (T, states (m+1, 2 n1), max joint residual [rad], index of the "
-           "interval where Newton failed or -1).")
-      .def("linearise",
-           [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const py::object& Xs_,
-              const py::object& T_, double mp, double Ip, int threads) {
-             const Trajectory it(a, Xs_, T_);
-             DiscreteMap dm = make_map(scheme, n_sub, Omega);
-             py::gil_scoped_release release;
-             return linearise(a, dm, it.Xv, it.Tv, payload(mp, Ip), threads);
-           },
-           py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("states"), py::arg("T"),
-           py::arg("payload_mass"), py::arg("payload_inertia"), py::arg("threads") = 0);
+          py::arg("model"), py::arg("z"), py::arg("payload_mass"), py::arg("payload_inertia"));
+  mod.def("interval_map",
+          convert_call(+[](const ArmModel& a, DynamicsData& d, const DiscreteMap& dm, const Vec& X,
+                           const Vec& Ta, const Vec& Tb, double mp, double Ip, bool jacobians) -> py::object {
+            check_data(a, d);
+            Vec next(a.n_state());
+            if (!jacobians) {
+              interval_map(a, d, dm, X, Ta, Tb, payload(mp, Ip), next, nullptr);
+              return py::cast(next);
+            }
+            IntervalJacobian J;
+            interval_map(a, d, dm, X, Ta, Tb, payload(mp, Ip), next, &J);
+            return py::make_tuple(next, J.Px, J.Pp);
+          }, "X", "Ta", "Tb"),
+          py::arg("model"), py::arg("data"), py::arg("map"), py::arg("X"), py::arg("Ta"), py::arg("Tb"),
+          py::arg("payload_mass"), py::arg("payload_inertia"), py::arg("jacobians") = true,
+          "One interval of the discrete map; with jacobians, (X_next, Psi_x, Psi_p) where the "
+          "columns of Psi_p are [T(j) (, T(j+1)), m_p, I_p].");
+  mod.def("rollout",
+          convert_call(+[](const ArmModel& a, const DiscreteMap& dm, const Vec& X1, const py::object& T_, double mp,
+                           double Ip) {
+            const TorqueSeries T(a, T_, dm);
+            CArray out = new_series(T.m + 1, a.n_state());
+            auto O = series_out(out);
+            {
+              py::gil_scoped_release release;
+              O = rollout(a, dm, X1, T.Tv, payload(mp, Ip), T.m);
+            }
+            return out;
+          }, "X1"),
+          py::arg("model"), py::arg("map"), py::arg("X1"), py::arg("T"), py::arg("payload_mass"),
+          py::arg("payload_inertia"), "Nonlinear discrete rollout: T (m or m+1, n) -> states (m+1, 2 n1).");
+  mod.def("rollout_values",
+          convert_call(+[](const ArmModel& a, const DiscreteMap& dm, const Vec& X1, const py::object& T_, double mp,
+                           double Ip) {
+            const TorqueSeries T(a, T_, dm);
+            Linearisation lin;
+            {
+              py::gil_scoped_release release;
+              lin = rollout_values(a, dm, X1, T.Tv, payload(mp, Ip), T.m);
+            }
+            CArray states = to_series(lin.Xs);
+            return py::make_tuple(states, std::move(lin));
+          }, "X1"),
+          py::arg("model"), py::arg("map"), py::arg("X1"), py::arg("T"), py::arg("payload_mass"),
+          py::arg("payload_inertia"),
+          "The rollout (states (m+1, 2 n1), as `rollout`) and its values as a Linearisation without "
+          "derivatives (has_jacobians False): assembled, its rows are the constraint values there.");
+  mod.def("track_joint_path",
+          convert_call(+[](const ArmModel& a, const DiscreteMap& dm, const Vec& X1, const py::object& q_path_,
+                           const py::object& T_, double mp, double Ip) {
+            const CArray qp = as_carray(q_path_, "q_path"); const CArray T = as_carray(T_, "T");
+            auto Qv = series_view(qp, a.n_links(), "q_path");
+            auto Tv = series_view(T, a.n_links(), "T");
+            PathTracking tr;
+            {
+              py::gil_scoped_release release;
+              tr = track_joint_path(a, dm, X1, Qv, Tv, payload(mp, Ip));
+            }
+            return py::make_tuple(to_series(tr.T), to_series(tr.Xs), tr.max_residual, tr.failed_interval);
+          }, "X1"),
+          py::arg("model"), py::arg("map"), py::arg("X1"), py::arg("q_path"), py::arg("T"), py::arg("payload_mass"),
+          py::arg("payload_inertia"),
+          "Discrete inverse dynamics along a joint path: q_path (m+1, n) [rad], torque guess T "
+          "(m or m+1, n) [N m] -> (T, states (m+1, 2 n1), max joint residual [rad], index of the "
+          "interval where Newton failed or -1).");
+  mod.def("linearise",
+          [](const ArmModel& a, const DiscreteMap& dm, const py::object& Xs_, const py::object& T_, double mp,
+             double Ip, int threads) {
+            const Trajectory it(a, Xs_, T_);
+            py::gil_scoped_release release;
+            return linearise(a, dm, it.Xv, it.Tv, payload(mp, Ip), threads);
+          },
+          py::arg("model"), py::arg("map"), py::arg("states"), py::arg("T"), py::arg("payload_mass"),
+          py::arg("payload_inertia"), py::arg("threads") = 0,
+          "The discrete map linearised about the trajectory states (m+1, 2 n1), torques T (m or m+1, n) "
+          "(0 threads: one per core).");
 
   bench.def("shoot",
-            [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const py::object& Xs_,
-               const py::object& T_, double mp, double Ip, int threads) {
+            [](const ArmModel& a, const DiscreteMap& dm, const py::object& Xs_, const py::object& T_, double mp,
+               double Ip, int threads) {
               const Trajectory it(a, Xs_, T_);
-              DiscreteMap dm = make_map(scheme, n_sub, Omega);
               Shooting sh;
               {
                 py::gil_scoped_release release;
@@ -106,17 +126,16 @@ void expose_discretisation_methods(py::class_<ArmModel>& arm, py::module_& bench
               }
               return py::make_tuple(to_series(sh.F), to_series(sh.sub_x));
             },
-            py::arg("arm"), py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("states"), py::arg("T"),
-            py::arg("payload_mass"), py::arg("payload_inertia"), py::arg("threads") = 0,
-            "Multiple shooting of arm from every node state: (F_j (m, 2n1), interior sub-step "
+            py::arg("model"), py::arg("map"), py::arg("states"), py::arg("T"), py::arg("payload_mass"),
+            py::arg("payload_inertia"), py::arg("threads") = 0,
+            "Multiple shooting from every node state: (F_j (m, 2n1), interior sub-step "
             "[z, thetadot] (m, (n1 + n)(n_sub - 1))).");
   bench.def("lagrangian_hessian",
-            [](const ArmModel& a, const std::string& scheme, int n_sub, double Omega, const py::object& Xs_,
-               const py::object& T_, double mp, double Ip, const py::object& W_, const py::object& step_, int threads) {
+            [](const ArmModel& a, const DiscreteMap& dm, const py::object& Xs_, const py::object& T_, double mp,
+               double Ip, const py::object& W_, const py::object& step_, int threads) {
               const Trajectory it(a, Xs_, T_);
               const CArray W = as_carray(W_, "weights");
               const Vec step = as_vec(step_, "step");
-              DiscreteMap dm = make_map(scheme, n_sub, Omega);
               auto Wv = series_view(W, W.ndim() == 2 ? W.shape(1) : 0, "weights");
               Mat H;
               {
@@ -126,15 +145,12 @@ void expose_discretisation_methods(py::class_<ArmModel>& arm, py::module_& bench
               return stack_blocks(H, static_cast<int>(H.rows()), static_cast<int>(H.rows()),
                                   static_cast<int>(H.cols() / std::max<Eigen::Index>(1, H.rows())));
             },
-            py::arg("arm"), py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("states"), py::arg("T"),
-            py::arg("payload_mass"), py::arg("payload_inertia"), py::arg("weights"), py::arg("step"),
-            py::arg("threads") = 0,
+            py::arg("model"), py::arg("map"), py::arg("states"), py::arg("T"), py::arg("payload_mass"),
+            py::arg("payload_inertia"), py::arg("weights"), py::arg("step"), py::arg("threads") = 0,
             "Hessian blocks (m, 2n1 + np, 2n1 + np) over [X(j), T-part, m_p, I_p] of sum_j W_j . G_j, "
-            "G_j = [F_j, sub-step [z, thetadot]] of arm; weights (m, 2n1 + (n1 + n)(n_sub - 1)), step "
+            "G_j = [F_j, sub-step [z, thetadot]]; weights (m, 2n1 + (n1 + n)(n_sub - 1)), step "
             "(2n1 + np) central-difference steps.");
-}
 
-void expose_discretisation_types(py::module_& mod) {
   py::class_<Linearisation>(mod, "Linearisation")
       .def_readonly("m", &Linearisation::m)
       .def_readonly("has_jacobians", &Linearisation::has_jacobians,

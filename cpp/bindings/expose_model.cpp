@@ -1,4 +1,5 @@
-// ArmModel: construction from the link parameters, sizes, modal constants and mode shapes.
+// The model: LinkParams and ArmParams (the parameter structs), ArmModel built from them with
+// its sizes, modal constants and mode shapes, and DynamicsData (the workspace of the dynamics).
 #include "common.hpp"
 
 namespace flexdlcc::bindings {
@@ -8,33 +9,50 @@ void expose_model(py::module_& mod, py::class_<ArmModel>& arm) {
   mod.def("clamped_free_root", &clamped_free_root, py::arg("k"),
           "k-th root beta_k L of 1 + cos(x) cosh(x) = 0 (k >= 1).");
 
-  arm.def(py::init([](const std::vector<double>& length, const std::vector<double>& mu,
-                      const std::vector<double>& EI, const std::vector<int>& modes,
-                      const std::vector<double>& hub_mass, const std::vector<double>& hub_inertia,
-                      const std::vector<double>& damping, double tip_mass, double tip_inertia,
-                      const py::object& gravity_) {
-            const Vec g = as_vec(gravity_, "gravity");
-            if (g.size() != 2) throw std::invalid_argument("gravity must have 2 entries, got " + std::to_string(g.size()));
-            const Vec2 gravity = g;
-            const std::size_t n = length.size();
-            if (mu.size() != n || EI.size() != n || modes.size() != n || hub_mass.size() != n ||
-                hub_inertia.size() != n || damping.size() != n)
-              throw std::invalid_argument("link parameter lists must all have the same length");
-            ArmParams p;
-            for (std::size_t i = 0; i < n; ++i)
-              p.links.push_back(LinkParams{length[i], mu[i], EI[i], modes[i], hub_mass[i],
-                                           hub_inertia[i], damping[i]});
-            p.tip_mass = tip_mass;
-            p.tip_inertia = tip_inertia;
-            p.gravity = gravity;
-            return ArmModel(p);
-          }),
-          py::arg("length"), py::arg("mass_per_length"), py::arg("EI"), py::arg("modes"),
-          py::arg("hub_mass"), py::arg("hub_inertia"), py::arg("damping_ratio"),
-          py::arg("tip_mass"), py::arg("tip_inertia"), py::arg("gravity"))
+  py::class_<LinkParams>(mod, "LinkParams", "One link's parameters (SI units); checked by ArmModel.")
+      .def(py::init([](double length, double mu, double EI, int modes, double hub_mass, double hub_inertia,
+                       double damping) {
+             return LinkParams{length, mu, EI, modes, hub_mass, hub_inertia, damping};
+           }),
+           py::arg("length"), py::arg("mass_per_length"), py::arg("EI"), py::arg("modes"),
+           py::arg("hub_mass") = 0.0, py::arg("hub_inertia") = 0.0, py::arg("damping_ratio") = 0.0)
+      .def_readwrite("length", &LinkParams::length, "L_i [m]")
+      .def_readwrite("mass_per_length", &LinkParams::mass_per_length, "mu_i [kg/m]")
+      .def_readwrite("EI", &LinkParams::EI, "bending stiffness [N m^2]")
+      .def_readwrite("modes", &LinkParams::modes, "clamped-free modes N_i")
+      .def_readwrite("hub_mass", &LinkParams::hub_mass, "m_h,i [kg] at joint i")
+      .def_readwrite("hub_inertia", &LinkParams::hub_inertia, "J_h,i [kg m^2]")
+      .def_readwrite("damping_ratio", &LinkParams::damping_ratio, "modal damping ratio z_i");
+
+  py::class_<ArmParams>(mod, "ArmParams", "The arm's parameters: links from the base out, tip body, gravity.")
+      .def(py::init([](const std::vector<LinkParams>& links, double tip_mass, double tip_inertia,
+                       const py::object& gravity) {
+             const Vec g = as_vec(gravity, "gravity");
+             if (g.size() != 2) throw std::invalid_argument("gravity must have 2 entries, got " + std::to_string(g.size()));
+             ArmParams p;
+             p.links = links;
+             p.tip_mass = tip_mass;
+             p.tip_inertia = tip_inertia;
+             p.gravity = g;
+             return p;
+           }),
+           py::arg("links"), py::arg("tip_mass") = 0.0, py::arg("tip_inertia") = 0.0,
+           py::arg("gravity") = Vec::Zero(2))
+      .def_readwrite("links", &ArmParams::links)
+      .def_readwrite("tip_mass", &ArmParams::tip_mass, "m_e [kg]")
+      .def_readwrite("tip_inertia", &ArmParams::tip_inertia, "I_e [kg m^2]")
+      .def_property("gravity", [](const ArmParams& p) { return Vec(p.gravity); }, [](ArmParams& p, const py::object& v) {
+        const Vec g = as_vec(v, "gravity");
+        if (g.size() != 2) throw std::invalid_argument("gravity must have 2 entries, got " + std::to_string(g.size()));
+        p.gravity = g;
+      }, "g [m/s^2], in the plane of motion");
+
+  arm.def(py::init<const ArmParams&>(), py::arg("params"))
       .def_property_readonly("n_links", &ArmModel::n_links)
       .def_property_readonly("n_coordinates", &ArmModel::n_coordinates)
       .def_property_readonly("n_state", &ArmModel::n_state)
+      .def("create_data", [](const ArmModel& a) { return DynamicsData(a); },
+           "A workspace for the dynamics of this model (DynamicsData).")
       .def("link_constants",
            [](const ArmModel& a, int i) {
              if (i < 0 || i >= a.n_links()) throw std::invalid_argument("link index out of range");

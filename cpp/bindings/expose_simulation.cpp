@@ -1,12 +1,12 @@
-// ArmModel.simulate: the continuous-time reference simulation (extrapolation integrator).
+// simulate(model, ...): the continuous-time reference simulation (extrapolation integrator).
 #include "common.hpp"
 
 #include "flexdlcc/simulation.hpp"
 
 namespace flexdlcc::bindings {
 
-void expose_simulation(py::class_<ArmModel>& arm) {
-  arm.def("simulate",
+void expose_simulation(py::module_& mod) {
+  mod.def("simulate",
           convert_call(+[](const ArmModel& a, const Vec& X0, const Vec& t, const py::object& tau_, bool linear,
                            double mp, double Ip, double rtol, double atol, int samples, int stages) {
             const CArray tau = as_carray(tau_, "tau");
@@ -34,7 +34,7 @@ void expose_simulation(py::class_<ArmModel>& arm) {
             stats["evaluations"] = r.evaluations;
             return py::make_tuple(r.t, to_series(r.X), stats);
           }, "X0", "t"),
-          py::arg("X0"), py::arg("t"), py::arg("tau"), py::arg("linear"), py::arg("payload_mass"),
+          py::arg("model"), py::arg("X0"), py::arg("t"), py::arg("tau"), py::arg("linear"), py::arg("payload_mass"),
           py::arg("payload_inertia"), py::arg("rtol"), py::arg("atol"), py::arg("samples_per_interval"),
           py::arg("extrapolation_stages") = 7);
 }

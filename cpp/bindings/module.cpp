@@ -1,5 +1,6 @@
 // flexdlcc._core: the pybind11 module. Each expose_*.cpp binds one part of the core; this file
 // only creates the module, the ArmModel class and the _core.bench submodule, and calls them.
+// The core's free functions stay free functions of (model[, data], ...), as in the C++.
 // The order matters for the signatures in docstrings: a type appears by its Python name only
 // in functions bound after it.
 #include "common.hpp"
@@ -14,9 +15,8 @@ PYBIND11_MODULE(_core, mod) {
 
   py::class_<flexdlcc::ArmModel> arm(mod, "ArmModel");
   expose_model(mod, arm);
-  expose_dynamics(arm, bench);
-  expose_discretisation_methods(arm, bench);
-  expose_simulation(arm);
-  expose_discretisation_types(mod);
+  expose_dynamics(mod, bench);
+  expose_discretisation(mod, bench);
+  expose_simulation(mod);
   expose_lp(mod);
 }

@@ -143,11 +143,23 @@ class RowBuilder {
                int slack_col, double slack_coef) {
     const int r = static_cast<int>(lower.size());
     if (slack_col >= 0) trip.emplace_back(r, slack_col, slack_coef);
-    double shift = 0;  // constant part of the state term
+    const double shift = expand_state(r, j, state, trip);
+    for (auto& [col, c] : direct) trip.emplace_back(r, col, c);
+    lower.push_back(lo - shift);
+    upper.push_back(hi - shift);
+    group.push_back(static_cast<int>(g));
+  }
+
+ public:
+  // The state term c . X(j) of row r in the LP's columns, appended to out; returns its
+  // constant part (the given X(1), or X0(j) of the condensed recursion).
+  double expand_state(int r, int j, const std::vector<std::pair<int, double>>& state,
+                      std::vector<Triplet>& out) const {
+    double shift = 0;
     if (j == 0) {
       for (auto& [s, c] : state) shift += c * lin_.Xs(s, 0);
     } else if (form_ == LpForm::Sparse) {
-      for (auto& [s, c] : state) trip.emplace_back(r, lp_.col_X + ns_ * (j - 1) + s, c);
+      for (auto& [s, c] : state) out.emplace_back(r, lp_.col_X + ns_ * (j - 1) + s, c);
     } else {
       const Mat& a = tr_->alpha[j];
       double cg = 0, cgI = 0;
@@ -156,20 +168,18 @@ class RowBuilder {
         cg += c * tr_->gamma_m(s, j);
         cgI += c * tr_->gamma_I(s, j);
       }
-      if (cg != 0) trip.emplace_back(r, lp_.col_mp, cg);
-      if (cgI != 0) trip.emplace_back(r, lp_.col_Ip, cgI);
+      if (cg != 0) out.emplace_back(r, lp_.col_mp, cg);
+      if (cgI != 0) out.emplace_back(r, lp_.col_Ip, cgI);
       for (Eigen::Index col = 0; col < a.cols(); ++col) {
         double v = 0;
         for (auto& [s, c] : state) v += c * a(s, col);
-        if (v != 0) trip.emplace_back(r, lp_.col_T + static_cast<int>(col), v);
+        if (v != 0) out.emplace_back(r, lp_.col_T + static_cast<int>(col), v);
       }
     }
-    for (auto& [col, c] : direct) trip.emplace_back(r, col, c);
-    lower.push_back(lo - shift);
-    upper.push_back(hi - shift);
-    group.push_back(static_cast<int>(g));
+    return shift;
   }
 
+ private:
   const Linearisation& lin_;
   const LpData& lp_;
   LpForm form_;
@@ -449,6 +459,16 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
     if (std::isinf(s.final_tol[q])) continue;  // not imposed (given path: the path fixes it)
     rows.add(m, {{q, 1.0}}, {{zc, -sc}}, -kInf, s.X_final[q] + s.final_tol[q], rg);
     rows.add(m, {{q, 1.0}}, {{zc, sc}}, s.X_final[q] - s.final_tol[q], kInf, rg);
+  }
+
+  // The LP's prediction of the final state X(m+1) = final_state_offset + final_state x.
+  {
+    std::vector<Triplet> trip;
+    lp.final_state_offset.resize(ns);
+    for (int q = 0; q < ns; ++q) lp.final_state_offset[q] = rows.expand_state(q, m, {{q, 1.0}}, trip);
+    lp.final_state.resize(ns, lp.n_col);
+    lp.final_state.setFromTriplets(trip.begin(), trip.end());
+    lp.final_state.makeCompressed();
   }
 
   lp.n_row = static_cast<int>(rows.lower.size());

@@ -87,7 +87,7 @@ class PiqpEngine:
         self.rows_solved = 0                     # rows of the last solve's final round (screen_rows)
 
     def _solve_rows(self, P_upper: Any, c: np.ndarray, A: Any, lo: np.ndarray, hi: np.ndarray, eq: np.ndarray,
-                    rows: np.ndarray, lp: dict) -> tuple[str, Any, int]:
+                    rows: np.ndarray, lp: _core.LpData) -> tuple[str, Any, int]:
         """PIQP over the rows `rows` (a mask): (status, the solver, interior-point iterations)."""
         piqp = self._piqp
         A_eq, G = A[eq & rows].tocsc(), A[~eq & rows].tocsc()
@@ -100,7 +100,7 @@ class PiqpEngine:
                 setattr(solver.settings, k, v)
             for k, v in settings.items():
                 setattr(solver.settings, k, getattr(piqp, v) if k == "kkt_solver" else v)
-            solver.setup(P_upper, c, A_eq, lo[eq & rows], G, lo[ineq], hi[ineq], lp["col_lower"], lp["col_upper"])
+            solver.setup(P_upper, c, A_eq, lo[eq & rows], G, lo[ineq], hi[ineq], lp.col_lower, lp.col_upper)
             st = solver.solve()
             iterations += int(solver.result.info.iter)
             if st == piqp.PIQP_SOLVED:
@@ -111,7 +111,7 @@ class PiqpEngine:
                 break
         return status, solver, iterations
 
-    def solve(self, lp: dict, P: "Any" = None, q: np.ndarray | None = None) -> QpSolution:
+    def solve(self, lp: _core.LpData, P: Any = None, q: np.ndarray | None = None) -> QpSolution:
         """The LP (or with P, q the QP). With screen_rows, the inequality rows are screened
         lazily: the solve carries the equality rows and the rows near-active at the last
         solution (within SCREEN_MARGIN (1 + |row value|)); rows the solution then breaks are
@@ -120,11 +120,11 @@ class PiqpEngine:
         inactive at it: their multipliers are zero), and a screened problem that is
         infeasible proves the whole one infeasible (it is a relaxation)."""
         import scipy.sparse as sp
-        n_col, n_row = int(lp["n_col"]), int(lp["n_row"])
-        A = sp.csc_matrix((lp["a_value"], lp["a_index"], lp["a_start"]), shape=(n_row, n_col)).tocsr()
-        lo, hi = np.asarray(lp["row_lower"]), np.asarray(lp["row_upper"])
+        n_col, n_row = lp.n_col, lp.n_row
+        A = lp.A.tocsr()
+        lo, hi = lp.row_lower, lp.row_upper
         eq = lo == hi  # the dynamics rows (and any other equality)
-        c = np.asarray(lp["cost"], dtype=float) + (0.0 if q is None else q)
+        c = lp.cost + (0.0 if q is None else q)
         P_upper = sp.csc_matrix((n_col, n_col)) if P is None else sp.triu(P, format="csc")
         every = np.ones(n_row, dtype=bool)
         rows = every
@@ -211,23 +211,23 @@ class LpSolver:
         self._shape: tuple[int, int] | None = None
         self._continuous = np.zeros(0, dtype=np.int32)  # integrality of every column: continuous
 
-    def _pass(self, lp: dict, row_lower: np.ndarray | None = None, row_upper: np.ndarray | None = None,
+    def _pass(self, lp: _core.LpData, row_lower: np.ndarray | None = None, row_upper: np.ndarray | None = None,
               col_lower: np.ndarray | None = None, col_upper: np.ndarray | None = None) -> None:
         # The pointer overload of passModel reads the numpy buffers directly; filling a HighsLp
         # first converts every array into a std::vector attribute element by element (0.10 s
         # against 0.015 s at m = 10000). All columns continuous: the same LP HiGHS gets.
-        n_col = int(lp["n_col"])
+        n_col = lp.n_col
         f64 = lambda a: np.ascontiguousarray(a, dtype=np.float64)  # noqa: E731 (no copy if already so)
         i32 = lambda a: np.ascontiguousarray(a, dtype=np.int32)  # noqa: E731
-        value = f64(lp["a_value"])
+        value = f64(lp.a_value)
         integrality = self._continuous if self._continuous.shape[0] == n_col else np.zeros(n_col, dtype=np.int32)
         self._continuous = integrality
         status = self._h.passModel(
-            n_col, int(lp["n_row"]), int(value.shape[0]), int(highspy.MatrixFormat.kColwise),
-            int(highspy.ObjSense.kMinimize), 0.0, f64(lp["cost"]),
-            f64(lp["col_lower"] if col_lower is None else col_lower), f64(lp["col_upper"] if col_upper is None else col_upper),
-            f64(lp["row_lower"] if row_lower is None else row_lower), f64(lp["row_upper"] if row_upper is None else row_upper),
-            i32(lp["a_start"]), i32(lp["a_index"]), value, integrality)
+            n_col, lp.n_row, int(value.shape[0]), int(highspy.MatrixFormat.kColwise),
+            int(highspy.ObjSense.kMinimize), 0.0, f64(lp.cost),
+            f64(lp.col_lower if col_lower is None else col_lower), f64(lp.col_upper if col_upper is None else col_upper),
+            f64(lp.row_lower if row_lower is None else row_lower), f64(lp.row_upper if row_upper is None else row_upper),
+            i32(lp.a_start), i32(lp.a_index), value, integrality)
         if status == highspy.HighsStatus.kError:
             raise RuntimeError("HiGHS rejected the assembled LP (passModel returned an error)")
 
@@ -273,8 +273,8 @@ class LpSolver:
                 highspy.HighsModelStatus.kUnboundedOrInfeasible: "infeasible"}.get(st, h.modelStatusToString(st))
         return LpSolution(text, None, float("nan"), dt, int(info.simplex_iteration_count))
 
-    def solve(self, lp: dict, P: "Any" = None, q: np.ndarray | None = None) -> LpSolution:
-        """Solve the assembled LP (dict from flexdlcc._core.assemble_lp); with P (and q), the QP
+    def solve(self, lp: _core.LpData, P: Any = None, q: np.ndarray | None = None) -> LpSolution:
+        """Solve the assembled LP (`flexdlcc._core.LpData`, from assemble_lp); with P (and q), the QP
         min cost . x + q . x + 1/2 x' P x over the same rows by PIQP, whose objective is reported
         as the LP's cost . x (the linear model the ILP's merit ratio compares against). A QP that
         PIQP fails on (neither solved nor infeasible) is solved as the LP."""
@@ -283,13 +283,13 @@ class LpSolver:
                 self._qp = self._piqp or PiqpEngine(screen_rows=self._screen_rows)
             r = self._qp.solve(lp, P, q)
             if r.status != "failed":
-                objective = float(np.asarray(lp["cost"]) @ r.x) if r.x is not None else math.nan
+                objective = float(lp.cost @ r.x) if r.x is not None else math.nan
                 return LpSolution(r.status, r.x, objective, r.seconds, r.iterations)
         if self._piqp is not None:
             q = self._piqp.solve(lp)
             return LpSolution(q.status, q.x, q.objective, q.seconds, q.iterations)
         self._pass(lp)
-        shape = (int(lp["n_col"]), int(lp["n_row"]))
+        shape = (lp.n_col, lp.n_row)
         warm = self._basis is not None and self._shape == shape
         if warm:
             self._h.setBasis(self._basis)
@@ -317,32 +317,32 @@ class LpSolver:
             self._shape = shape
         return sol
 
-    def diagnose_infeasible(self, lp: dict) -> list[str]:
+    def diagnose_infeasible(self, lp: _core.LpData) -> list[str]:
         """Constraint families whose removal alone makes the LP feasible (the move limits
         count as the family 'move_limits'). Empty if no single family explains it."""
-        groups = np.asarray(lp["row_group"])
+        groups = lp.row_group
         culprits = []
         present = [g for g in np.unique(groups) if ROW_GROUPS[g] not in ("dynamics", "move_limits")]
         for g in present:
-            lo = lp["row_lower"].copy()
-            hi = lp["row_upper"].copy()
+            lo = lp.row_lower.copy()
+            hi = lp.row_upper.copy()
             sel = groups == g
             lo[sel] = -np.inf
             hi[sel] = np.inf
             self._pass(lp, lo, hi)
             if self._run().status == "optimal":
                 culprits.append(ROW_GROUPS[g])
-        lo = lp["row_lower"].copy()
-        hi = lp["row_upper"].copy()
+        lo = lp.row_lower.copy()
+        hi = lp.row_upper.copy()
         sel = groups == ROW_GROUPS.index("move_limits")
         lo[sel] = -np.inf
         hi[sel] = np.inf
-        cl = lp["col_lower"].copy()
-        cu = lp["col_upper"].copy()
-        tcols = slice(int(lp["col_T"]), int(lp["col_zeta"]))
+        cl = lp.col_lower.copy()
+        cu = lp.col_upper.copy()
+        tcols = slice(lp.col_T, lp.col_zeta)
         cl[tcols] = -np.inf
         cu[tcols] = np.inf
-        cl[int(lp["col_mp"])] = 0.0
+        cl[lp.col_mp] = 0.0
         self._pass(lp, lo, hi, col_lower=cl, col_upper=cu)
         if self._run().status == "optimal":
             culprits.append("move_limits")

@@ -147,10 +147,9 @@ class Arm:
         self._tip_mass = V.non_negative(tip_mass, "tip_mass")
         self._tip_inertia = V.non_negative(tip_inertia, "tip_inertia")
         self._gravity = V.array(gravity, "gravity", (2,))
-        self._core = _core.ArmModel(
-            [l.length for l in links], [l.mass_per_length for l in links], [l.EI for l in links],
-            [l.modes for l in links], [l.hub_mass for l in links], [l.hub_inertia for l in links],
-            [l.damping_ratio for l in links], self._tip_mass, self._tip_inertia, self._gravity)
+        self._core = _core.ArmModel(_core.ArmParams(
+            [_core.LinkParams(l.length, l.mass_per_length, l.EI, l.modes, l.hub_mass, l.hub_inertia, l.damping_ratio)
+             for l in links], self._tip_mass, self._tip_inertia, self._gravity))
         for i in range(len(links)):
             c = self._core.link_constants(i)
             if not all(np.all(np.isfinite(np.asarray(v, dtype=float))) for v in c.values()):
@@ -244,33 +243,33 @@ class Arm:
     # ---- dynamics ----------------------------------------------------------------------
     def mass_matrix(self, z: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0) -> np.ndarray:
         """Mass matrix M(z) [SI, n1 x n1] with payload mass [kg] and inertia [kg m^2]."""
-        return self._finite(self._core.mass_matrix(self._z(z), *self._payload(payload_mass, payload_inertia)),
+        return self._finite(_core.mass_matrix(self._core, self._z(z), *self._payload(payload_mass, payload_inertia)),
                             "mass_matrix", "z or the payload")
 
     def inverse_dynamics(self, z: Any, zdot: Any, zddot: Any, payload_mass: float = 0.0,
                          payload_inertia: float = 0.0) -> np.ndarray:
         """Generalised forces M z'' + c + K z + dV_g/dz + D z' (n1): joint torques [N m]
         first, then modal forces [N]."""
-        return self._finite(self._core.inverse_dynamics(self._z(z), self._z(zdot, "zdot"), self._z(zddot, "zddot"),
+        return self._finite(_core.inverse_dynamics(self._core, self._z(z), self._z(zdot, "zdot"), self._z(zddot, "zddot"),
                                                         *self._payload(payload_mass, payload_inertia)),
                             "inverse_dynamics", "z, zdot, zddot or the payload")
 
     def static_stiffness(self, z: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0) -> np.ndarray:
         """d(K z + dV_g/dz)/dz at z (n1 x n1), exact."""
-        return self._finite(self._core.static_stiffness(self._z(z), *self._payload(payload_mass, payload_inertia)),
+        return self._finite(_core.static_stiffness(self._core, self._z(z), *self._payload(payload_mass, payload_inertia)),
                             "static_stiffness", "z or the payload")
 
     def state_derivative(self, X: Any, tau: Any, payload_mass: float = 0.0,
                          payload_inertia: float = 0.0) -> np.ndarray:
         """X' = f(X, tau, m_p, I_p) (2 n1); tau: joint torques [N m]."""
-        return self._finite(self._core.state_derivative(self._X(X), self._tau(tau),
+        return self._finite(_core.state_derivative(self._core, self._core.create_data(), self._X(X), self._tau(tau),
                                                         *self._payload(payload_mass, payload_inertia)),
                             "state_derivative", "X, tau or the payload")
 
     def state_derivative_jacobians(self, X: Any, tau: Any, payload_mass: float = 0.0,
                                    payload_inertia: float = 0.0) -> StateJacobians:
         """f and its exact Jacobians with respect to X, tau, m_p and I_p (AutoDiff)."""
-        out = self._core.state_derivative_jacobians(self._X(X), self._tau(tau),
+        out = _core.state_derivative_jacobians(self._core, self._core.create_data(), self._X(X), self._tau(tau),
                                                     *self._payload(payload_mass, payload_inertia))
         for a in out:
             self._finite(a, "state_derivative_jacobians", "X, tau or the payload")
@@ -278,12 +277,12 @@ class Arm:
 
     def kinetic_energy(self, X: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0) -> float:
         """T [J]."""
-        return self._finite(self._core.kinetic_energy(self._X(X), *self._payload(payload_mass, payload_inertia)),
+        return self._finite(_core.kinetic_energy(self._core, self._X(X), *self._payload(payload_mass, payload_inertia)),
                             "kinetic_energy", "X or the payload")
 
     def potential_energy(self, z: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0) -> float:
         """V = elastic + gravitational [J] (gravitational zero at the base)."""
-        return self._finite(self._core.potential_energy(self._z(z), *self._payload(payload_mass, payload_inertia)),
+        return self._finite(_core.potential_energy(self._core, self._z(z), *self._payload(payload_mass, payload_inertia)),
                             "potential_energy", "z or the payload")
 
     def energy(self, X: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0) -> float:
@@ -295,31 +294,31 @@ class Arm:
     # ---- kinematics --------------------------------------------------------------------
     def tip_position(self, z: Any) -> np.ndarray:
         """End-effector position p_tip(z) [m] (2,)."""
-        return self._core.joint_positions(self._z(z))[-1]
+        return _core.joint_positions(self._core, self._z(z))[-1]
 
     def joint_positions(self, z: Any) -> np.ndarray:
         """Positions of joints 1..n and the tip [m], shape (n+1, 2)."""
-        return self._core.joint_positions(self._z(z))
+        return _core.joint_positions(self._core, self._z(z))
 
     def tip_jacobian(self, z: Any) -> np.ndarray:
         """dp_tip/dz (2 x n1)."""
-        return self._core.tip_jacobian(self._z(z))
+        return _core.tip_jacobian(self._core, self._z(z))
 
     def tip_angle(self, z: Any) -> float:
         """End-effector orientation A_n + s_n [rad]."""
-        return self._core.tip_angle(self._z(z))
+        return _core.tip_angle(self._core, self._z(z))
 
     def tip_deviation(self, z: Any) -> tuple[np.ndarray, np.ndarray]:
         """Tip deviation from the rigid pose d = p_tip(z) - p_tip(theta, 0) [m] and dd/dz (2 x n1)."""
-        return self._core.tip_deviation(self._z(z))
+        return _core.tip_deviation(self._core, self._z(z))
 
     def tip_paths(self, states: Any) -> tuple[np.ndarray, np.ndarray]:
         """(tip, rigid-pose tip) positions [m], each (K, 2), along states (K, 2 n1)."""
-        return self._core.tip_paths(V.array(states, "states", (None, self.n_state)))
+        return _core.tip_paths(self._core, V.array(states, "states", (None, self.n_state)))
 
     def link_shape(self, z: Any, samples_per_link: int = 21) -> np.ndarray:
         """Points along the deflected links [m], shape (n * samples_per_link, 2)."""
-        return self._core.link_shape(self._z(z), V.integer(samples_per_link, "samples_per_link", 2))
+        return _core.link_shape(self._core, self._z(z), V.integer(samples_per_link, "samples_per_link", 2))
 
     # ---- linear analysis ---------------------------------------------------------------
     def natural_frequencies(self, z: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0,
@@ -332,8 +331,8 @@ class Arm:
         """
         z = self._z(z)
         mp, Ip = self._payload(payload_mass, payload_inertia)
-        M = self._finite(self._core.mass_matrix(z, mp, Ip), "natural_frequencies", "z or the payload")
-        K = self._finite(self._core.static_stiffness(z, mp, Ip), "natural_frequencies", "z or the payload")
+        M = self._finite(_core.mass_matrix(self._core, z, mp, Ip), "natural_frequencies", "z or the payload")
+        K = self._finite(_core.static_stiffness(self._core, z, mp, Ip), "natural_frequencies", "z or the payload")
         K = 0.5 * (K + K.T)
         if joints == "locked":
             sel = slice(self.n_links, self.n_coordinates)
@@ -349,7 +348,7 @@ class Arm:
 
     def max_natural_frequency(self, z: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0) -> float:
         """Highest natural frequency with free joints [rad/s] (docs/method.md §2.3, step-size choice)."""
-        return self._core.max_natural_frequency(self._z(z), *self._payload(payload_mass, payload_inertia))
+        return _core.max_natural_frequency(self._core, self._z(z), *self._payload(payload_mass, payload_inertia))
 
     # ---- time integration --------------------------------------------------------------
     def simulate(self, X0: Any, t: Any, tau: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0,
@@ -394,8 +393,8 @@ class Arm:
                              f"({(K * S + 1) * per_sample / 2**30:.3g} GiB of output); allowed: 1 to "
                              f"{max(1, (SIMULATION_OUTPUT_LIMIT // per_sample - 1) // K)} for this t "
                              f"(output up to {SIMULATION_OUTPUT_LIMIT / 2**30:g} GiB)")
-        ts, X, stats = self._core.simulate(X0, t, tau, torque == "linear", mp, Ip, rtol, atol, S)
-        tip, rigid = self._core.tip_paths(X)
+        ts, X, stats = _core.simulate(self._core, X0, t, tau, torque == "linear", mp, Ip, rtol, atol, S)
+        tip, rigid = _core.tip_paths(self._core, X)
         return Simulation(ts, X, tip, rigid, stats)
 
     # ---- discrete maps (docs/method.md §2) ------------------------------------------------
@@ -413,8 +412,8 @@ class Arm:
         Ta = self._tau(Ta, "Ta")
         Tb = Ta if Tb is None else self._tau(Tb, "Tb")
         mp, Ip = self._payload(payload_mass, payload_inertia)
-        return self._core.interval_map(scheme, V.integer(n_sub, "n_sub", 1), V.positive(interval, "interval"),
-                                       X, Ta, Tb, mp, Ip, jacobians)
+        dmap = _core.DiscreteMap(scheme, V.integer(n_sub, "n_sub", 1), V.positive(interval, "interval"))
+        return _core.interval_map(self._core, self._core.create_data(), dmap, X, Ta, Tb, mp, Ip, jacobians)
 
     def rollout(self, X1: Any, T: Any, *, scheme: str = "rk4", n_sub: int = 1, interval: float,
                 payload_mass: float = 0.0, payload_inertia: float = 0.0) -> np.ndarray:
@@ -428,8 +427,8 @@ class Arm:
             raise ValueError(f"T must have at least {rows} row(s) for scheme {scheme!r} "
                              f"(m intervals: {'m + 1 node torques' if rows == 2 else 'm held torques'}), got {T.shape[0]}")
         mp, Ip = self._payload(payload_mass, payload_inertia)
-        return self._core.rollout(scheme, V.integer(n_sub, "n_sub", 1), V.positive(interval, "interval"),
-                                  X1, T, mp, Ip)
+        dmap = _core.DiscreteMap(scheme, V.integer(n_sub, "n_sub", 1), V.positive(interval, "interval"))
+        return _core.rollout(self._core, dmap, X1, T, mp, Ip)
 
 
 _SCHEMES = ("euler", "trapezoid", "rk4")

@@ -8,6 +8,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from . import _core
 from . import _validate as V
 from .kinematics import TipPoint, inverse_kinematics, joint_path
 from .model import Arm, Motor
@@ -338,33 +339,37 @@ class Problem:
         return np.array([mt.K2 for mt in self.motors])
 
     # -- the problem's discrete map (docs/method.md §2): its scheme, n_sub and Omega, from X(1)
+    @property
+    def discrete_map(self) -> Any:
+        """The discrete map of one interval (`flexdlcc._core.DiscreteMap`): scheme_used,
+        n_sub_used sub-steps, the interval [s]."""
+        return _core.DiscreteMap(self.scheme_used, self.n_sub_used, self.interval)
+
     def rollout(self, T: np.ndarray, payload_mass: float, payload_inertia: float) -> np.ndarray:
         """States (m+1, 2 n1) of the discrete map from X_initial under torques T (K, n) [N m],
         payload [kg] and its inertia [kg m^2] (RuntimeError if the map diverges)."""
-        return self.arm.core.rollout(self.scheme_used, self.n_sub_used, self.interval, self.X_initial, T,
-                                     payload_mass, payload_inertia)
+        return _core.rollout(self.arm.core, self.discrete_map, self.X_initial, T, payload_mass, payload_inertia)
 
     def rollout_values(self, T: np.ndarray, payload_mass: float, payload_inertia: float) -> tuple:
         """The rollout (states (m+1, 2 n1)) and the Linearisation that holds its values, every
         Jacobian zero (`flexdlcc._core` rollout_values: the sub-step values, and the LP rows'
         values once assembled)."""
-        return self.arm.core.rollout_values(self.scheme_used, self.n_sub_used, self.interval, self.X_initial, T,
-                                            payload_mass, payload_inertia)
+        return _core.rollout_values(self.arm.core, self.discrete_map, self.X_initial, T, payload_mass,
+                                    payload_inertia)
 
     def linearise(self, X: np.ndarray, T: np.ndarray, payload_mass: float, payload_inertia: float,
                   threads: int = 0) -> Any:
         """The discrete map linearised about every interval of the trajectory (states X
         (m+1, 2 n1), torques T (K, n) [N m]; threads: C++ threads, 0 all cores)."""
-        return self.arm.core.linearise(self.scheme_used, self.n_sub_used, self.interval, X, T, payload_mass,
-                                       payload_inertia, threads)
+        return _core.linearise(self.arm.core, self.discrete_map, X, T, payload_mass, payload_inertia, threads)
 
     def track_joint_path(self, q_target: np.ndarray, T_guess: np.ndarray, payload_mass: float,
                          payload_inertia: float) -> tuple:
         """Torques (K, n) [N m] under which the map's joint angles hit q_target (m+1, n) [rad]
         at every grid point, by Newton per interval from T_guess: (T, states, largest residual
         [rad], the first interval where Newton failed or -1)."""
-        return self.arm.core.track_joint_path(self.scheme_used, self.n_sub_used, self.interval, self.X_initial,
-                                              q_target, T_guess, payload_mass, payload_inertia)
+        return _core.track_joint_path(self.arm.core, self.discrete_map, self.X_initial, q_target, T_guess,
+                                      payload_mass, payload_inertia)
 
     def with_set_points(self, m: int, **changes: Any) -> "Problem":
         """The same problem on a grid of m intervals (mesh refinement), with other fields

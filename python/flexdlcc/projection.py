@@ -65,16 +65,14 @@ class Projection:
     values: Any = None
 
 
-def project_step(lp: dict, x: np.ndarray, x_iterate: np.ndarray, *, final_state: np.ndarray,
-                 final_jacobian: sp.spmatrix, variable_scale: np.ndarray, step_scale: np.ndarray,
-                 state_scale: np.ndarray, evaluate: Callable[[np.ndarray], tuple], max_passes: int,
-                 n_states: int) -> Projection | None:
+def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scale: np.ndarray,
+                 step_scale: np.ndarray, state_scale: np.ndarray, evaluate: Callable[[np.ndarray], tuple],
+                 max_passes: int, n_states: int) -> Projection | None:
     """Project the LP solution x onto the rows the LP relies on.
 
-    lp: the assembled LP; x: its solution (columns); x_iterate: the iterate's columns (the
-    step is x - x_iterate); final_state: the LP's predicted X(m+1) (2 n1); final_jacobian:
-    d X(m+1) / d columns (2 n1 x n_col, sparse: the identity on the X(m+1) columns in the sparse
-    form, the transition recursion in the condensed one); variable_scale: per column, the unit
+    lp: the assembled LP (`flexdlcc._core.LpData`, whose predicted final state X(m+1) the
+    projection holds); x: its solution (columns); x_iterate: the iterate's columns (the step is
+    x - x_iterate); variable_scale: per column, the unit
     of a correction (N m for torques, kg for the payload, kg m^2 for its inertia; 0 for a column
     the projection leaves alone, such as the slacks; the states are free and follow the
     linearised dynamics); step_scale: the same units for measuring the step (0: not counted),
@@ -85,9 +83,10 @@ def project_step(lp: dict, x: np.ndarray, x_iterate: np.ndarray, *, final_state:
     columns X(2..m+1) of the sparse form (0 in the condensed one).
 
     Returns None when a correction is longer than the step or a rollout fails."""
-    A = _csc(lp).tocsr()
-    lo, hi = np.asarray(lp["row_lower"]), np.asarray(lp["row_upper"])
-    group = np.asarray(lp["row_group"])
+    A = lp.A.tocsr()
+    final_state = lp.predicted_final_state(x)
+    lo, hi = lp.row_lower, lp.row_upper
+    group = lp.row_group
     dyn = np.flatnonzero(group == _DYNAMICS)
     target_rows = ~np.isin(group, list(_NOT_TARGETS)) & (lo != hi)
     value = A @ x
@@ -96,13 +95,13 @@ def project_step(lp: dict, x: np.ndarray, x_iterate: np.ndarray, *, final_state:
 
     moved = variable_scale > 0
     states = np.zeros(len(x), dtype=bool)
-    if int(lp["col_X"]) >= 0:
-        states[int(lp["col_X"]):int(lp["col_X"]) + n_states] = True
+    if lp.col_X >= 0:
+        states[lp.col_X:lp.col_X + n_states] = True
     cols = np.flatnonzero(moved | states)
     weight = np.where(moved[cols], 1.0 / np.where(moved, variable_scale, 1.0)[cols] ** 2, 0.0)
     A_free = A[:, cols]
     A_dyn = A_free[dyn]
-    J_final = sp.diags(1.0 / state_scale) @ sp.csr_matrix(final_jacobian)[:, cols]
+    J_final = sp.diags(1.0 / state_scale) @ lp.final_state.tocsr()[:, cols]
     counted = step_scale > 0
     step_length = float(np.linalg.norm((x - x_iterate)[counted] / step_scale[counted]))
 
@@ -112,13 +111,13 @@ def project_step(lp: dict, x: np.ndarray, x_iterate: np.ndarray, *, final_state:
             (T, X, mp, Ip), lp_t = evaluate(xc)
         except (RuntimeError, ValueError):
             return None
-        lo_t, hi_t = np.asarray(lp_t["row_lower"]), np.asarray(lp_t["row_upper"])
+        lo_t, hi_t = lp_t.row_lower, lp_t.row_upper
         with np.errstate(invalid="ignore"):  # inf - inf where a row has no bound on that side
             shift = np.where(np.isfinite(lo), lo_t - lo, hi_t - hi)  # the rows' constants sit in the bounds
         x_t = xc.copy()
         if states.any():
             x_t[states] = X[1:].ravel()
-        c = _csc(lp_t).tocsr() @ x_t - np.where(np.isfinite(shift), shift, 0.0)
+        c = lp_t.A @ x_t - np.where(np.isfinite(shift), shift, 0.0)
         tol = PROJECTION_TOLERANCE * (1 + np.abs(c))
         broken = target_rows & ((c < lo - tol) | (c > hi + tol))
         final_error = (X[-1] - final_state) / state_scale
@@ -147,7 +146,3 @@ def project_step(lp: dict, x: np.ndarray, x_iterate: np.ndarray, *, final_state:
             return None  # outside the radius where the linearisation describes the arm
         xc = xc + dx
     return Projection(T, mp, Ip, X, passes=max_passes, converged=False)
-
-
-def _csc(lp: dict) -> sp.csc_matrix:
-    return sp.csc_matrix((lp["a_value"], lp["a_index"], lp["a_start"]), shape=(int(lp["n_row"]), int(lp["n_col"])))

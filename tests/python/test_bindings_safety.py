@@ -35,8 +35,8 @@ def _setup():
     m = 8
     X1 = np.zeros(ns)
     Tm = 0.01 * np.ones((m, n))
-    Xs = c.rollout("rk4", 40, 0.05, X1, Tm, 0.0, 0.0)
-    lin = c.linearise("rk4", 40, 0.05, Xs, Tm, 0.0, 0.0, 1)
+    Xs = _core.rollout(c, _core.DiscreteMap("rk4", 40, 0.05), X1, Tm, 0.0, 0.0)
+    lin = _core.linearise(c, _core.DiscreteMap("rk4", 40, 0.05), Xs, Tm, 0.0, 0.0, 1)
     t = np.linspace(0.0, 0.2, 5)
     return dict(flexdlcc=flexdlcc, core=_core, arm=arm, c=c, ns=ns, n=n, n1=n1, X=X, T=T, m=m,
                 X1=X1, Tm=Tm, Xs=Xs, lin=lin, t=t)
@@ -115,45 +115,45 @@ def _calls(ctx):
         s = _lp_settings(ctx_, K1=K1, X_final=X_final)
         d = core.assemble_lp(c, lin, s)
         # Bounds may be +-inf (no bound); NaN is never allowed.
-        bounds = [np.asarray(d[k], dtype=float) for k in ("col_lower", "col_upper", "row_lower", "row_upper")]
+        bounds = [getattr(d, k) for k in ("col_lower", "col_upper", "row_lower", "row_upper")]
         bounds = [np.where(np.isinf(b), np.sign(b) * 1e300, b) for b in bounds]
-        return [d["cost"], d["a_value"], d["a_index"], d["a_start"]] + bounds
+        return [d.cost, d.a_value, d.a_index, d.a_start] + bounds
 
     return {
         "state_derivative_batch": (lambda X, tau: core.bench.state_derivative_batch(c, X, tau, 0.1, 0.0),
                                    dict(X=ctx["X"], tau=ctx["T"])),
         "state_derivative_batch_jac": (lambda X, tau: core.bench.state_derivative_batch(c, X, tau, 0.1, 0.0, True),
                                        dict(X=ctx["X"], tau=ctx["T"])),
-        "tip_paths": (lambda X: c.tip_paths(X), dict(X=ctx["X"])),
-        "rollout": (lambda X1, T: c.rollout("rk4", 40, 0.05, X1, T, 0.1, 0.0),
+        "tip_paths": (lambda X: core.tip_paths(c, X), dict(X=ctx["X"])),
+        "rollout": (lambda X1, T: core.rollout(c, core.DiscreteMap("rk4", 40, 0.05), X1, T, 0.1, 0.0),
                     dict(X1=ctx["X"][0], T=ctx["Tm"])),
-        "rollout_trapezoid": (lambda X1, T: c.rollout("trapezoid", 20, 0.05, X1, T, 0.1, 0.0),
+        "rollout_trapezoid": (lambda X1, T: core.rollout(c, core.DiscreteMap("trapezoid", 20, 0.05), X1, T, 0.1, 0.0),
                               dict(X1=ctx["X"][0], T=ctx["Tm"])),
-        "track_joint_path": (lambda X1, q_path, T: c.track_joint_path("rk4", 40, 0.05, X1, q_path, T, 0.1, 0.0)[:2],
+        "track_joint_path": (lambda X1, q_path, T: core.track_joint_path(c, core.DiscreteMap("rk4", 40, 0.05), X1, q_path, T, 0.1, 0.0)[:2],
                              dict(X1=ctx["X"][0], q_path=ctx["Xs"][:, :ctx["n"]].copy(), T=ctx["Tm"])),
-        "linearise": (lambda Xs, T: _lin_arrays(c.linearise("rk4", 40, 0.05, Xs, T, 0.0, 0.0, 2)),
+        "linearise": (lambda Xs, T: _lin_arrays(core.linearise(c, core.DiscreteMap("rk4", 40, 0.05), Xs, T, 0.0, 0.0, 2)),
                       dict(Xs=ctx["Xs"], T=ctx["Tm"])),
-        "simulate": (lambda X0, t, tau: c.simulate(X0, t, tau, False, 0.1, 0.0, 1e-8, 1e-10, 1)[:2],
+        "simulate": (lambda X0, t, tau: core.simulate(c, X0, t, tau, False, 0.1, 0.0, 1e-8, 1e-10, 1)[:2],
                      dict(X0=ctx["X"][0], t=ctx["t"], tau=ctx["T"][:4])),
-        "simulate_linear": (lambda X0, t, tau: c.simulate(X0, t, tau, True, 0.1, 0.0, 1e-8, 1e-10, 2)[:2],
+        "simulate_linear": (lambda X0, t, tau: core.simulate(c, X0, t, tau, True, 0.1, 0.0, 1e-8, 1e-10, 2)[:2],
                             dict(X0=ctx["X"][0], t=ctx["t"], tau=ctx["T"][:5])),
         "assemble_lp": (lambda K1, X_final: lp(ctx, K1, X_final),
                         dict(K1=np.full(ctx["n"], 1.0), X_final=ctx["Xs"][-1].copy())),
-        "state_derivative": (lambda X, tau: c.state_derivative(X, tau, 0.1, 0.0), dict(X=ctx["X"][0], tau=ctx["T"][0])),
-        "state_derivative_jacobians": (lambda X, tau: c.state_derivative_jacobians(X, tau, 0.1, 0.0),
+        "state_derivative": (lambda X, tau: core.state_derivative(c, c.create_data(), X, tau, 0.1, 0.0), dict(X=ctx["X"][0], tau=ctx["T"][0])),
+        "state_derivative_jacobians": (lambda X, tau: core.state_derivative_jacobians(c, c.create_data(), X, tau, 0.1, 0.0),
                                        dict(X=ctx["X"][0], tau=ctx["T"][0])),
-        "interval_map": (lambda X, Ta: c.interval_map("rk4", 4, 0.01, X, Ta, Ta, 0.1, 0.0, True),
+        "interval_map": (lambda X, Ta: core.interval_map(c, c.create_data(), core.DiscreteMap("rk4", 4, 0.01), X, Ta, Ta, 0.1, 0.0, True),
                          dict(X=ctx["X"][0], Ta=ctx["T"][0])),
-        "mass_matrix": (lambda z: c.mass_matrix(z, 0.1, 0.0), dict(z=ctx["X"][0][: ctx["n1"]])),
-        "inverse_dynamics": (lambda z, zd: c.inverse_dynamics(z, zd, zd, 0.1, 0.0),
+        "mass_matrix": (lambda z: core.mass_matrix(c, z, 0.1, 0.0), dict(z=ctx["X"][0][: ctx["n1"]])),
+        "inverse_dynamics": (lambda z, zd: core.inverse_dynamics(c, z, zd, zd, 0.1, 0.0),
                              dict(z=ctx["X"][0][: ctx["n1"]], zd=ctx["X"][1][: ctx["n1"]])),
-        "tip_deviation": (lambda z: c.tip_deviation(z), dict(z=ctx["X"][0][: ctx["n1"]])),
-        "joint_positions": (lambda z: c.joint_positions(z), dict(z=ctx["X"][0][: ctx["n1"]])),
-        "tip_angle": (lambda z: c.tip_angle(z), dict(z=ctx["X"][0][: ctx["n1"]])),
-        "tip_jacobian": (lambda z: c.tip_jacobian(z), dict(z=ctx["X"][0][: ctx["n1"]])),
-        "link_shape": (lambda z: c.link_shape(z, 5), dict(z=ctx["X"][0][: ctx["n1"]])),
-        "max_natural_frequency": (lambda z: c.max_natural_frequency(z, 0.1, 0.0), dict(z=ctx["X"][0][: ctx["n1"]])),
-        "kinetic_energy": (lambda X: c.kinetic_energy(X, 0.1, 0.0), dict(X=ctx["X"][0])),
+        "tip_deviation": (lambda z: core.tip_deviation(c, z), dict(z=ctx["X"][0][: ctx["n1"]])),
+        "joint_positions": (lambda z: core.joint_positions(c, z), dict(z=ctx["X"][0][: ctx["n1"]])),
+        "tip_angle": (lambda z: core.tip_angle(c, z), dict(z=ctx["X"][0][: ctx["n1"]])),
+        "tip_jacobian": (lambda z: core.tip_jacobian(c, z), dict(z=ctx["X"][0][: ctx["n1"]])),
+        "link_shape": (lambda z: core.link_shape(c, z, 5), dict(z=ctx["X"][0][: ctx["n1"]])),
+        "max_natural_frequency": (lambda z: core.max_natural_frequency(c, z, 0.1, 0.0), dict(z=ctx["X"][0][: ctx["n1"]])),
+        "kinetic_energy": (lambda X: core.kinetic_energy(c, X, 0.1, 0.0), dict(X=ctx["X"][0])),
         "mode_shape": (lambda x: c.mode_shape(0, 0, x), dict(x=np.linspace(0.0, 1.0, 4))),
     }
 
@@ -167,6 +167,9 @@ def _shape_cases(ctx):
     c, ns, n = ctx["c"], ctx["ns"], ctx["n"]
     X, T, Tm, Xs, t = ctx["X"], ctx["T"], ctx["Tm"], ctx["Xs"], ctx["t"]
     core = ctx["core"]
+    rk4 = core.DiscreteMap("rk4", 4, 0.05)
+    lp = core.assemble_lp(c, ctx["lin"], _lp_settings(ctx))
+    other = ctx["flexdlcc"].Arm([ctx["flexdlcc"].Link(1.0, 1.0, 1.0)]).core
     return {
         "batch_wrong_width": lambda: core.bench.state_derivative_batch(c, X[:, :-1], T, 0.0, 0.0),
         "batch_3d": lambda: core.bench.state_derivative_batch(c, X[None], T, 0.0, 0.0),
@@ -178,39 +181,39 @@ def _shape_cases(ctx):
         "batch_nan_payload": lambda: core.bench.state_derivative_batch(c, X, T, float("nan"), 0.0),
         "batch_negative_payload": lambda: core.bench.state_derivative_batch(c, X, T, -1.0, 0.0),
         "batch_inf_inertia": lambda: core.bench.state_derivative_batch(c, X, T, 0.0, float("inf")),
-        "tip_paths_wrong_width": lambda: c.tip_paths(X[:, :3]),
-        "tip_paths_1d": lambda: c.tip_paths(X[0]),
-        "rollout_empty_T": lambda: c.rollout("rk4", 4, 0.05, X[0], np.zeros((0, n)), 0.0, 0.0),
-        "rollout_trapezoid_one_row": lambda: c.rollout("trapezoid", 4, 0.05, X[0], np.zeros((1, n)), 0.0, 0.0),
-        "rollout_T_transposed_shape": lambda: c.rollout("rk4", 4, 0.05, X[0], np.zeros((n, 3)), 0.0, 0.0),
-        "rollout_X1_short": lambda: c.rollout("rk4", 4, 0.05, X[0][:2], Tm, 0.0, 0.0),
-        "rollout_X1_2d": lambda: c.rollout("rk4", 4, 0.05, X[:2], Tm, 0.0, 0.0),
-        "rollout_X1_empty": lambda: c.rollout("rk4", 4, 0.05, np.zeros(0), Tm, 0.0, 0.0),
-        "rollout_n_sub_zero": lambda: c.rollout("rk4", 0, 0.05, X[0], Tm, 0.0, 0.0),
-        "rollout_n_sub_negative": lambda: c.rollout("rk4", -3, 0.05, X[0], Tm, 0.0, 0.0),
-        "rollout_n_sub_overflow": lambda: c.rollout("rk4", 2 ** 40, 0.05, X[0], Tm, 0.0, 0.0),
-        "rollout_omega_nan": lambda: c.rollout("rk4", 4, float("nan"), X[0], Tm, 0.0, 0.0),
-        "rollout_omega_inf": lambda: c.rollout("rk4", 4, float("inf"), X[0], Tm, 0.0, 0.0),
-        "rollout_omega_negative": lambda: c.rollout("rk4", 4, -0.05, X[0], Tm, 0.0, 0.0),
-        "rollout_bad_scheme": lambda: c.rollout("rk5", 4, 0.05, X[0], Tm, 0.0, 0.0),
-        "rollout_payload_nan": lambda: c.rollout("rk4", 4, 0.05, X[0], Tm, float("nan"), 0.0),
-        "linearise_empty": lambda: c.linearise("rk4", 4, 0.05, np.zeros((0, ns)), np.zeros((0, n)), 0.0, 0.0, 1),
-        "linearise_one_state": lambda: c.linearise("rk4", 4, 0.05, Xs[:1], np.zeros((0, n)), 0.0, 0.0, 1),
-        "linearise_rows_mismatch": lambda: c.linearise("rk4", 4, 0.05, Xs, Tm[:3], 0.0, 0.0, 1),
-        "linearise_wrong_width": lambda: c.linearise("rk4", 4, 0.05, Xs[:, 1:], Tm, 0.0, 0.0, 1),
-        "linearise_payload_negative": lambda: c.linearise("rk4", 4, 0.05, Xs, Tm, -1.0, 0.0, 2),
-        "simulate_empty_t": lambda: c.simulate(X[0], np.zeros(0), np.zeros((0, n)), False, 0.0, 0.0, 1e-8, 1e-10, 1),
-        "simulate_one_t": lambda: c.simulate(X[0], np.zeros(1), np.zeros((1, n)), True, 0.0, 0.0, 1e-8, 1e-10, 1),
-        "simulate_t_decreasing": lambda: c.simulate(X[0], t[::-1], T[:4], False, 0.0, 0.0, 1e-8, 1e-10, 1),
-        "simulate_t_repeated": lambda: c.simulate(X[0], np.array([0.0, 0.1, 0.1, 0.2, 0.3]), T[:4], False, 0.0, 0.0, 1e-8, 1e-10, 1),
-        "simulate_tau_rows": lambda: c.simulate(X[0], t, T[:5], False, 0.0, 0.0, 1e-8, 1e-10, 1),
-        "simulate_t_2d": lambda: c.simulate(X[0], t[None], T[:4], False, 0.0, 0.0, 1e-8, 1e-10, 1),
-        "simulate_rtol_nan": lambda: c.simulate(X[0], t, T[:4], False, 0.0, 0.0, float("nan"), 1e-10, 1),
-        "simulate_rtol_zero": lambda: c.simulate(X[0], t, T[:4], False, 0.0, 0.0, 0.0, 1e-10, 1),
-        "simulate_atol_nan": lambda: c.simulate(X[0], t, T[:4], False, 0.0, 0.0, 1e-8, float("nan"), 1),
-        "simulate_atol_inf": lambda: c.simulate(X[0], t, T[:4], False, 0.0, 0.0, 1e-8, float("inf"), 1),
-        "simulate_samples_zero": lambda: c.simulate(X[0], t, T[:4], False, 0.0, 0.0, 1e-8, 1e-10, 0),
-        "simulate_stages_one": lambda: c.simulate(X[0], t, T[:4], False, 0.0, 0.0, 1e-8, 1e-10, 1, 1),
+        "tip_paths_wrong_width": lambda: core.tip_paths(c, X[:, :3]),
+        "tip_paths_1d": lambda: core.tip_paths(c, X[0]),
+        "rollout_empty_T": lambda: core.rollout(c, rk4, X[0], np.zeros((0, n)), 0.0, 0.0),
+        "rollout_trapezoid_one_row": lambda: core.rollout(c, core.DiscreteMap("trapezoid", 4, 0.05), X[0], np.zeros((1, n)), 0.0, 0.0),
+        "rollout_T_transposed_shape": lambda: core.rollout(c, rk4, X[0], np.zeros((n, 3)), 0.0, 0.0),
+        "rollout_X1_short": lambda: core.rollout(c, rk4, X[0][:2], Tm, 0.0, 0.0),
+        "rollout_X1_2d": lambda: core.rollout(c, rk4, X[:2], Tm, 0.0, 0.0),
+        "rollout_X1_empty": lambda: core.rollout(c, rk4, np.zeros(0), Tm, 0.0, 0.0),
+        "rollout_n_sub_zero": lambda: core.rollout(c, core.DiscreteMap("rk4", 0, 0.05), X[0], Tm, 0.0, 0.0),
+        "rollout_n_sub_negative": lambda: core.rollout(c, core.DiscreteMap("rk4", -3, 0.05), X[0], Tm, 0.0, 0.0),
+        "rollout_n_sub_overflow": lambda: core.rollout(c, core.DiscreteMap("rk4", 2 ** 40, 0.05), X[0], Tm, 0.0, 0.0),
+        "rollout_omega_nan": lambda: core.rollout(c, core.DiscreteMap("rk4", 4, float("nan")), X[0], Tm, 0.0, 0.0),
+        "rollout_omega_inf": lambda: core.rollout(c, core.DiscreteMap("rk4", 4, float("inf")), X[0], Tm, 0.0, 0.0),
+        "rollout_omega_negative": lambda: core.rollout(c, core.DiscreteMap("rk4", 4, -0.05), X[0], Tm, 0.0, 0.0),
+        "rollout_bad_scheme": lambda: core.rollout(c, core.DiscreteMap("rk5", 4, 0.05), X[0], Tm, 0.0, 0.0),
+        "rollout_payload_nan": lambda: core.rollout(c, rk4, X[0], Tm, float("nan"), 0.0),
+        "linearise_empty": lambda: core.linearise(c, rk4, np.zeros((0, ns)), np.zeros((0, n)), 0.0, 0.0, 1),
+        "linearise_one_state": lambda: core.linearise(c, rk4, Xs[:1], np.zeros((0, n)), 0.0, 0.0, 1),
+        "linearise_rows_mismatch": lambda: core.linearise(c, rk4, Xs, Tm[:3], 0.0, 0.0, 1),
+        "linearise_wrong_width": lambda: core.linearise(c, rk4, Xs[:, 1:], Tm, 0.0, 0.0, 1),
+        "linearise_payload_negative": lambda: core.linearise(c, rk4, Xs, Tm, -1.0, 0.0, 2),
+        "simulate_empty_t": lambda: core.simulate(c, X[0], np.zeros(0), np.zeros((0, n)), False, 0.0, 0.0, 1e-8, 1e-10, 1),
+        "simulate_one_t": lambda: core.simulate(c, X[0], np.zeros(1), np.zeros((1, n)), True, 0.0, 0.0, 1e-8, 1e-10, 1),
+        "simulate_t_decreasing": lambda: core.simulate(c, X[0], t[::-1], T[:4], False, 0.0, 0.0, 1e-8, 1e-10, 1),
+        "simulate_t_repeated": lambda: core.simulate(c, X[0], np.array([0.0, 0.1, 0.1, 0.2, 0.3]), T[:4], False, 0.0, 0.0, 1e-8, 1e-10, 1),
+        "simulate_tau_rows": lambda: core.simulate(c, X[0], t, T[:5], False, 0.0, 0.0, 1e-8, 1e-10, 1),
+        "simulate_t_2d": lambda: core.simulate(c, X[0], t[None], T[:4], False, 0.0, 0.0, 1e-8, 1e-10, 1),
+        "simulate_rtol_nan": lambda: core.simulate(c, X[0], t, T[:4], False, 0.0, 0.0, float("nan"), 1e-10, 1),
+        "simulate_rtol_zero": lambda: core.simulate(c, X[0], t, T[:4], False, 0.0, 0.0, 0.0, 1e-10, 1),
+        "simulate_atol_nan": lambda: core.simulate(c, X[0], t, T[:4], False, 0.0, 0.0, 1e-8, float("nan"), 1),
+        "simulate_atol_inf": lambda: core.simulate(c, X[0], t, T[:4], False, 0.0, 0.0, 1e-8, float("inf"), 1),
+        "simulate_samples_zero": lambda: core.simulate(c, X[0], t, T[:4], False, 0.0, 0.0, 1e-8, 1e-10, 0),
+        "simulate_stages_one": lambda: core.simulate(c, X[0], t, T[:4], False, 0.0, 0.0, 1e-8, 1e-10, 1, 1),
         "lp_K1_nan": lambda: core.assemble_lp(c, ctx["lin"], _lp_settings(ctx, K1=np.array([np.nan, 1.0]))),
         "lp_K2_negative": lambda: core.assemble_lp(c, ctx["lin"], _lp_settings(ctx, K2=np.array([-1.0, 0.1]))),
         "lp_q_lo_nan": lambda: core.assemble_lp(c, ctx["lin"], _lp_settings(ctx, q_lo=np.array([np.nan, 0.0]))),
@@ -225,21 +228,35 @@ def _shape_cases(ctx):
             c, ctx["lin"], _with(_lp_settings(ctx), form=core.LpForm.condensed)),
         "lp_other_arm": lambda: core.assemble_lp(
             ctx["flexdlcc"].Arm([ctx["flexdlcc"].Link(1.0, 1.0, 1.0)]).core, ctx["lin"], _lp_settings(ctx)),
-        "arm_gravity_nan": lambda: core.ArmModel([1.0], [1.0], [1.0], [1], [0.0], [0.0], [0.0], 0.0, 0.0, [0.0, np.nan]),
-        "arm_gravity_complex": lambda: core.ArmModel([1.0], [1.0], [1.0], [1], [0.0], [0.0], [0.0], 0.0, 0.0, [0.0, 1j]),
-        "arm_gravity_3": lambda: core.ArmModel([1.0], [1.0], [1.0], [1], [0.0], [0.0], [0.0], 0.0, 0.0, [0.0, 0.0, 0.0]),
-        "arm_length_negative": lambda: core.ArmModel([-1.0], [1.0], [1.0], [1], [0.0], [0.0], [0.0], 0.0, 0.0, [0.0, 0.0]),
-        "arm_EI_nan": lambda: core.ArmModel([1.0], [1.0], [np.nan], [1], [0.0], [0.0], [0.0], 0.0, 0.0, [0.0, 0.0]),
-        "arm_modes_huge": lambda: core.ArmModel([1.0], [1.0], [1.0], [10 ** 6], [0.0], [0.0], [0.0], 0.0, 0.0, [0.0, 0.0]),
-        "arm_no_links": lambda: core.ArmModel([], [], [], [], [], [], [], 0.0, 0.0, [0.0, 0.0]),
-        "arm_lists_mismatch": lambda: core.ArmModel([1.0, 1.0], [1.0], [1.0], [1], [0.0], [0.0], [0.0], 0.0, 0.0, [0.0, 0.0]),
-        "arm_tip_mass_nan": lambda: core.ArmModel([1.0], [1.0], [1.0], [1], [0.0], [0.0], [0.0], np.nan, 0.0, [0.0, 0.0]),
+        "arm_gravity_nan": lambda: _arm(core, gravity=[0.0, np.nan]),
+        "arm_gravity_complex": lambda: _arm(core, gravity=[0.0, 1j]),
+        "arm_gravity_3": lambda: _arm(core, gravity=[0.0, 0.0, 0.0]),
+        "arm_length_negative": lambda: _arm(core, length=-1.0),
+        "arm_EI_nan": lambda: _arm(core, EI=np.nan),
+        "arm_modes_huge": lambda: _arm(core, modes=10 ** 6),
+        "arm_no_links": lambda: core.ArmModel(core.ArmParams([])),
+        "arm_links_not_params": lambda: core.ArmModel(core.ArmParams([1.0])),
+        "arm_tip_mass_nan": lambda: _arm(core, tip_mass=np.nan),
+        "data_of_other_arm": lambda: core.state_derivative(c, other.create_data(), X[0], T[0], 0.0, 0.0),
+        "interval_map_data_of_other_arm": lambda: core.interval_map(c, other.create_data(), rk4, X[0], T[0], T[0],
+                                                                    0.0, 0.0),
+        "lp_torques_wrong_size": lambda: lp.torques(np.zeros(lp.n_col - 1)),
+        "lp_payload_2d": lambda: lp.payload(np.zeros((1, lp.n_col))),
+        "lp_final_state_complex": lambda: lp.predicted_final_state(np.zeros(lp.n_col) + 1j),
+        "lp_with_bounds_wrong_size": lambda: lp.with_bounds(row_lower=np.zeros(lp.n_row + 1)),
+        "lp_with_bounds_nan": lambda: lp.with_bounds(col_upper=np.full(lp.n_col, np.nan)),
+        "lp_arrays_read_only": lambda: lp.row_upper.__setitem__(0, 1.0),
         "link_constants_index": lambda: c.link_constants(5),
         "mode_shape_index": lambda: c.mode_shape(0, 3, np.zeros(2)),
         "mode_shape_link_index": lambda: c.mode_shape(-1, 0, np.zeros(2)),
         "transition_alpha_index": lambda: ctx["lin"].transition().alpha(ctx["m"] + 1),
-        "link_shape_samples": lambda: c.link_shape(X[0][: ctx["n1"]], 1),
+        "link_shape_samples": lambda: core.link_shape(c, X[0][: ctx["n1"]], 1),
     }
+
+
+def _arm(core, length=1.0, EI=1.0, modes=1, tip_mass=0.0, gravity=(0.0, 0.0)):
+    link = core.LinkParams(length, 1.0, EI, modes)
+    return core.ArmModel(core.ArmParams([link], tip_mass, 0.0, gravity))
 
 
 def _with(s, **kw):
@@ -339,16 +356,16 @@ def _all_cases(ctx):
     # Empty batches are valid: empty results of the right shape.
     cases["empty:state_derivative_batch"] = (
         lambda: _expect_shape(core.bench.state_derivative_batch(c, np.zeros((0, ns)), np.zeros((0, n)), 0.0, 0.0), (0, ns)), None, "same")
-    cases["empty:tip_paths"] = (lambda: [_expect_shape(p, (0, 2)) for p in c.tip_paths(np.zeros((0, ns)))], None, "same")
+    cases["empty:tip_paths"] = (lambda: [_expect_shape(p, (0, 2)) for p in core.tip_paths(c, np.zeros((0, ns)))], None, "same")
     cases["empty:mode_shape"] = (lambda: _expect_shape(c.mode_shape(0, 0, np.zeros(0)), (0, 3)), None, "same")
     # Thread counts do not change the linearisation (bit for bit), including 0 (auto) and < 0.
     for th in (0, 1, 2, 3, 7, 64, -3):
         cases[f"threads:linearise:{th}"] = (
-            lambda th=th: _lin_arrays(c.linearise("rk4", 40, 0.05, ctx["Xs"], ctx["Tm"], 0.1, 0.0, th)),
-            lambda: _lin_arrays(c.linearise("rk4", 40, 0.05, ctx["Xs"], ctx["Tm"], 0.1, 0.0, 1)), "same")
+            lambda th=th: _lin_arrays(core.linearise(c, core.DiscreteMap("rk4", 40, 0.05), ctx["Xs"], ctx["Tm"], 0.1, 0.0, th)),
+            lambda: _lin_arrays(core.linearise(c, core.DiscreteMap("rk4", 40, 0.05), ctx["Xs"], ctx["Tm"], 0.1, 0.0, 1)), "same")
     # Huge but finite inputs: a clean error (RuntimeError: the model left its domain) or finite.
-    cases["huge:tip_paths"] = (lambda: c.tip_paths(ctx["X"] * 1e306), None, "either")
-    cases["huge:joint_positions"] = (lambda: c.joint_positions(np.full(ctx["n1"], 1e307)), None, "either")
+    cases["huge:tip_paths"] = (lambda: core.tip_paths(c, ctx["X"] * 1e306), None, "either")
+    cases["huge:joint_positions"] = (lambda: core.joint_positions(c, np.full(ctx["n1"], 1e307)), None, "either")
     return cases
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import flexdlcc
+from flexdlcc import _core
 from flexdlcc.solver import SolverOptions
 
 
@@ -60,9 +61,9 @@ def test_linearisation_bit_identical_across_threads():
     X1 = np.zeros(arm.n_state)
     X1[: arm.n_links] = problem.q_start
     n_sub, Omega = problem.n_sub_used, problem.interval
-    Xs = arm.core.rollout("rk4", n_sub, Omega, X1, T, 0.2, 0.0)
-    ref = arm.core.linearise("rk4", n_sub, Omega, Xs, T, 0.2, 0.0, 1)
+    Xs = _core.rollout(arm.core, _core.DiscreteMap("rk4", n_sub, Omega), X1, T, 0.2, 0.0)
+    ref = _core.linearise(arm.core, _core.DiscreteMap("rk4", n_sub, Omega), Xs, T, 0.2, 0.0, 1)
     for th in (2, 3, 5, 24, 100):
-        lin = arm.core.linearise("rk4", n_sub, Omega, Xs, T, 0.2, 0.0, th)
+        lin = _core.linearise(arm.core, _core.DiscreteMap("rk4", n_sub, Omega), Xs, T, 0.2, 0.0, th)
         for name in ("psi_x", "psi_p", "next_states", "affine_terms"):
             assert np.array_equal(getattr(lin, name), getattr(ref, name)), (th, name)

@@ -90,8 +90,8 @@ def test_condensed_and_sparse_forms_give_the_same_lp_optimum():
     rng = np.random.default_rng(3)
     T = 0.02 * rng.standard_normal((12, 2))
     core = arm.core
-    X = core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.1, 0.0)
-    lin = core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, 0.1, 0.0, 1)
+    X = _core.rollout(core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), p.X_initial, T, 0.1, 0.0)
+    lin = _core.linearise(core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), X, T, 0.1, 0.0, 1)
     values = {}
     for form in ("sparse", "condensed"):
         s = lp_settings(p, SolverOptions(form=form))
@@ -285,8 +285,7 @@ def test_unverified_last_iterate_falls_back_to_best_verified():
     good = flexdlcc.solve(p)
     assert good.verified
     bad_T = good.torques * 1.05  # breaks the torque bounds and misses the goal
-    bad_X = p.arm.core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, bad_T,
-                               good.payload_mass * 1.1, 0.0)
+    bad_X = _core.rollout(p.arm.core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), p.X_initial, bad_T, good.payload_mass * 1.1, 0.0)
     opt = SolverOptions()
     stopped = [Event("max_iterations", data={"max_iterations": 12})]
     r = finish_run(p, opt, Status.MAX_ITERATIONS, stopped, bad_T, good.payload_mass * 1.1, 0.0, bad_X, [], [],
@@ -310,8 +309,8 @@ def test_elastic_lp_is_exact_penalty_when_feasible(form):
     p = flexdlcc.Problem(arm, motors, [0.0, np.pi / 2], [0.1, 1.4], 1.0, 12, d_max=0.05,
                          joint_upper=[2.0, 2.0], joint_speed_max=5.0, deflection_max=0.2)
     T = 0.02 * np.random.default_rng(5).standard_normal((12, 2))
-    X = arm.core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.1, 0.0)
-    lin = arm.core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, 0.1, 0.0, 1)
+    X = _core.rollout(arm.core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), p.X_initial, T, 0.1, 0.0)
+    lin = _core.linearise(arm.core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), X, T, 0.1, 0.0, 1)
     out = {}
     for elastic in (False, True):
         s = lp_settings(p, SolverOptions(form=form))
@@ -322,10 +321,10 @@ def test_elastic_lp_is_exact_penalty_when_feasible(form):
         assert sol.status == "optimal"
         out[elastic] = (sol.objective, lp, sol.x)
     (o_plain, lp_plain, _), (o_el, lp_el, x_el) = out[False], out[True]
-    assert lp_plain["col_elastic"] == -1 and lp_el["n_col"] == lp_plain["n_col"] + _core.ELASTIC_COLUMNS
-    assert lp_el["n_row"] > lp_plain["n_row"]  # two-sided rows split in two
+    assert lp_plain.col_elastic == -1 and lp_el.n_col == lp_plain.n_col + _core.ELASTIC_COLUMNS
+    assert lp_el.n_row > lp_plain.n_row  # two-sided rows split in two
     assert abs(o_el - o_plain) <= 1e-8 * max(1.0, abs(o_plain))
-    ce = lp_el["col_elastic"]
+    ce = lp_el.col_elastic
     assert np.abs(x_el[ce:ce + _core.ELASTIC_COLUMNS]).max() <= 1e-9
 
 
@@ -364,16 +363,16 @@ def test_elastic_slacks_cost_rho_elastic():
     p = rigid_problem(1.0, 1e12, 10)
     core = p.arm.core
     T = np.zeros((p.torque_nodes, 1))
-    X = core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.0, 0.0)
-    lin = core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, 0.0, 0.0, 1)
+    X = _core.rollout(core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), p.X_initial, T, 0.0, 0.0)
+    lin = _core.linearise(core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), X, T, 0.0, 0.0, 1)
     s = lp_settings(p, SolverOptions(rho=0.1))
     s.Delta_T, s.Delta_m, s.Delta_I, s.elastic = np.array([1.0]), 1.0, 1.0, True
     for rho_elastic, expect in ((0.0, 0.1), (1e3, 1e3)):
         s.rho_elastic = rho_elastic
         lp = _core.assemble_lp(core, lin, s, None)
-        ce = lp["col_elastic"]
-        assert np.all(lp["cost"][ce:ce + _core.ELASTIC_COLUMNS] == expect)
-        assert np.all(lp["cost"][lp["col_zeta"]:lp["col_zeta"] + 4] == 0.1)
+        ce = lp.col_elastic
+        assert np.all(lp.cost[ce:ce + _core.ELASTIC_COLUMNS] == expect)
+        assert np.all(lp.cost[lp.col_zeta:lp.col_zeta + 4] == 0.1)
     s.rho_elastic = -1.0
     with pytest.raises(ValueError, match="rho_elastic"):
         _core.assemble_lp(core, lin, s, None)
@@ -383,7 +382,7 @@ def test_verification_reports_a_failed_simulation(monkeypatch):
     from flexdlcc import verify as V
     p = rigid_problem(1.0, 1e12, 10)
     T = np.zeros((p.torque_nodes, 1))
-    X = p.arm.core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.0, 0.0)
+    X = _core.rollout(p.arm.core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), p.X_initial, T, 0.0, 0.0)
 
     def underflow(*a, **k):
         raise RuntimeError("simulate: step size underflow at t = 0.000000")
@@ -465,7 +464,7 @@ def test_path_start_is_the_discrete_inverse_dynamics_of_the_flexible_arm(monkeyp
     (what it starts Newton from) leaves the path by 0.04 rad, 400 x eps_path."""
     from flexdlcc.solver import guesses
     p = flexdlcc.cases.paper_two_link_path()
-    roll = lambda T: p.arm.core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.0, 0.0)  # noqa: E731
+    roll = lambda T: _core.rollout(p.arm.core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), p.X_initial, T, 0.0, 0.0)  # noqa: E731
     T = flexdlcc.solver.initial_torques(p, "path")
     assert np.abs(roll(T)[:, :2] - p.q_path).max() < 1e-9
     assert np.abs(T).max() < 0.5 * p.K1.min()
@@ -487,10 +486,10 @@ def test_given_path_end_state_is_reported_or_imposed():
     groups = {}
     for name, p in (("report", rep), ("impose", imp)):
         T = flexdlcc.solver.initial_torques(p, "path")
-        X = p.arm.core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.0, 0.0)
-        lin = p.arm.core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, 0.0, 0.0, 1)
+        X = _core.rollout(p.arm.core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), p.X_initial, T, 0.0, 0.0)
+        lin = _core.linearise(p.arm.core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), X, T, 0.0, 0.0, 1)
         lp = _core.assemble_lp(p.arm.core, lin, lp_settings(p, SolverOptions()), None)
-        g = np.asarray(lp["row_group"])
+        g = np.asarray(lp.row_group)
         groups[name] = {k: int(np.sum(g == _core.ROW_GROUPS.index(k))) for k in
                         ("final_joint_position", "final_joint_velocity", "final_deflection", "final_deflection_rate")}
     assert groups["report"] == {"final_joint_position": 4, "final_joint_velocity": 0, "final_deflection": 0,
@@ -535,7 +534,7 @@ def test_merit_checks_the_motor_bounds_where_the_lp_does(scheme):
     rng = np.random.default_rng(1)
     T = rng.uniform(-0.7, 0.7, (p.torque_nodes, 2))
     mp = 0.1
-    X = arm.core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, mp, 0.0)
+    X = _core.rollout(arm.core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), p.X_initial, T, mp, 0.0)
     ev = flexdlcc.solver.merit.Merit(p, SolverOptions())
     # every sub-step by brute force: the same map on a grid n_sub times finer, one sub-step an
     # interval, torques held (or interpolated at the fine nodes when linear)
@@ -545,7 +544,7 @@ def test_merit_checks_the_motor_bounds_where_the_lp_does(scheme):
         Tf = np.vstack([Tf, T[-1:]])
     else:
         Tf = np.repeat(T, n_sub, axis=0)
-    Xf = arm.core.rollout(p.scheme_used, 1, p.interval / n_sub, p.X_initial, Tf, mp, 0.0)
+    Xf = _core.rollout(arm.core, _core.DiscreteMap(p.scheme_used, 1, p.interval / n_sub), p.X_initial, Tf, mp, 0.0)
     np.testing.assert_allclose(Xf[::n_sub], X, rtol=0, atol=1e-12)
     sub = ev.substep_values(T, mp, 0.0)  # the map's own sub-steps, as the merit reads them
     inner = np.delete(Xf[:-1].reshape(6, n_sub, -1), 0, axis=1)
@@ -642,8 +641,8 @@ def test_minimum_t_final_takes_a_feasible_iterate_as_proof_of_reach(monkeypatch)
 
 def _lp_at(p, T, mp, step_cost, Delta_T=0.5, Delta_m=0.1):
     core = p.arm.core
-    X = core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, mp, 0.0)
-    lin = core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, mp, 0.0, 1)
+    X = _core.rollout(core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), p.X_initial, T, mp, 0.0)
+    lin = _core.linearise(core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), X, T, mp, 0.0, 1)
     s = lp_settings(p, SolverOptions(step_cost=step_cost))
     s.Delta_T, s.Delta_m, s.Delta_I = np.full(p.arm.n_links, Delta_T), Delta_m, 1e-3
     return _core.assemble_lp(core, lin, s, None)
@@ -658,18 +657,18 @@ def test_step_cost_columns_are_the_l1_length_of_the_torque_step():
     p = rigid_problem(4.0, 1e12, 20)
     T = np.full((20, 1), 0.5)
     plain, lp = _lp_at(p, T, 0.1, 0.0), _lp_at(p, T, 0.1, 1e-2)
-    assert plain["col_step"] == -1 and lp["col_step"] == plain["n_col"]
-    assert lp["n_col"] == plain["n_col"] + 20 and lp["n_row"] == plain["n_row"] + 40
-    c = lp["col_step"]
-    np.testing.assert_allclose(lp["cost"][c:], 1e-2 * payload_scale(p) / (4.0 * 20), rtol=1e-12)
+    assert plain.col_step == -1 and lp.col_step == plain.n_col
+    assert lp.n_col == plain.n_col + 20 and lp.n_row == plain.n_row + 40
+    c = lp.col_step
+    np.testing.assert_allclose(lp.cost[c:], 1e-2 * payload_scale(p) / (4.0 * 20), rtol=1e-12)
     sol = LpSolver().solve(lp)
     assert sol.status == "optimal"
-    step = np.abs(sol.x[lp["col_T"]:lp["col_T"] + 20] - T[:, 0])
+    step = np.abs(sol.x[lp.col_T:lp.col_T + 20] - T[:, 0])
     np.testing.assert_allclose(sol.x[c:], step, atol=1e-9)
     paid = step_cost_paid(lp, sol.x)
-    assert paid == pytest.approx(float(lp["cost"][c:] @ step), rel=1e-6, abs=1e-12) and paid > 0
-    zeta = sol.x[lp["col_zeta"]:lp["col_zeta"] + 4]
-    merit_model = sol.x[lp["col_mp"]] - SolverOptions().rho * zeta.sum()
+    assert paid == pytest.approx(float(lp.cost[c:] @ step), rel=1e-6, abs=1e-12) and paid > 0
+    zeta = sol.x[lp.col_zeta:lp.col_zeta + 4]
+    merit_model = sol.x[lp.col_mp] - SolverOptions().rho * zeta.sum()
     assert -sol.objective + paid == pytest.approx(merit_model, abs=1e-9)
 
 
@@ -683,5 +682,5 @@ def test_step_cost_takes_no_step_where_the_merit_is_flat():
     lp = _lp_at(p, r.torques, r.payload_mass, 1e-3)
     sol = LpSolver().solve(lp)
     assert sol.status == "optimal"
-    assert sol.x[lp["col_mp"]] == pytest.approx(0.2, abs=1e-9)
-    assert np.abs(sol.x[lp["col_T"]:lp["col_T"] + 20] - r.torques[:, 0]).max() <= 1e-6
+    assert sol.x[lp.col_mp] == pytest.approx(0.2, abs=1e-9)
+    assert np.abs(sol.x[lp.col_T:lp.col_T + 20] - r.torques[:, 0]).max() <= 1e-6

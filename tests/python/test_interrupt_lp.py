@@ -34,8 +34,8 @@ def _lp(set_points: int, payload_move: float, elastic: bool = False):
         p = cases.paper_two_link(set_points=set_points)
     core = p.arm.core
     T = initial_torques(p, "smooth")
-    X = core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, 0.0, 0.0)
-    lin = core.linearise(p.scheme_used, p.n_sub_used, p.interval, X, T, 0.0, 0.0)
+    X = _core.rollout(core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), p.X_initial, T, 0.0, 0.0)
+    lin = _core.linearise(core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), X, T, 0.0, 0.0)
     s = lp_settings(p, SolverOptions())
     s.Delta_T = p.K1.copy()
     s.Delta_m = s.Delta_I = payload_move

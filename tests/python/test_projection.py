@@ -16,7 +16,7 @@ import flexdlcc
 from flexdlcc import Arm, Link, Motor, Problem, _core, cases
 from flexdlcc.solver import SolverOptions, initial_torques
 from flexdlcc.solver.merit import Merit
-from flexdlcc.solver.subproblem import lp_final_state, lp_settings
+from flexdlcc.solver.subproblem import lp_settings
 from flexdlcc.solver.scales import payload_scale
 from flexdlcc.solver.corrections import project
 from flexdlcc.lp import LpSolver
@@ -33,18 +33,18 @@ def _lp_step(p, move):
     opt = SolverOptions()
     core, args = p.arm.core, (p.scheme_used, p.n_sub_used, p.interval)
     T0 = initial_torques(p, "smooth")
-    X0 = core.rollout(*args, p.X_initial, T0, 0.0, 0.0)
+    X0 = _core.rollout(core, _core.DiscreteMap(*args), p.X_initial, T0, 0.0, 0.0)
     s = lp_settings(p, opt)
     s.Delta_T, s.Delta_m = np.full(2, move), move
-    lp = _core.assemble_lp(core, core.linearise(*args, X0, T0, 0.0, 0.0), s, None)
+    lp = _core.assemble_lp(core, _core.linearise(core, _core.DiscreteMap(*args), X0, T0, 0.0, 0.0), s, None)
     sol = LpSolver().solve(lp)
     assert sol.status == "optimal"
     x = sol.x
-    T = x[lp["col_T"]:lp["col_T"] + 2 * p.set_points].reshape(p.set_points, 2)
-    mp = float(x[lp["col_mp"]])
-    X = core.rollout(*args, p.X_initial, T, mp, 0.0)
+    T = lp.torques(x)
+    mp = lp.payload(x)[0]
+    X = _core.rollout(core, _core.DiscreteMap(*args), p.X_initial, T, mp, 0.0)
     ev = Merit(p, opt)
-    predicted = lp_final_state(lp, x, None, p.arm.n_state, p.set_points, 2)
+    predicted = lp.predicted_final_state(x)
     proj = project(p, opt, None, s, lp, x, (T0, X0, 0.0, 0.0), (p.K1, payload_scale(p)), ev)
     miss = lambda X_: float(np.abs((X_[-1] - predicted) / ev.scale).max())  # noqa: E731
     return mp, miss(X), proj, (miss(proj.X) if proj is not None else None), ev
@@ -99,7 +99,7 @@ def test_the_result_is_first_order_optimal():
     assert r.converged and r.verified, r.message
     opt = SolverOptions()
     core, args = p.arm.core, (p.scheme_used, p.n_sub_used, p.interval)
-    lin = core.linearise(*args, r.states, r.torques, r.payload_mass, r.payload_inertia)
+    lin = _core.linearise(core, _core.DiscreteMap(*args), r.states, r.torques, r.payload_mass, r.payload_inertia)
     s = lp_settings(p, opt)
     s.Delta_T, s.Delta_m = p.K1, payload_scale(p)
     lp = _core.assemble_lp(core, lin, s, None)
@@ -114,28 +114,27 @@ def test_rows_about_the_rollout_values_are_the_rows_about_a_linearisation(form):
     """The projection evaluates its rows about `rollout_values` (no derivatives): every row but
     the dynamics must then have the value, at the rollout, that the LP assembled about a full
     linearisation there gives it (motor bounds at the sub-steps, the tip polygon, final state)."""
-    import scipy.sparse as sp
     p = cases.paper_two_link(d_max=0.05, set_points=8)
     core, args = p.arm.core, (p.scheme_used, p.n_sub_used, p.interval)
     T = initial_torques(p, "smooth") + 0.01
-    X = core.rollout(*args, p.X_initial, T, 0.05, 0.0)
-    X_v, values = core.rollout_values(*args, p.X_initial, T, 0.05, 0.0)
+    X = _core.rollout(core, _core.DiscreteMap(*args), p.X_initial, T, 0.05, 0.0)
+    X_v, values = _core.rollout_values(core, _core.DiscreteMap(*args), p.X_initial, T, 0.05, 0.0)
     assert not values.has_jacobians
     np.testing.assert_array_equal(X_v, X)
     s = lp_settings(p, SolverOptions(form=form))
     s.Delta_T, s.Delta_m, s.Delta_I = np.ones(2), 0.1, 0.1
-    lin = core.linearise(*args, X, T, 0.05, 0.0)
+    lin = _core.linearise(core, _core.DiscreteMap(*args), X, T, 0.05, 0.0)
     lps = [_core.assemble_lp(core, L, s, L.transition() if form == "condensed" else None) for L in (lin, values)]
-    x = np.zeros(lps[0]["n_col"])
-    x[lps[0]["col_T"]:lps[0]["col_T"] + T.size] = T.ravel()
-    x[lps[0]["col_mp"]] = 0.05
-    if lps[0]["col_X"] >= 0:
-        x[lps[0]["col_X"]:lps[0]["col_X"] + X[1:].size] = X[1:].ravel()
+    x = np.zeros(lps[0].n_col)
+    x[lps[0].col_T:lps[0].col_T + T.size] = T.ravel()
+    x[lps[0].col_mp] = 0.05
+    if lps[0].col_X >= 0:
+        x[lps[0].col_X:lps[0].col_X + X[1:].size] = X[1:].ravel()
 
     def slack(lp):  # row value minus its (finite) bound: the nonlinear constraint's slack
-        A = sp.csc_matrix((lp["a_value"], lp["a_index"], lp["a_start"]), shape=(lp["n_row"], lp["n_col"]))
-        return A @ x - np.where(np.isfinite(lp["row_lower"]), lp["row_lower"], lp["row_upper"])
+        A = lp.A
+        return A @ x - np.where(np.isfinite(lp.row_lower), lp.row_lower, lp.row_upper)
 
-    rows = np.asarray(lps[0]["row_group"]) != list(_core.ROW_GROUPS).index("dynamics")
-    assert lps[0]["n_row"] == lps[1]["n_row"] and rows.sum() > 1000
+    rows = np.asarray(lps[0].row_group) != list(_core.ROW_GROUPS).index("dynamics")
+    assert lps[0].n_row == lps[1].n_row and rows.sum() > 1000
     np.testing.assert_allclose(slack(lps[1])[rows], slack(lps[0])[rows], rtol=0, atol=1e-12)

@@ -5,6 +5,8 @@ as the weight grows and become the LP's as the weight vanishes, and the solver m
 same optimum with it as with the LP step, from different starts."""
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -25,21 +27,21 @@ def _short_paper_move(set_points: int = 10):
 def _lp_at_smooth_start(p, move=0.05):
     core, args = p.arm.core, (p.scheme_used, p.n_sub_used, p.interval)
     T0 = initial_torques(p, "smooth")
-    X0 = core.rollout(*args, p.X_initial, T0, 0.0, 0.0)
+    X0 = _core.rollout(core, _core.DiscreteMap(*args), p.X_initial, T0, 0.0, 0.0)
     s = lp_settings(p, SolverOptions())
     s.Delta_T, s.Delta_m = np.full(2, move), move
-    return _core.assemble_lp(core, core.linearise(*args, X0, T0, 0.0, 0.0), s, None), T0
+    return _core.assemble_lp(core, _core.linearise(core, _core.DiscreteMap(*args), X0, T0, 0.0, 0.0), s, None), T0
 
 
 def test_the_proximal_term_is_the_documented_quadratic_form():
     K, n, smoothing = 12, 2, 7.0
-    lp = {"n_col": 2 + n * K + 5, "col_T": 2, "col_mp": 0, "col_Ip": 1}
+    lp = SimpleNamespace(n_col=2 + n * K + 5, col_T=2, col_mp=0, col_Ip=1)  # the column layout it reads
     rng = np.random.default_rng(3)
     Tk, mk = rng.normal(size=(K, n)), 0.3
     weights = (np.array([2.0, 0.5]), 4.0, 0.0)
     P, q = proximal_terms(lp, Tk, mk, 0.0, weights, smoothing)
     assert np.linalg.eigvalsh(P.toarray()).min() >= -1e-12
-    x = rng.normal(size=lp["n_col"])
+    x = rng.normal(size=lp.n_col)
     xk = np.zeros_like(x)
     xk[2:2 + n * K], xk[0] = Tk.ravel(), mk
     u = (x - xk)[2:2 + n * K].reshape(K, n) * np.sqrt(weights[0])
@@ -64,7 +66,7 @@ def test_the_proximal_step_shrinks_with_its_weight_and_becomes_the_lp_step():
     solver = LpSolver()
     lp_sol = solver.solve(lp)
     assert lp_sol.status == "optimal"
-    c_T, K = lp["col_T"], p.torque_nodes
+    c_T, K = lp.col_T, p.torque_nodes
     lengths, objectives = [], []
     for mu in (1e-8, 1e-4, 1e-2, 1.0, 100.0):
         P, q = proximal_terms(lp, T0, 0.0, 0.0, (mu / p.K1 ** 2, mu, 0.0), 0.0)
@@ -129,13 +131,11 @@ def test_screened_rows_give_the_whole_qps_solution():
     p = _short_paper_move()
     lp, T0 = _lp_at_smooth_start(p)
     whole, screened = PiqpEngine(), PiqpEngine(screen_rows=True)
-    tight = dict(lp)
-    motor = np.asarray(lp["row_group"]) == list(_core.ROW_GROUPS).index("torque_speed")
-    tight["row_upper"] = np.where(motor, 0.3 * np.asarray(lp["row_upper"]), lp["row_upper"])
-    tight["row_lower"] = np.where(motor, 0.3 * np.asarray(lp["row_lower"]), lp["row_lower"])
-    import scipy.sparse as sp
-    A = sp.csc_matrix((lp["a_value"], lp["a_index"], lp["a_start"]), shape=(lp["n_row"], lp["n_col"]))
-    c_T = int(lp["col_T"])
+    motor = lp.row_group == list(_core.ROW_GROUPS).index("torque_speed")
+    tight = lp.with_bounds(row_lower=np.where(motor, 0.3 * lp.row_lower, lp.row_lower),
+                           row_upper=np.where(motor, 0.3 * lp.row_upper, lp.row_upper))
+    A = lp.A
+    c_T = int(lp.col_T)
     rows = []
     for this, mu in ((lp, 1e-2), (lp, 1e-3), (lp, 1.0), (tight, 1.0), (tight, 1e-3)):
         P, q = proximal_terms(this, T0, 0.0, 0.0, (mu / p.K1 ** 2, mu, 0.0), 0.0)
@@ -147,6 +147,6 @@ def test_screened_rows_give_the_whole_qps_solution():
         T_a, T_b = (s.x[c_T:c_T + T0.size] for s in (a, b))
         assert np.abs(T_a - T_b).max() <= 1e-5 * p.K1.max()
         value = A @ b.x
-        assert np.all(value >= np.asarray(this["row_lower"]) - 1e-8) and np.all(value <= np.asarray(this["row_upper"]) + 1e-8)
+        assert np.all(value >= np.asarray(this.row_lower) - 1e-8) and np.all(value <= np.asarray(this.row_upper) + 1e-8)
         rows.append(screened.rows_solved)
-    assert rows[0] == int(lp["n_row"]) and max(rows[1:]) < 0.5 * int(lp["n_row"])
+    assert rows[0] == int(lp.n_row) and max(rows[1:]) < 0.5 * int(lp.n_row)

@@ -48,3 +48,16 @@ def test_links_point_at_files():
         if "://" not in t:
             assert (ROOT / t).exists(), t
     assert "SPEC" not in README and "session" not in README.lower()
+
+
+def test_the_core_example_in_method_md_runs(tmp_path):
+    """docs/method.md's example of the core called directly (the bindings' API)."""
+    import flexdlcc
+    method = (ROOT / "docs" / "method.md").read_text()
+    (code,) = re.findall(r"```python\n(.*?)```", method, flags=re.S)
+    code += "\nassert X.shape == (p.set_points + 1, p.arm.n_state) and lin.m == p.set_points and f.shape == (4,)\n"
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.path.dirname(os.path.dirname(flexdlcc.__file__)) + os.pathsep + env.get("PYTHONPATH", "")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, env=env,
+                       timeout=120)
+    assert p.returncode == 0, p.stderr

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
 
 from flexdlcc import _core, cases
 from flexdlcc.solver import SolverOptions, initial_torques
@@ -39,7 +38,7 @@ def _iterate(p, seed: int = 0, noise: float = 1.0):
     rng = np.random.default_rng(seed)
     T = initial_torques(p, "smooth") + 0.01 * noise * rng.standard_normal((p.torque_nodes, p.arm.n_links))
     mp = 0.05
-    Xs = p.arm.core.rollout(p.scheme_used, p.n_sub_used, p.interval, p.X_initial, T, mp, 0.0)
+    Xs = _core.rollout(p.arm.core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), p.X_initial, T, mp, 0.0)
     scale = np.array([1, 1, 1e-3, 1e-3, 1, 1, 1e-2, 1e-2])
     Xs[1:] += 1e-3 * noise * scale * rng.standard_normal(Xs[1:].shape)
     return Xs, T, mp
@@ -47,7 +46,7 @@ def _iterate(p, seed: int = 0, noise: float = 1.0):
 
 def _values(p, Xs, T, mp):
     """G_j = [F_j, interior sub-step [z, thetadot]] per interval, (m, 2n1 + w S)."""
-    F, sub = _core.bench.shoot(p.arm.core, p.scheme_used, p.n_sub_used, p.interval, Xs, T, mp, 0.0)
+    F, sub = _core.bench.shoot(p.arm.core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), Xs, T, mp, 0.0)
     return np.hstack([F, sub])
 
 
@@ -56,8 +55,8 @@ def test_shoot_from_a_rollout_ends_on_its_next_nodes(scheme, n_sub):
     p = _problem(scheme, n_sub)
     core = p.arm.core
     T = initial_torques(p, "smooth")
-    Xs = core.rollout(p.scheme_used, n_sub, p.interval, p.X_initial, T, 0.1, 0.0)
-    F, sub = _core.bench.shoot(core, p.scheme_used, n_sub, p.interval, Xs, T, 0.1, 0.0)
+    Xs = _core.rollout(core, _core.DiscreteMap(p.scheme_used, n_sub, p.interval), p.X_initial, T, 0.1, 0.0)
+    F, sub = _core.bench.shoot(core, _core.DiscreteMap(p.scheme_used, n_sub, p.interval), Xs, T, 0.1, 0.0)
     assert np.abs(F - Xs[1:]).max() <= 1e-12 * max(1.0, np.abs(Xs).max())
     # The interior sub-steps are those of a rollout with one sub-step per interval of Omega/n_sub.
     if p.linear_torque:
@@ -66,7 +65,7 @@ def test_shoot_from_a_rollout_ends_on_its_next_nodes(scheme, n_sub):
         Tf = np.vstack([Tf, T[-1:]])
     else:
         Tf = np.repeat(T, n_sub, axis=0)
-    fine = core.rollout(p.scheme_used, 1, p.interval / n_sub, p.X_initial, Tf, 0.1, 0.0)
+    fine = _core.rollout(core, _core.DiscreteMap(p.scheme_used, 1, p.interval / n_sub), p.X_initial, Tf, 0.1, 0.0)
     w = p.arm.n_coordinates + p.arm.n_links
     inner = fine[:-1].reshape(p.set_points, n_sub, -1)[:, 1:, :w].reshape(p.set_points, -1)
     assert np.abs(sub - inner).max() <= 1e-9 * max(1.0, np.abs(inner).max())
@@ -91,7 +90,7 @@ def test_lagrangian_hessian_matches_second_differences_of_the_values(scheme, n_s
     rng = np.random.default_rng(1)
     Xs, T, mp = _iterate(p)
     W = _random_weights(p, rng)
-    H = _core.bench.lagrangian_hessian(core, p.scheme_used, n_sub, p.interval, Xs, T, mp, 0.0, W, _steps(p, mp))
+    H = _core.bench.lagrangian_hessian(core, _core.DiscreteMap(p.scheme_used, n_sub, p.interval), Xs, T, mp, 0.0, W, _steps(p, mp))
     ns, n = p.arm.n_state, p.arm.n_links
     nT = H.shape[1] - ns - 2
     assert H.shape == (p.set_points, ns + nT + 2, ns + nT + 2)
@@ -127,8 +126,8 @@ def test_second_order_model_error_is_third_order_in_the_step():
     ns = p.arm.n_state
     W = np.zeros((p.set_points, ns + (p.arm.n_coordinates + p.arm.n_links) * (p.n_sub_used - 1)))
     W[:, :ns] = rng.standard_normal((p.set_points, ns))  # the map part: its Jacobian is exposed
-    H = _core.bench.lagrangian_hessian(core, p.scheme_used, p.n_sub_used, p.interval, Xs, T, mp, 0.0, W, _steps(p, mp))
-    lin = core.linearise(p.scheme_used, p.n_sub_used, p.interval, Xs, T, mp, 0.0)
+    H = _core.bench.lagrangian_hessian(core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), Xs, T, mp, 0.0, W, _steps(p, mp))
+    lin = _core.linearise(core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), Xs, T, mp, 0.0)
     dX = rng.standard_normal(Xs.shape) * np.array([1, 1, 1e-3, 1e-3, 1, 1, 1e-2, 1e-2])
     dT = rng.standard_normal(T.shape) * 0.1
     dm = 0.02
@@ -160,15 +159,15 @@ def _lp(p, Xs, T, mp, elastic: bool = False):
     s.Delta_T = p.K1.copy()
     s.Delta_m = 0.05
     s.Delta_I = 0.05
-    lin = core.linearise(p.scheme_used, p.n_sub_used, p.interval, Xs, T, mp, 0.0)
+    lin = _core.linearise(core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), Xs, T, mp, 0.0)
     return _core.assemble_lp(core, lin, s, None)
 
 
 def _column_vector(lp, Xs, T, mp):
-    x = np.zeros(lp["n_col"])
-    x[lp["col_mp"]] = mp
-    x[lp["col_T"]:lp["col_T"] + T.size] = T.ravel()
-    x[lp["col_X"]:lp["col_X"] + Xs[1:].size] = Xs[1:].ravel()
+    x = np.zeros(lp.n_col)
+    x[lp.col_mp] = mp
+    x[lp.col_T:lp.col_T + T.size] = T.ravel()
+    x[lp.col_X:lp.col_X + Xs[1:].size] = Xs[1:].ravel()
     return x
 
 
@@ -180,20 +179,19 @@ def test_curvature_map_names_the_values_each_row_depends_on(d_max):
     p = _problem("rk4", 20, d_max=d_max)
     Xs, T, mp = _iterate(p)
     lp = _lp(p, Xs, T, mp)
-    C = sp.csc_matrix((lp["curvature_value"], lp["curvature_index"], lp["curvature_start"]),
-                      shape=tuple(lp["curvature_shape"])).tocsr()
-    A = sp.csc_matrix((lp["a_value"], lp["a_index"], lp["a_start"]), shape=(lp["n_row"], lp["n_col"])).tocsr()
+    C = lp.curvature.tocsr()
+    A = lp.A.tocsr()
     G = _values(p, Xs, T, mp).ravel()
     cg = C @ G
     x = _column_vector(lp, Xs, T, mp)
     activity = A @ x
-    groups = np.asarray(lp["row_group"])
+    groups = np.asarray(lp.row_group)
     names = list(_core.ROW_GROUPS)
     dyn = np.flatnonzero(groups == names.index("dynamics"))
     ns, m = p.arm.n_state, p.set_points
     assert dyn.size == ns * m and np.all(np.diff(C.indptr)[dyn] == 1)
     # row (j, r): activity - rhs = X(j+1)_r - F_j,r  (the defect; for j = 0 X(1) sits in the rhs)
-    defect_rows = activity[dyn] - lp["row_lower"][dyn]
+    defect_rows = activity[dyn] - lp.row_lower[dyn]
     assert np.allclose(defect_rows - Xs[1:].ravel(), cg[dyn], atol=1e-10)
     # grid-point motor rows and final rows: linear in the columns, no curvature entries
     nonlinear = np.diff(C.indptr) > 0
@@ -210,7 +208,7 @@ def test_curvature_map_names_the_values_each_row_depends_on(d_max):
     a = (idx - n_values * j - ns) % w - n1
     assert np.all((a >= 0) & (a < p.arm.n_links))
     assert np.allclose(C.data[C.indptr[motor]], p.K2[a])
-    c0 = p.K1[a] - lp["row_upper"][motor]
+    c0 = p.K1[a] - lp.row_upper[motor]
     assert np.allclose(cg[motor], activity[motor] - T[j, a] + c0, atol=1e-10)
     if d_max is not None:
         tip = np.flatnonzero((groups == names.index("tip_deflection")) & nonlinear)
@@ -225,8 +223,8 @@ def test_piqp_multipliers_satisfy_stationarity_of_the_lp():
     lp = _lp(p, Xs, T, mp, elastic=True)  # the start rings: its sub-step motor rows are infeasible
     sol = PiqpEngine().solve(lp)
     assert sol.status == "optimal"
-    A = sp.csc_matrix((lp["a_value"], lp["a_index"], lp["a_start"]), shape=(lp["n_row"], lp["n_col"]))
-    g = lp["cost"] + A.T @ sol.y
-    free = (sol.x > lp["col_lower"] + 1e-6) & (sol.x < lp["col_upper"] - 1e-6)
+    A = lp.A
+    g = lp.cost + A.T @ sol.y
+    free = (sol.x > lp.col_lower + 1e-6) & (sol.x < lp.col_upper - 1e-6)
     assert free.sum() > p.arm.n_state * p.set_points
     assert np.abs(g[free]).max() < 1e-6

@@ -244,18 +244,17 @@ def test_merit_measures_the_tip_by_the_lps_own_polygon():
     opt = SolverOptions(tip_substep_points=0)  # rows at the grid points only
     core, args = p.arm.core, (p.scheme_used, p.n_sub_used, p.interval)
     T = initial_torques(p, "smooth")
-    X = core.rollout(*args, p.X_initial, T, 0.0, 0.0)
-    lp = _core.assemble_lp(core, core.linearise(*args, X, T, 0.0, 0.0), lp_settings(p, opt), None)
-    x = np.zeros(int(lp["n_col"]))
-    c_T, c_X = int(lp["col_T"]), int(lp["col_X"])
+    X = _core.rollout(core, _core.DiscreteMap(*args), p.X_initial, T, 0.0, 0.0)
+    lp = _core.assemble_lp(core, _core.linearise(core, _core.DiscreteMap(*args), X, T, 0.0, 0.0), lp_settings(p, opt), None)
+    x = np.zeros(int(lp.n_col))
+    c_T, c_X = int(lp.col_T), int(lp.col_X)
     x[c_T:c_T + T.size] = T.ravel()
     x[c_X:c_X + X[1:].size] = X[1:].ravel()
-    import scipy.sparse as sp
-    A = sp.csc_matrix((lp["a_value"], lp["a_index"], lp["a_start"]), shape=(lp["n_row"], lp["n_col"]))
-    tip = np.asarray(lp["row_group"]) == list(_core.ROW_GROUPS).index("tip_deflection")
+    A = lp.A
+    tip = np.asarray(lp.row_group) == list(_core.ROW_GROUPS).index("tip_deflection")
     value = (A @ x)[tip]
-    rows = max(float((value - np.asarray(lp["row_upper"])[tip]).max()),
-               float((np.asarray(lp["row_lower"])[tip] - value).max()), 0.0) / p.d_max
+    rows = max(float((value - np.asarray(lp.row_upper)[tip]).max()),
+               float((np.asarray(lp.row_lower)[tip] - value).max()), 0.0) / p.d_max
     merit = Merit(p, opt)
     assert rows > 0.1                       # the smooth start swings the tip far out
     assert merit.tip_violation(X) == pytest.approx(rows, rel=1e-9)

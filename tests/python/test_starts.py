@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import flexdlcc
+from flexdlcc import _core
 from flexdlcc import cases
 from flexdlcc.solver import SolverOptions, initial_torques
 
@@ -19,7 +20,7 @@ def test_arm_and_problem_pickle_to_the_same_model():
     p = cases.paper_two_link()
     q = pickle.loads(pickle.dumps(p))
     z = np.array([0.1, 0.7, 1e-3, -2e-3])
-    np.testing.assert_array_equal(q.arm.core.mass_matrix(z, 0.1, 0.0), p.arm.core.mass_matrix(z, 0.1, 0.0))
+    np.testing.assert_array_equal(_core.mass_matrix(q.arm.core, z, 0.1, 0.0), _core.mass_matrix(p.arm.core, z, 0.1, 0.0))
     np.testing.assert_array_equal(q.X_final, p.X_final)
     assert q.set_points == p.set_points and q.arm.links == p.arm.links
 

@@ -194,24 +194,27 @@ def test_payload(arm, mp, Ip, field):
 
 def test_core_binding_validates_directly():
     """The C++ core checks what the Python layer checks (for callers of flexdlcc._core)."""
-    good = dict(length=[1.0], mass_per_length=[1.0], EI=[1.0], modes=[1], hub_mass=[0.0], hub_inertia=[0.0],
-                damping_ratio=[0.0], tip_mass=0.0, tip_inertia=0.0, gravity=np.zeros(2))
-    for field, bad, name in [("length", [0.0], "length"), ("mass_per_length", [NAN], "mass_per_length"),
-                             ("EI", [-1.0], "EI"), ("modes", [_core.MAX_MODES_PER_LINK + 1], "modes"),
-                             ("modes", [-1], "modes"), ("hub_mass", [-1.0], "hub_mass"),
-                             ("hub_inertia", [INF], "hub_inertia"), ("damping_ratio", [-0.1], "damping_ratio"),
-                             ("tip_mass", -1.0, "tip_mass"), ("tip_inertia", NAN, "tip_inertia"),
-                             ("gravity", np.array([NAN, 0.0]), "gravity")]:
-        raises_naming(name, _core.ArmModel, **{**good, field: bad})
-    raises_naming("same length", _core.ArmModel, **{**good, "EI": [1.0, 2.0]})
-    core = _core.ArmModel(**good)
-    raises_naming("z", core.mass_matrix, np.zeros(3), 0.0, 0.0)
-    raises_naming("X", core.state_derivative, np.r_[NAN, 0.0, 0.0, 0.0], np.zeros(1), 0.0, 0.0)
-    raises_naming("tau", core.state_derivative, np.zeros(4), np.array([INF]), 0.0, 0.0)
-    raises_naming("payload_mass", core.state_derivative, np.zeros(4), np.zeros(1), -1.0, 0.0)
-    raises_naming("scheme", core.interval_map, "midpoint", 1, 0.01, np.zeros(4), np.zeros(1), np.zeros(1), 0.0, 0.0)
-    raises_naming("n_sub", core.interval_map, "rk4", 0, 0.01, np.zeros(4), np.zeros(1), np.zeros(1), 0.0, 0.0)
-    raises_naming("t", core.simulate, np.zeros(4), np.array([0.0, 0.0]), np.zeros((1, 1)), False, 0.0, 0.0,
+    link = dict(length=1.0, mass_per_length=1.0, EI=1.0, modes=1, hub_mass=0.0, hub_inertia=0.0, damping_ratio=0.0)
+    body = dict(tip_mass=0.0, tip_inertia=0.0, gravity=np.zeros(2))
+
+    def model(**changes):
+        l = _core.LinkParams(**{**link, **{k: v for k, v in changes.items() if k in link}})
+        return _core.ArmModel(_core.ArmParams([l], **{**body, **{k: v for k, v in changes.items() if k in body}}))
+
+    for field, bad in [("length", 0.0), ("mass_per_length", NAN), ("EI", -1.0), ("modes", _core.MAX_MODES_PER_LINK + 1),
+                       ("modes", -1), ("hub_mass", -1.0), ("hub_inertia", INF), ("damping_ratio", -0.1),
+                       ("tip_mass", -1.0), ("tip_inertia", NAN), ("gravity", np.array([NAN, 0.0]))]:
+        raises_naming(field, model, **{field: bad})
+    core = model()
+    data = core.create_data()
+    raises_naming("z", _core.mass_matrix, core, np.zeros(3), 0.0, 0.0)
+    raises_naming("X", _core.state_derivative, core, data, np.r_[NAN, 0.0, 0.0, 0.0], np.zeros(1), 0.0, 0.0)
+    raises_naming("tau", _core.state_derivative, core, data, np.zeros(4), np.array([INF]), 0.0, 0.0)
+    raises_naming("payload_mass", _core.state_derivative, core, data, np.zeros(4), np.zeros(1), -1.0, 0.0)
+    raises_naming("data", _core.state_derivative, core, model(modes=2).create_data(), np.zeros(4), np.zeros(1), 0.0, 0.0)
+    raises_naming("scheme", _core.DiscreteMap, "midpoint", 1, 0.01)
+    raises_naming("n_sub", _core.DiscreteMap, "rk4", 0, 0.01)
+    raises_naming("t", _core.simulate, core, np.zeros(4), np.array([0.0, 0.0]), np.zeros((1, 1)), False, 0.0, 0.0,
                   1e-8, 1e-10, 1)
     raises_naming("mode index", _core.clamped_free_root, 0)
 

@@ -118,6 +118,11 @@ struct LpData {
   // state, ...) have no entries; the tip-polygon rows carry the sub-step values only (the
   // curvature of the deviation d(z) itself is left out).
   Eigen::SparseMatrix<double, Eigen::ColMajor, int> curvature;
+  // The LP's prediction of the final state, X(m+1) = final_state_offset + final_state x
+  // (2n1 x n_col; in the sparse form it picks the last state columns, in the condensed form
+  // it is the transition recursion's last row).
+  Eigen::SparseMatrix<double, Eigen::ColMajor, int> final_state;
+  Vec final_state_offset;
 };
 
 // Assemble the LP about the iterate held in `lin` (states, torques, payload). For the

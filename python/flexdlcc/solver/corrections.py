@@ -11,18 +11,16 @@ from .. import _core
 from ..problem import Problem
 from .merit import Merit
 from .options import SolverOptions
-from .subproblem import lp_final_state
 
 __all__ = ["project", "second_order_correction", "step_rollout"]
 
-def second_order_correction(problem: Problem, lin: Any, tr: Any, settings: Any, lp: dict, x: np.ndarray,
+def second_order_correction(problem: Problem, lin: Any, tr: Any, settings: Any, lp: _core.LpData, x: np.ndarray,
                             X_new: np.ndarray, lp_solver: Any, evaluator: Merit) -> tuple | None:
     """SolverOptions.correction 'lp': the same linear model aimed at X_f minus the final-state
     defect of the rejected step x (rolled out to X_new), so that the nonlinear rollout lands
     nearer X_f. Returns (T, m_p, I_p, merit, max slack, X, zeta) of the new step, or None."""
     core = problem.arm.core
-    n, ns, m = problem.arm.n_links, problem.arm.n_state, problem.set_points
-    defect = X_new[-1] - lp_final_state(lp, x, tr, ns, m, n)
+    defect = X_new[-1] - lp.predicted_final_state(x)
     settings.X_final = problem.X_final - defect
     try:
         lp2 = _core.assemble_lp(core, lin, settings, tr)
@@ -32,30 +30,28 @@ def second_order_correction(problem: Problem, lin: Any, tr: Any, settings: Any, 
     if sol.status != "optimal":
         return None
     x2 = sol.x
-    c_T = lp2["col_T"]
-    T2 = x2[c_T:c_T + n * problem.torque_nodes].reshape(problem.torque_nodes, n)
-    mp2, Ip2 = max(0.0, float(x2[lp2["col_mp"]])), max(0.0, float(x2[lp2["col_Ip"]]))
+    T2 = lp2.torques(x2)
+    mp2, Ip2 = (max(0.0, v) for v in lp2.payload(x2))
     try:
         T2, X2, _ = step_rollout(problem, T2, mp2, Ip2)
     except (RuntimeError, ValueError):
         return None
     merit2, slack2 = evaluator.merit(X2, T2, mp2, Ip2)
-    return T2, mp2, Ip2, merit2, slack2, X2, x2[lp2["col_zeta"]:lp2["col_zeta"] + 4]
+    return T2, mp2, Ip2, merit2, slack2, X2, x2[lp2.col_zeta:lp2.col_zeta + 4]
 
 
-def project(problem: Problem, opt: SolverOptions, tr: Any, settings: Any, lp: dict, x: np.ndarray,
+def project(problem: Problem, opt: SolverOptions, tr: Any, settings: Any, lp: _core.LpData, x: np.ndarray,
             iterate: tuple, units: tuple, evaluator: Merit, rolled: tuple | None = None):
     """The LP solution x projected back onto the rows it relies on (`flexdlcc.projection`):
     iterate is (T, X, m_p, I_p); units the initial move limits (N m per joint, kg), which scale
     the corrections and the step they are measured against; rolled: (X, values) of x's own
     rollout when it was made already (`step_rollout`), for the first pass. The Projection's
     `values` are those of its rollout (None along a given path, whose rollout is re-made)."""
-    import scipy.sparse as sp
     from ..projection import project_step
     core, n, m, ns = problem.arm.core, problem.arm.n_links, problem.set_points, problem.arm.n_state
     K = problem.torque_nodes
-    c_T, c_mp, c_Ip, c_X = int(lp["col_T"]), int(lp["col_mp"]), int(lp["col_Ip"]), int(lp["col_X"])
-    n_col = int(lp["n_col"])
+    c_T, c_mp, c_Ip, c_X = int(lp.col_T), int(lp.col_mp), int(lp.col_Ip), int(lp.col_X)
+    n_col = int(lp.n_col)
     inertia = problem.inertia_weight is not None
     # Only the torques are corrected: the payload is the LP's decision (a correction that moved
     # it would undo what the step gained, or take back the payload a step gives up).
@@ -73,8 +69,8 @@ def project(problem: Problem, opt: SolverOptions, tr: Any, settings: Any, lp: di
         return v
 
     def unpack(v: np.ndarray) -> tuple:
-        T = v[c_T:c_T + n * K].reshape(K, n)
-        return T, max(0.0, float(v[c_mp])), (max(0.0, float(v[c_Ip])) if inertia else iterate[3])
+        mp, Ip = lp.payload(v)
+        return lp.torques(v), max(0.0, mp), (max(0.0, Ip) if inertia else iterate[3])
 
     last: dict = {}
 
@@ -89,17 +85,7 @@ def project(problem: Problem, opt: SolverOptions, tr: Any, settings: Any, lp: di
         last["values"] = values
         return (T, X, mp, Ip), _core.assemble_lp(core, values, settings, values.transition() if tr is not None else None)
 
-    if c_X >= 0:
-        J = sp.csr_matrix((np.ones(ns), (np.arange(ns), c_X + ns * (m - 1) + np.arange(ns))), shape=(ns, n_col))
-    else:
-        J = np.zeros((ns, n_col))
-        a = tr.alpha(m)
-        J[:, c_T:c_T + a.shape[1]] = a
-        J[:, c_mp] = tr.gamma_m[m]
-        J[:, c_Ip] = tr.gamma_I[m]
-        J = sp.csr_matrix(J)
-    proj = project_step(lp, x, columns(*iterate), final_state=lp_final_state(lp, x, tr, ns, m, n), final_jacobian=J,
-                        variable_scale=scale, step_scale=step_scale, state_scale=evaluator.scale, evaluate=evaluate,
+    proj = project_step(lp, x, columns(*iterate), variable_scale=scale, step_scale=step_scale, state_scale=evaluator.scale, evaluate=evaluate,
                         max_passes=opt.projection_passes, n_states=ns * m if c_X >= 0 else 0)
     if proj is not None:
         proj.values = last["values"]

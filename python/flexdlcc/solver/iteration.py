@@ -88,30 +88,33 @@ class Direction:
     """The subproblem's solution: the assembled LP (its column layout), its solution x, the
     engine's answer, the transition recursion (condensed form) and the merit it predicts."""
 
-    lp: dict
+    lp: _core.LpData
     x: np.ndarray
     solution: Any
     transition: Any
     predicted: float
 
-    def torques(self, K: int, n: int) -> np.ndarray:
-        c = int(self.lp["col_T"])
-        return self.x[c:c + n * K].reshape(K, n)
+    @property
+    def torques(self) -> np.ndarray:
+        """The subproblem's torque nodes (K, n) [N m]."""
+        return self.lp.torques(self.x)
 
     @property
     def payload(self) -> tuple[float, float]:
-        return max(0.0, float(self.x[self.lp["col_mp"]])), max(0.0, float(self.x[self.lp["col_Ip"]]))
+        """Its payload [kg] and inertia [kg m^2], clipped at 0."""
+        mp, Ip = self.lp.payload(self.x)
+        return max(0.0, mp), max(0.0, Ip)
 
     @property
     def final_slack(self) -> np.ndarray:
         """zeta: the four scaled final-state slacks the subproblem needed."""
-        c = int(self.lp["col_zeta"])
+        c = self.lp.col_zeta
         return self.x[c:c + 4]
 
     @property
     def elastic_violation(self) -> float:
         """The largest elastic slack (0 outside elastic mode)."""
-        c = int(self.lp["col_elastic"])
+        c = self.lp.col_elastic
         return float(self.x[c:c + _core.ELASTIC_COLUMNS].max()) if c >= 0 else 0.0
 
 
@@ -317,7 +320,7 @@ class GridSolver:
         expand_ratio of the predicted merit is corrected (SolverOptions.correction) and the
         correction kept if it gains more."""
         p, opt, it = self.problem, self.opt, self.iterate
-        T_new = d.torques(p.torque_nodes, p.arm.n_links)
+        T_new = d.torques
         mp_new, Ip_new = d.payload
         zeta = d.final_slack
         t_roll = time.perf_counter()

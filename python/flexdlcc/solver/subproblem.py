@@ -13,7 +13,7 @@ from ..problem import Problem
 from .options import SolverOptions
 from .scales import light_hubs, payload_cap, payload_scale
 
-__all__ = ["lp_settings", "lp_final_state", "step_cost_paid", "full_radius_gain", "takes_proximal_step",
+__all__ = ["lp_settings", "step_cost_paid", "full_radius_gain", "takes_proximal_step",
            "proximal_terms", "proximal_smoothing", "CRITICALITY_FRACTION", "PROXIMAL_TIME_FRACTION"]
 
 def lp_settings(problem: Problem, opt: SolverOptions) -> Any:
@@ -53,23 +53,13 @@ def lp_settings(problem: Problem, opt: SolverOptions) -> Any:
     return s
 
 
-def lp_final_state(lp: dict, x: np.ndarray, tr: Any, n_state: int, m: int, n: int) -> np.ndarray:
-    """The LP's prediction of X(m+1)."""
-    if lp["col_X"] >= 0:
-        c = int(lp["col_X"]) + n_state * (m - 1)
-        return x[c:c + n_state]
-    a = tr.alpha(m)
-    T = x[int(lp["col_T"]):int(lp["col_T"]) + a.shape[1]]
-    return tr.X0[m] + tr.gamma_m[m] * x[int(lp["col_mp"])] + tr.gamma_I[m] * x[int(lp["col_Ip"])] + a @ T
-
-
-def step_cost_paid(lp: dict, x: np.ndarray) -> float:
+def step_cost_paid(lp: _core.LpData, x: np.ndarray) -> float:
     """The part of the LP objective that is the cost of the torque step (SolverOptions.step_cost)."""
-    c = int(lp["col_step"])
+    c = lp.col_step
     if c < 0:
         return 0.0
-    k = int(lp["n_col"]) - c
-    return float(lp["cost"][c:c + k] @ x[c:c + k])
+    k = lp.n_col - c
+    return float(lp.cost[c:c + k] @ x[c:c + k])
 
 
 #: Fraction of payload_tol below which the LP's gain over the initial move limits counts as
@@ -118,14 +108,14 @@ def takes_proximal_step(problem: Problem, opt: SolverOptions) -> bool:
     return opt.correction == "projection" and problem.arm.n_coordinates > problem.arm.n_links
 
 
-def proximal_terms(lp: dict, T: np.ndarray, mp: float, Ip: float, weights: tuple, smoothing: float) -> tuple:
+def proximal_terms(lp: _core.LpData, T: np.ndarray, mp: float, Ip: float, weights: tuple, smoothing: float) -> tuple:
     """P and q of the proximal step's term 1/2 u' W^1/2 (I + smoothing D2' D2) W^1/2 u + 1/2 w_m
     (m_p - m_p^k)^2 + 1/2 w_I (I_p - I_p^k)^2 over the LP's columns, u = T - T^k node by node;
     weights: (W per joint [kg per (N m)^2], w_m [1/kg], w_I [kg per (kg m^2)^2]); D2 the second
     difference between consecutive nodes of one joint (smoothing: (tau / Omega)^4): a torque
     step's component at frequency w costs about 1 + (tau w)^4 times its mean square."""
     import scipy.sparse as sp
-    n_col, c_T, c_mp, c_Ip = int(lp["n_col"]), int(lp["col_T"]), int(lp["col_mp"]), int(lp["col_Ip"])
+    n_col, c_T, c_mp, c_Ip = lp.n_col, lp.col_T, lp.col_mp, lp.col_Ip
     K, n = T.shape
     root = sp.diags(np.sqrt(np.tile(weights[0], K)))
     P_T = root @ root
