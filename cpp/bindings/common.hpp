@@ -135,7 +135,7 @@ struct TorqueSeries {
   int m;
   TorqueSeries(const ArmModel& a, const py::object& T_, const DiscreteMap& dm)
       : T(as_carray(T_, "T")), Tv(series_view(T, a.n_links(), "T")),
-        m(static_cast<int>(Tv.cols()) - (torque_is_linear(dm.scheme) ? 1 : 0)) {}
+        m(static_cast<int>(Tv.cols()) - (dm.linear_torque() ? 1 : 0)) {}
 };
 
 // A read-only numpy view of n values owned by the Python object `owner`, which the view keeps

@@ -11,27 +11,36 @@ namespace flexdlcc::bindings {
 
 void expose_discretisation(py::module_& mod, py::module_& bench) {
   py::class_<DiscreteMap>(mod, "DiscreteMap",
-                          "The discrete map of one interval: scheme ('euler', 'trapezoid' (torque linear "
-                          "between nodes), 'rk4'), n_sub sub-steps, interval length Omega [s].")
-      .def(py::init([](const std::string& scheme, int n_sub, double Omega) {
+                          "The discrete map of one interval: scheme ('euler', 'trapezoid', 'rk4'), n_sub "
+                          "sub-steps, interval length Omega [s], torque 'hold' (T(j) over the interval) or "
+                          "'linear' (from node T(j) to T(j+1); the trapezoid scheme is always linear).")
+      .def(py::init([](const std::string& scheme, int n_sub, double Omega, const std::string& torque) {
              DiscreteMap dm;
              dm.scheme = scheme_from_string(scheme);
              dm.n_sub = n_sub;
              dm.Omega = Omega;
+             if (torque == "linear")
+               dm.torque = TorqueShape::Linear;
+             else if (torque == "hold" && dm.scheme == Scheme::Trapezoid)
+               throw std::invalid_argument("torque 'hold' is not possible with scheme 'trapezoid' (linear between nodes)");
+             else if (torque != "hold" && !torque.empty())
+               throw std::invalid_argument("torque must be 'hold' or 'linear', got '" + torque + "'");
              dm.validate();
              return dm;
            }),
-           py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"))
+           py::arg("scheme"), py::arg("n_sub"), py::arg("Omega"), py::arg("torque") = "",
+           "torque '' : the scheme's own (linear for trapezoid, hold otherwise).")
       .def_property_readonly("scheme", [](const DiscreteMap& dm) { return scheme_name(dm.scheme); })
       .def_readonly("n_sub", &DiscreteMap::n_sub)
       .def_readonly("Omega", &DiscreteMap::Omega, "interval length [s]")
-      .def_property_readonly("linear_torque", [](const DiscreteMap& dm) { return torque_is_linear(dm.scheme); },
+      .def_property_readonly("linear_torque", &DiscreteMap::linear_torque,
                              "True: torques are nodes T(1..m+1), linear between; False: held T(1..m).")
       .def("torque_params", &DiscreteMap::torque_params, py::arg("n"),
            "Torque parameters of one interval of an arm with n joints: n (held) or 2n (linear).")
       .def("__repr__", [](const DiscreteMap& dm) {
         return "DiscreteMap('" + scheme_name(dm.scheme) + "', n_sub=" + std::to_string(dm.n_sub) +
-               ", Omega=" + py::str(py::float_(dm.Omega)).cast<std::string>() + ")";
+               ", Omega=" + py::str(py::float_(dm.Omega)).cast<std::string>() + ", torque='" +
+               (dm.linear_torque() ? "linear" : "hold") + "')";
       });
 
   mod.def("max_natural_frequency",

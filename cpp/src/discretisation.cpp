@@ -74,10 +74,11 @@ void check_finite_state(const Vec& X, const char* where) {
 
 // Torques of m intervals: n x m (held) or n x (m+1) (linear between nodes).
 void check_torques(int n, const DiscreteMap& map, const Eigen::Ref<const Mat>& T, int m) {
-  const int K = torque_is_linear(map.scheme) ? m + 1 : m;
+  const int K = map.linear_torque() ? m + 1 : m;
   if (T.rows() != n || T.cols() != K)
-    throw std::invalid_argument("torques must be n x " + std::to_string(K) + " for scheme " +
-                                scheme_name(map.scheme) + ", got " + std::to_string(T.rows()) + " x " +
+    throw std::invalid_argument("torques must be n x " + std::to_string(K) + " (" +
+                                (map.linear_torque() ? "m + 1 nodes, linear between" : "m held") + ", scheme " +
+                                scheme_name(map.scheme) + "), got " + std::to_string(T.rows()) + " x " +
                                 std::to_string(T.cols()));
 }
 
@@ -88,7 +89,7 @@ void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& 
                   RefVec Xnext, IntervalJacobian* J) {
   map.validate();
   const int n1 = model.n_coordinates(), n = model.n_links(), ns = 2 * n1;
-  const bool linear = torque_is_linear(map.scheme);
+  const bool linear = map.linear_torque();
   const int np = map.torque_params(n) + 2;
   require_size(X, ns, "X");
   require_size(Ta, n, "T(j)");
@@ -116,12 +117,14 @@ void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& 
   Eval e1(n1, n, np), e2(n1, n, np), e3(n1, n, np), e4(n1, n, np);
   const Mat I = Mat::Identity(ns, ns);
 
+  // The weight of T(j) at the fraction lam of the interval (1 for held torque; T(j+1) has lam).
+  auto held = [linear](double lam) { return linear ? 1 - lam : 1.0; };
   for (int sub = 0; sub < map.n_sub; ++sub) {
     // Weights of T(j), T(j+1) at the start and end of this sub-step.
     const double la = double(sub) / map.n_sub, lb = double(sub + 1) / map.n_sub;
     switch (map.scheme) {
       case Scheme::Euler: {
-        eval(model, data, Y, TaV, TbV, 1.0, 0.0, false, pl, e1, jac);
+        eval(model, data, Y, TaV, TbV, held(la), la, linear, pl, e1, jac);
         if (jac) {
           Sx = I + h * e1.fX;
           Sp = h * e1.fp;
@@ -130,14 +133,16 @@ void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& 
         break;
       }
       case Scheme::RK4: {
+        // Stages at the start, middle (twice) and end of the sub-step.
+        const double lm = 0.5 * (la + lb);
         Vec Y2(ns), Y3(ns), Y4(ns);
-        eval(model, data, Y, TaV, TbV, 1.0, 0.0, false, pl, e1, jac);
+        eval(model, data, Y, TaV, TbV, held(la), la, linear, pl, e1, jac);
         Y2 = Y + 0.5 * h * e1.f;
-        eval(model, data, Y2, TaV, TbV, 1.0, 0.0, false, pl, e2, jac);
+        eval(model, data, Y2, TaV, TbV, held(lm), lm, linear, pl, e2, jac);
         Y3 = Y + 0.5 * h * e2.f;
-        eval(model, data, Y3, TaV, TbV, 1.0, 0.0, false, pl, e3, jac);
+        eval(model, data, Y3, TaV, TbV, held(lm), lm, linear, pl, e3, jac);
         Y4 = Y + h * e3.f;
-        eval(model, data, Y4, TaV, TbV, 1.0, 0.0, false, pl, e4, jac);
+        eval(model, data, Y4, TaV, TbV, held(lb), lb, linear, pl, e4, jac);
         if (jac) {
           // Chain rule through the stages: dk_i = fX(Y_i) dY_i + fp(Y_i).
           Mat k1x = e1.fX, k1p = e1.fp;
@@ -213,7 +218,7 @@ namespace {
 void roll(const ArmModel& model, const DiscreteMap& map, const CRefVec& X1, const Eigen::Ref<const Mat>& T,
           const Payload& pl, int m, Mat& Xs, Linearisation* values) {
   const int n = model.n_links(), ns = model.n_state();
-  const bool linear = torque_is_linear(map.scheme);
+  const bool linear = map.linear_torque();
   if (m < 1) throw std::invalid_argument("number of intervals m must be >= 1");
   check_torques(n, map, T, m);
   require_size(X1, ns, "X1");
@@ -249,7 +254,7 @@ PathTracking track_joint_path(const ArmModel& model, const DiscreteMap& map, con
                               const Payload& pl, double tol, int max_iter) {
   map.validate();
   const int n = model.n_links(), ns = model.n_state();
-  const bool linear = torque_is_linear(map.scheme);
+  const bool linear = map.linear_torque();
   const int m = static_cast<int>(q_path.cols()) - 1;
   if (q_path.rows() != n || m < 1) throw std::invalid_argument("q_path must be n x (m+1) with m >= 1");
   check_torques(n, map, T_guess, m);
@@ -349,7 +354,7 @@ Linearisation linearise(const ArmModel& model, const DiscreteMap& map,
                         const Payload& pl, int threads) {
   map.validate();
   const int n = model.n_links(), n1 = model.n_coordinates(), ns = 2 * n1;
-  const bool linear = torque_is_linear(map.scheme);
+  const bool linear = map.linear_torque();
   const int m = static_cast<int>(Xs.cols()) - 1;
   if (Xs.rows() != ns || m < 1)
     throw std::invalid_argument("states must be 2n1 x (m+1) with m >= 1");
@@ -398,7 +403,7 @@ Shooting shoot(const ArmModel& model, const DiscreteMap& map, const Eigen::Ref<c
                const Eigen::Ref<const Mat>& T, const Payload& pl, int threads) {
   map.validate();
   const int n = model.n_links(), n1 = model.n_coordinates(), ns = 2 * n1, w = n1 + n;
-  const bool linear = torque_is_linear(map.scheme);
+  const bool linear = map.linear_torque();
   const int m = static_cast<int>(Xs.cols()) - 1;
   if (Xs.rows() != ns || m < 1) throw std::invalid_argument("states must be 2n1 x (m+1) with m >= 1");
   check_torques(n, map, T, m);

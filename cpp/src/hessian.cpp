@@ -12,7 +12,7 @@ Mat lagrangian_hessian(const ArmModel& model, const DiscreteMap& map, const Eige
                        const CRefVec& step, int threads) {
   map.validate();
   const int n = model.n_links(), n1 = model.n_coordinates(), ns = 2 * n1;
-  const bool linear = torque_is_linear(map.scheme);
+  const bool linear = map.linear_torque();
   const int nT = map.torque_params(n), np = nT + 2, size = ns + np;
   const int m = static_cast<int>(Xs.cols()) - 1;
   const int S = map.n_sub - 1, w = n1 + n;

@@ -220,7 +220,7 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
   if (!s.torque_limits && !std::isfinite(s.d_max) && !std::isfinite(s.payload_max))
     throw std::invalid_argument(
         "with torque limits off and no d_max the payload is unbounded: set d_max or payload_max");
-  const bool linear = torque_is_linear(lin.map.scheme);
+  const bool linear = lin.map.linear_torque();
   const int K = linear ? m + 1 : m;
 
   LpData lp;

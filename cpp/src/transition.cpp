@@ -31,7 +31,7 @@ Mat affine_terms(const Linearisation& lin) {
 
 Transition transition_recursion(const Linearisation& lin) {
   const int m = lin.m, n = lin.n, ns = 2 * lin.n1;
-  const bool linear = torque_is_linear(lin.map.scheme);
+  const bool linear = lin.map.linear_torque();
   const int nT = lin.map.torque_params(n);
   Transition tr;
   tr.m = m;

@@ -54,6 +54,8 @@ def _add_grid(p: argparse.ArgumentParser, default_note: str) -> None:
     p.add_argument("--set-points", type=int, default=None, help=f"number of intervals m (default: {default_note})")
     p.add_argument("--scheme", choices=("euler", "trapezoid", "rk4"), default=None, help="discrete map (default rk4)")
     p.add_argument("--n-sub", type=int, default=None, help="sub-steps per interval (default: from the highest frequency)")
+    p.add_argument("--torque", choices=("hold", "linear"), default=None,
+                   help="torque held over each interval or linear between nodes (default: the scheme's, hold for rk4)")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -240,7 +242,7 @@ def _check_out(path: str | None) -> None:
 
 def _load(args: argparse.Namespace, solver_overrides: dict | None = None):
     from .problem_file import ProblemFileError, load_problem_file
-    over = {"set_points": args.set_points, "scheme": args.scheme, "n_sub": args.n_sub}
+    over = {"set_points": args.set_points, "scheme": args.scheme, "n_sub": args.n_sub, "torque": args.torque}
     over.update({f"solver.{k}": v for k, v in (solver_overrides or {}).items()})
     try:
         with warnings.catch_warnings():  # the step-size warning is printed below, once
@@ -263,6 +265,8 @@ def _case(args: argparse.Namespace) -> int:
         kw["scheme"] = args.scheme
     if args.n_sub is not None:
         kw["n_sub"] = args.n_sub
+    if args.torque is not None:
+        kw["torque"] = args.torque
     if args.path_end is not None:
         if not args.path:
             raise _BadInput("--path-end needs --path (it says what happens to the end state along a given path)")
@@ -495,9 +499,10 @@ def _problem_differs(stored, problem) -> list:
         if k in stored and k in now and not _same(stored[k], now[k]):
             scalar = not isinstance(now[k], (dict, list))
             out.append((k, f"{k} ({stored[k]!r} there, {now[k]!r} here)" if scalar else k))
-    if "scheme" in stored and (stored["scheme"] == "trapezoid") != problem.linear_torque:
-        out.append(("scheme", f"scheme ({stored['scheme']!r} there, {problem.scheme_used!r} here: "
-                              "held against linear torques)"))
+    stored_linear = stored["torque"] == "linear" if "torque" in stored else stored.get("scheme") == "trapezoid"
+    if ("torque" in stored or "scheme" in stored) and stored_linear != problem.linear_torque:
+        there, here = ("linear" if stored_linear else "held"), ("linear" if problem.linear_torque else "held")
+        out.append(("torque", f"torque ({there} there, {here} here)"))
     return out
 
 
@@ -532,8 +537,7 @@ def _simulate(args: argparse.Namespace) -> int:
         if not (math.isfinite(val) and val >= 0):
             raise _BadInput(f"{name} must be a finite number >= 0, got {val}")
     arm = problem.arm
-    X = arm.rollout(problem.X_initial, T, scheme=problem.scheme_used, n_sub=problem.n_sub_used,
-                    interval=problem.interval, payload_mass=mp, payload_inertia=Ip)
+    X = problem.rollout(T, mp, Ip)
     v = verify(problem, T, mp, Ip, X, rtol=args.rtol)
     from . import __version__
     summary = _plain({"flexdlcc_version": __version__, "problem_file": pf.path, "name": problem.name,

@@ -400,38 +400,45 @@ class Arm:
     # ---- discrete maps (docs/method.md §2) ------------------------------------------------
     def discrete_map(self, X: Any, Ta: Any, Tb: Any = None, *, scheme: str = "rk4", n_sub: int = 1,
                      interval: float, payload_mass: float = 0.0, payload_inertia: float = 0.0,
-                     jacobians: bool = True):
+                     jacobians: bool = True, torque: str | None = None):
         """One interval of the discrete map, X(j+1) = F_j(X(j), T, m_p, I_p).
 
-        interval: Omega [s]; Ta = T(j) [N m]; Tb = T(j+1) (trapezoid only). With jacobians,
-        returns (X_next, Psi_x, Psi_p), Psi_p's columns being [T(j), (T(j+1),) m_p, I_p]."""
+        interval: Omega [s]; Ta = T(j) [N m]; Tb = T(j+1) (linear torque only); torque 'hold',
+        'linear' or None (the scheme's own: linear for trapezoid). With jacobians, returns
+        (X_next, Psi_x, Psi_p), Psi_p's columns being [T(j), (T(j+1),) m_p, I_p]."""
         scheme = _scheme(scheme)
+        dmap = _map(scheme, n_sub, interval, torque)
         if not isinstance(jacobians, (bool, np.bool_)):
             raise ValueError(f"jacobians must be True or False, got {type(jacobians).__name__} {jacobians!r}")
         X = self._X(X)
         Ta = self._tau(Ta, "Ta")
         Tb = Ta if Tb is None else self._tau(Tb, "Tb")
         mp, Ip = self._payload(payload_mass, payload_inertia)
-        dmap = _core.DiscreteMap(scheme, V.integer(n_sub, "n_sub", 1), V.positive(interval, "interval"))
         return _core.interval_map(self._core, self._core.create_data(), dmap, X, Ta, Tb, mp, Ip, jacobians)
 
     def rollout(self, X1: Any, T: Any, *, scheme: str = "rk4", n_sub: int = 1, interval: float,
-                payload_mass: float = 0.0, payload_inertia: float = 0.0) -> np.ndarray:
-        """Nonlinear discrete rollout from X1: T (m, n) held or (m+1, n) linear (trapezoid)
-        -> states (m+1, 2 n1)."""
+                payload_mass: float = 0.0, payload_inertia: float = 0.0, torque: str | None = None) -> np.ndarray:
+        """Nonlinear discrete rollout from X1: T (m, n) [N m] held, or (m+1, n) node torques
+        linear in between (torque 'linear', or scheme 'trapezoid') -> states (m+1, 2 n1)."""
         scheme = _scheme(scheme)
+        dmap = _map(scheme, n_sub, interval, torque)
         X1 = self._X(X1, "X1")
         T = V.array(T, "T", (None, self.n_links))
-        rows = 2 if scheme == "trapezoid" else 1
+        rows = 2 if dmap.linear_torque else 1
         if T.shape[0] < rows:
-            raise ValueError(f"T must have at least {rows} row(s) for scheme {scheme!r} "
+            raise ValueError(f"T must have at least {rows} row(s) for {'linear' if rows == 2 else 'held'} torque "
                              f"(m intervals: {'m + 1 node torques' if rows == 2 else 'm held torques'}), got {T.shape[0]}")
         mp, Ip = self._payload(payload_mass, payload_inertia)
-        dmap = _core.DiscreteMap(scheme, V.integer(n_sub, "n_sub", 1), V.positive(interval, "interval"))
         return _core.rollout(self._core, dmap, X1, T, mp, Ip)
 
 
 _SCHEMES = ("euler", "trapezoid", "rk4")
+
+
+def _map(scheme: str, n_sub: Any, interval: Any, torque: Any) -> Any:
+    if torque not in (None, "hold", "linear"):
+        raise ValueError(f"torque must be 'hold', 'linear' or None, got {torque!r}")
+    return _core.DiscreteMap(scheme, V.integer(n_sub, "n_sub", 1), V.positive(interval, "interval"), torque or "")
 
 
 def _scheme(scheme: Any) -> str:

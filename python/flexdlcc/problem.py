@@ -180,6 +180,9 @@ class Problem:
       ILP then trades payload for a smaller end-state error: 0 kg on the paper case).
     scheme: 'euler', 'trapezoid' or 'rk4' (None: rk4); n_sub: sub-steps per interval (None:
       chosen so that h w_max <= 0.5, w_max the highest linearised frequency).
+    torque: 'hold' (m torques, each held over its interval) or 'linear' (m + 1 node torques,
+      linear in between: continuous, so a change of torque does not step every mode into
+      ringing); None: the scheme's own ('linear' for trapezoid, else 'hold').
     Constraints: torque_limits (motor torque-speed bounds on/off); d_max [m]: end-effector
       deflection bound (None: off), as a polygon of polygon_sides sides inscribed in the circle;
       joint_lower/joint_upper [rad], joint_speed_max [rad/s] (scalar or per joint);
@@ -198,6 +201,7 @@ class Problem:
     path: Callable[[np.ndarray], np.ndarray] | np.ndarray | None = None
     scheme: str | None = None
     n_sub: int | None = None
+    torque: str | None = None
     torque_limits: bool = True
     d_max: float | None = None
     polygon_sides: int = 8
@@ -230,6 +234,11 @@ class Problem:
             raise ValueError(f"scheme must be one of {SCHEMES} or None, got {self.scheme!r}")
         if self.n_sub is not None:
             self.n_sub = V.integer(self.n_sub, "n_sub", 1)
+        if self.torque not in (None, "hold", "linear"):
+            raise ValueError(f"torque must be 'hold', 'linear' or None, got {self.torque!r}")
+        if self.torque == "hold" and self.scheme == "trapezoid":
+            raise ValueError("torque 'hold' is not possible with scheme 'trapezoid' (its torque is linear "
+                             "between nodes); use scheme 'rk4' or 'euler'")
         if not isinstance(self.torque_limits, (bool, np.bool_)):
             raise ValueError(f"torque_limits must be True or False, got {self.torque_limits!r}")
         if self.d_max is not None:
@@ -323,8 +332,9 @@ class Problem:
 
     @property
     def linear_torque(self) -> bool:
-        """Torque linear between nodes (trapezoid) instead of held on each interval."""
-        return self.scheme_used == "trapezoid"
+        """Torque linear between m + 1 nodes (torque 'linear', or the trapezoid scheme) instead of
+        held on each interval."""
+        return self.torque == "linear" or self.scheme_used == "trapezoid"
 
     @property
     def torque_nodes(self) -> int:
@@ -342,8 +352,9 @@ class Problem:
     @property
     def discrete_map(self) -> Any:
         """The discrete map of one interval (`flexdlcc._core.DiscreteMap`): scheme_used,
-        n_sub_used sub-steps, the interval [s]."""
-        return _core.DiscreteMap(self.scheme_used, self.n_sub_used, self.interval)
+        n_sub_used sub-steps, the interval [s], the torque held or linear."""
+        return _core.DiscreteMap(self.scheme_used, self.n_sub_used, self.interval,
+                                 "linear" if self.linear_torque else "hold")
 
     def rollout(self, T: np.ndarray, payload_mass: float, payload_inertia: float) -> np.ndarray:
         """States (m+1, 2 n1) of the discrete map from X_initial under torques T (K, n) [N m],
@@ -407,6 +418,7 @@ class Problem:
             "q_start": self.q_start.tolist(), "q_goal": self.q_goal.tolist(),
             "t_start": self.t_start, "t_final": self.t_final, "set_points": self.set_points,
             "scheme": self.scheme_used, "n_sub": self.n_sub_used, "w_max": self.w_max,
+            "torque": "linear" if self.linear_torque else "hold",
             "given_path": self.q_path is not None, "eps_path": self.eps_path, "path_end": self.path_end,
             "torque_limits": bool(self.torque_limits), "d_max": self.d_max, "polygon_sides": self.polygon_sides,
             "joint_lower": f(self.q_lower), "joint_upper": f(self.q_upper), "joint_speed_max": f(self.qd_max),

@@ -73,7 +73,7 @@ class ProblemFileError(ValueError):
     value and what is allowed."""
 
 
-TOP_KEYS = ("name", "t_final", "set_points", "scheme", "n_sub", "arm", "motors", "start", "goal",
+TOP_KEYS = ("name", "t_final", "set_points", "scheme", "n_sub", "torque", "arm", "motors", "start", "goal",
             "constraints", "objective", "solver")
 ARM_KEYS = ("links", "tip_mass", "tip_inertia", "gravity")
 LINK_KEYS = ("length", "mass_per_length", "EI", "modes", "hub_mass", "hub_inertia", "damping_ratio")
@@ -263,6 +263,7 @@ def parse_problem(data: dict, source: str = "<problem>") -> ProblemFile:
     set_points = c.integer(data.get("set_points", 30), "set_points", 2, 100000)
     scheme = c.choice(data["scheme"], "scheme", ("euler", "trapezoid", "rk4")) if "scheme" in data else None
     n_sub = c.integer(data["n_sub"], "n_sub", 1, 100000) if "n_sub" in data else None
+    torque = c.choice(data["torque"], "torque", ("hold", "linear")) if "torque" in data else None
 
     # --- arm ------------------------------------------------------------------------------
     arm_d = c.table(data["arm"], "arm", ARM_KEYS, ("links",))
@@ -377,7 +378,7 @@ def parse_problem(data: dict, source: str = "<problem>") -> ProblemFile:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             problem = Problem(arm, motors, start=ends["start"], goal=ends["goal"], t_final=t_final,
-                              set_points=set_points, scheme=scheme, n_sub=n_sub, name=name, **kw)
+                              set_points=set_points, scheme=scheme, n_sub=n_sub, torque=torque, name=name, **kw)
     except ValueError as exc:
         raise ProblemFileError(f"{source}: {exc}") from None
     return ProblemFile(source, problem, solver, data)

@@ -73,7 +73,7 @@ TEST(Scheme, NamesRoundTripAndRejectUnknown) {
 // ---------------------------------------------------------------------------------------
 // Jacobians of every scheme against central differences of the map itself.
 
-class IntervalJacobians : public ::testing::TestWithParam<std::tuple<Scheme, int, int>> {};
+class IntervalJacobians : public ::testing::TestWithParam<std::tuple<Scheme, int, int, TorqueShape>> {};
 
 TEST_P(IntervalJacobians, MatchCentralDifferences) {
   const Scheme scheme = std::get<0>(GetParam());
@@ -84,7 +84,8 @@ TEST_P(IntervalJacobians, MatchCentralDifferences) {
   const Vec X = test_state(model, 31 + n_sub);
   const Vec Ta = Vec::LinSpaced(n, 0.4, -0.3), Tb = Vec::LinSpaced(n, -0.2, 0.5);
   // One sub-step with h w_max = 1: inside RK4's stability region, a fair Newton start.
-  const DiscreteMap map = make_map(scheme, n_sub, n_sub * omega_for(model, X, 1.0));
+  DiscreteMap map = make_map(scheme, n_sub, n_sub * omega_for(model, X, 1.0));
+  map.torque = std::get<3>(GetParam());
   IntervalJacobian J;
   const Vec Xn = step(model, map, X, Ta, Tb, kPl, &J);
   EXPECT_TRUE(vec_close(Xn, step(model, map, X, Ta, Tb, kPl), 0.0)) << "with and without Jacobian";
@@ -100,7 +101,7 @@ TEST_P(IntervalJacobians, MatchCentralDifferences) {
   EXPECT_TRUE(columns_close(J.Px, Px_fd, 1e-7));
 
   // Parameters p = [T(j) (, T(j+1)), m_p, I_p].
-  const bool lin = torque_is_linear(scheme);
+  const bool lin = map.linear_torque();
   Vec p(np);
   p.head(n) = Ta;
   if (lin) p.segment(n, n) = Tb;
@@ -123,10 +124,11 @@ TEST_P(IntervalJacobians, MatchCentralDifferences) {
 INSTANTIATE_TEST_SUITE_P(
     AllSchemes, IntervalJacobians,
     ::testing::Combine(::testing::Values(Scheme::Euler, Scheme::RK4, Scheme::Trapezoid), ::testing::Values(1, 2),
-                       ::testing::Values(0, 1)),
-    [](const ::testing::TestParamInfo<std::tuple<Scheme, int, int>>& info) {
+                       ::testing::Values(0, 1), ::testing::Values(TorqueShape::Held, TorqueShape::Linear)),
+    [](const ::testing::TestParamInfo<std::tuple<Scheme, int, int, TorqueShape>>& info) {
       return std::string(name(std::get<0>(info.param))) + "_nsub" + std::to_string(std::get<1>(info.param)) +
-             (std::get<2>(info.param) ? "_three_link" : "_two_link");
+             (std::get<2>(info.param) ? "_three_link" : "_two_link") +
+             (std::get<3>(info.param) == TorqueShape::Linear ? "_linear_torque" : "_held_torque");
     });
 
 // ---------------------------------------------------------------------------------------
@@ -210,17 +212,25 @@ TEST(IntervalMap, ConvergenceOrdersAgainstContinuousSimulation) {
     Scheme s;
     double order;
     int n0;
+    TorqueShape torque;
   };
-  for (Case c : {Case{Scheme::Euler, 1, 64}, Case{Scheme::Trapezoid, 2, 8}, Case{Scheme::RK4, 4, 16}}) {
-    const Vec& ref = c.s == Scheme::Trapezoid ? ref_lin : ref_held;
+  // Linear torque: rk4's stages read the torque at their own times, so it keeps its order.
+  for (Case c : {Case{Scheme::Euler, 1, 64, TorqueShape::Held}, Case{Scheme::Trapezoid, 2, 8, TorqueShape::Held},
+                 Case{Scheme::RK4, 4, 16, TorqueShape::Held}, Case{Scheme::Euler, 1, 64, TorqueShape::Linear},
+                 Case{Scheme::RK4, 4, 16, TorqueShape::Linear}}) {
+    DiscreteMap map = make_map(c.s, c.n0, Om);
+    map.torque = c.torque;
+    const Vec& ref = map.linear_torque() ? ref_lin : ref_held;
     std::vector<double> err;
     for (int k = 0; k < 3; ++k) {
-      const Vec Xn = step(model, make_map(c.s, c.n0 << k, Om), X, Ta, Tb, kPl);
+      map.n_sub = c.n0 << k;
+      const Vec Xn = step(model, map, X, Ta, Tb, kPl);
       err.push_back((Xn - ref).lpNorm<Eigen::Infinity>());
     }
     for (int k = 0; k + 1 < 3; ++k) {
       const double ratio = err[k] / err[k + 1], expect = std::pow(2.0, c.order);
-      EXPECT_NEAR(std::log2(ratio), c.order, 0.15) << name(c.s) << ": errors " << err[0] << ", " << err[1] << ", "
+      EXPECT_NEAR(std::log2(ratio), c.order, 0.15) << name(c.s) << (map.linear_torque() ? " linear" : " held")
+                                                   << ": errors " << err[0] << ", " << err[1] << ", "
                                                    << err[2] << " ratio " << ratio << " (expected " << expect << ")";
     }
   }

@@ -15,7 +15,16 @@ namespace {
 
 // Held torque (RK4) and torque linear between nodes (trapezoid), two sub-steps each so that
 // the interior sub-step rows are there.
-std::vector<DiscreteMap> maps() { return {make_map(Scheme::RK4, 2, 0.004), make_map(Scheme::Trapezoid, 2, 0.004)}; }
+// Held and linear torque (rk4 with linear torque shares the trapezoid's column layout).
+std::vector<DiscreteMap> maps() {
+  DiscreteMap rk4_linear = make_map(Scheme::RK4, 2, 0.004);
+  rk4_linear.torque = TorqueShape::Linear;
+  return {make_map(Scheme::RK4, 2, 0.004), make_map(Scheme::Trapezoid, 2, 0.004), rk4_linear};
+}
+
+std::string label(const DiscreteMap& map) {
+  return scheme_name(map.scheme) + (map.linear_torque() ? ", linear torque" : ", held torque");
+}
 
 // Motor bounds on, every optional bound off, the final state imposed with a tolerance.
 LpSettings base_settings(const ArmModel& model, LpForm form) {
@@ -88,10 +97,10 @@ TEST(LpAssembly, ColumnLayout) {
   const ArmModel model(two_link_params());
   const int n = model.n_links(), ns = model.n_state(), m = 4;
   for (const DiscreteMap& map : maps()) {
-    SCOPED_TRACE(scheme_name(map.scheme));
+    SCOPED_TRACE(label(map));
     const Linearisation lin = linearised_iterate(model, map, m, 3);
     const Transition tr = transition_recursion(lin);
-    const int K = torque_is_linear(map.scheme) ? m + 1 : m;
+    const int K = map.linear_torque() ? m + 1 : m;
     for (LpForm form : {LpForm::Sparse, LpForm::Condensed})
       for (bool elastic : {false, true})
         for (bool step : {false, true}) {
@@ -210,8 +219,8 @@ TEST(LpAssembly, DynamicsRowsEqualTheLinearisedMap) {
   const int n = model.n_links(), n1 = model.n_coordinates(), ns = model.n_state(), m = 4;
   for (const DiscreteMap& map : maps())
     for (double off : {0.0, 0.05}) {
-      SCOPED_TRACE(scheme_name(map.scheme) + ", off trajectory " + std::to_string(off));
-      const bool linear = torque_is_linear(map.scheme);
+      SCOPED_TRACE(label(map) + ", off trajectory " + std::to_string(off));
+      const bool linear = map.linear_torque();
       const Linearisation lin = linearised_iterate(model, map, m, 5, off);
       const LpSettings s = base_settings(model, LpForm::Sparse);
       const LpData lp = assemble_lp(model, lin, s, nullptr);
@@ -274,7 +283,7 @@ TEST(LpAssembly, DynamicsRowsLineariseTheNonlinearMap) {
   const ArmModel model(two_link_params());
   const int m = 4;
   for (const DiscreteMap& map : maps()) {
-    SCOPED_TRACE(scheme_name(map.scheme));
+    SCOPED_TRACE(label(map));
     const Linearisation lin = linearised_iterate(model, map, m, 9);
     const Step st = random_step(lin, 13);
     // max |A x(t) - b| / max |X(t) - X^k| for the rollout's states under the step t d.

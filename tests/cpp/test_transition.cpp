@@ -16,8 +16,10 @@ using namespace flexdlcc_test;
 namespace {
 
 std::vector<DiscreteMap> maps() {
+  DiscreteMap rk4_linear = make_map(Scheme::RK4, 2, 0.004);
+  rk4_linear.torque = TorqueShape::Linear;
   return {make_map(Scheme::RK4, 2, 0.004), make_map(Scheme::Trapezoid, 2, 0.004),
-          make_map(Scheme::Euler, 3, 0.002)};
+          make_map(Scheme::Euler, 3, 0.002), rk4_linear};
 }
 
 // Every family of rows on: motor bounds, joint and speed bounds, deflections, the tip polygon
@@ -55,7 +57,7 @@ TEST(Transition, EqualsTheSparseRowsEliminated) {
   const int n = model.n_links(), ns = model.n_state(), m = 5;
   for (const DiscreteMap& map : maps())
     for (double off : {0.0, 0.05}) {
-      SCOPED_TRACE(scheme_name(map.scheme) + ", off trajectory " + std::to_string(off));
+      SCOPED_TRACE(scheme_name(map.scheme) + (map.linear_torque() ? " linear" : "") + ", off trajectory " + std::to_string(off));
       const Linearisation lin = linearised_iterate(model, map, m, 21, off);
       const Transition tr = transition_recursion(lin);
       LpSettings s = full_settings(model, lin, LpForm::Sparse, false);
@@ -111,7 +113,7 @@ TEST(Transition, CondensedAndSparseLpRowsAgree) {
   const int n = model.n_links(), ns = model.n_state(), m = 5;
   for (const DiscreteMap& map : maps())
     for (bool elastic : {false, true}) {
-      SCOPED_TRACE(scheme_name(map.scheme) + (elastic ? ", elastic" : ""));
+      SCOPED_TRACE(scheme_name(map.scheme) + (map.linear_torque() ? " linear" : "") + (elastic ? ", elastic" : ""));
       const Linearisation lin = linearised_iterate(model, map, m, 23, 0.02);
       const Transition tr = transition_recursion(lin);
       const LpData sp = assemble_lp(model, lin, full_settings(model, lin, LpForm::Sparse, elastic), nullptr);

@@ -184,7 +184,7 @@ inline flexdlcc::Linearisation linearised_iterate(const ArmModel& model, const f
   std::mt19937 rng(seed);
   const int n = model.n_links();
   const Vec X1 = random_state(model, rng, 0.01, 1.0);
-  Mat T(n, flexdlcc::torque_is_linear(map.scheme) ? m + 1 : m);
+  Mat T(n, map.linear_torque() ? m + 1 : m);
   for (int i = 0; i < T.cols(); ++i) T.col(i) = random_vec(n, rng, 0.5);
   const Payload pl{0.3, 0.004};
   Mat Xs = flexdlcc::rollout(model, map, X1, T, pl, m);

@@ -67,6 +67,27 @@ def test_order_by_substep_halving(references, scheme, order, n_subs):
     assert errs[-1] < {1: 1e-3, 2: 1e-4, 4: 1e-9}[order]
 
 
+@pytest.mark.parametrize("scheme, order, n_subs", [("euler", 1, [256, 512, 1024, 2048]), ("rk4", 4, [16, 32, 64, 128])])
+def test_linear_torque_keeps_the_schemes_order(references, scheme, order, n_subs):
+    """torque='linear' on the explicit schemes: their stages read the torque interpolated at
+    their own times, so they converge at their order to simulate(torque='linear'), and not to
+    the held-torque solution. Measured orders: euler 1.008 1.004 1.002; rk4 3.919 3.963 3.982."""
+    arm, held, lin = references
+    errs = []
+    for ns in n_subs:
+        Xs = arm.rollout(X0, T_LIN, scheme=scheme, n_sub=ns, interval=T_F / M_INT, torque="linear")
+        errs.append(np.abs(Xs - lin).max() / np.abs(lin).max())
+    p = observed_orders(errs)
+    print(f"{scheme} linear torque: relative errors {np.array(errs)}, observed orders {p}")
+    assert np.all(np.abs(p - order) < 0.06 * order + 0.03), p
+    assert errs[-1] < {1: 2e-3, 4: 1e-9}[order]  # measured 1.1e-3 and 5.2e-10
+    assert np.abs(Xs - held).max() / np.abs(held).max() > 100 * errs[-1]
+    with pytest.raises(ValueError, match="torque"):
+        arm.rollout(X0, T_LIN, scheme="trapezoid", n_sub=2, interval=0.05, torque="hold")
+    with pytest.raises(ValueError, match="torque"):
+        arm.rollout(X0, T_LIN, n_sub=2, interval=0.05, torque="ramp")
+
+
 # (scheme, order, m sequence: the interval Omega = t_f / m halved, n_sub = 1)
 INTERVAL_CASES = [("euler", 1, [256, 512, 1024, 2048]), ("trapezoid", 2, [64, 128, 256, 512]),
                   ("rk4", 4, [64, 128, 256])]

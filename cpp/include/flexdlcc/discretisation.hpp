@@ -12,17 +12,24 @@ enum class Scheme { Euler, Trapezoid, RK4 };
 
 Scheme scheme_from_string(const std::string& name);
 std::string scheme_name(Scheme s);
-// Trapezoid holds torque linear between nodes T(j), T(j+1); the others hold T(j).
+// The trapezoid scheme always holds torque linear between nodes T(j), T(j+1).
 inline bool torque_is_linear(Scheme s) { return s == Scheme::Trapezoid; }
+
+// The torque between two nodes: held at T(j) over [t_j, t_j+1], or linear from T(j) to
+// T(j+1) (continuous at the nodes: a torque step excites every mode, a ramp far less).
+enum class TorqueShape { Held, Linear };
 
 struct DiscreteMap {
   Scheme scheme = Scheme::RK4;
   int n_sub = 1;        // sub-steps per interval (>= 1)
   double Omega = 0.0;   // interval length [s]
+  TorqueShape torque = TorqueShape::Held;  // (the trapezoid scheme is linear regardless)
   double newton_tol = 1e-12;
   int newton_max_iter = 50;
+  // m + 1 torque nodes T(1..m+1), linear in between, instead of m held torques.
+  bool linear_torque() const { return torque == TorqueShape::Linear || torque_is_linear(scheme); }
   // Torque parameters of one interval: n (held) or 2n (linear: T(j), T(j+1)).
-  int torque_params(int n) const { return torque_is_linear(scheme) ? 2 * n : n; }
+  int torque_params(int n) const { return linear_torque() ? 2 * n : n; }
   void validate() const;
 };
 
