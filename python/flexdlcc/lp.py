@@ -87,7 +87,7 @@ class PiqpEngine:
         self.rows_solved = 0                     # rows of the last solve's final round (screen_rows)
 
     def _solve_rows(self, P_upper: Any, c: np.ndarray, A: Any, lo: np.ndarray, hi: np.ndarray, eq: np.ndarray,
-                    rows: np.ndarray, lp: _core.LpData) -> tuple[str, Any, int]:
+                    rows: np.ndarray, col_lower: np.ndarray, col_upper: np.ndarray) -> tuple[str, Any, int]:
         """PIQP over the rows `rows` (a mask): (status, the solver, interior-point iterations)."""
         piqp = self._piqp
         A_eq, G = A[eq & rows].tocsc(), A[~eq & rows].tocsc()
@@ -100,7 +100,7 @@ class PiqpEngine:
                 setattr(solver.settings, k, v)
             for k, v in settings.items():
                 setattr(solver.settings, k, getattr(piqp, v) if k == "kkt_solver" else v)
-            solver.setup(P_upper, c, A_eq, lo[eq & rows], G, lo[ineq], hi[ineq], lp.col_lower, lp.col_upper)
+            solver.setup(P_upper, c, A_eq, lo[eq & rows], G, lo[ineq], hi[ineq], col_lower, col_upper)
             st = solver.solve()
             iterations += int(solver.result.info.iter)
             if st == piqp.PIQP_SOLVED:
@@ -133,7 +133,7 @@ class PiqpEngine:
         t0 = time.perf_counter()
         iterations = 0
         for round_ in range(MAX_SCREEN_ROUNDS + 1):
-            status, solver, its = self._solve_rows(P_upper, c, A, lo, hi, eq, rows, lp)
+            status, solver, its = self._solve_rows(P_upper, c, A, lo, hi, eq, rows, lp.col_lower, lp.col_upper)
             iterations += its
             if status == "failed" and not rows.all():
                 rows = every  # a screened QP PIQP cannot solve: the whole one
@@ -164,6 +164,23 @@ class PiqpEngine:
         return QpSolution(status, x, y, objective, seconds, iterations)
 
 
+    def feasibility(self, lp: _core.LpData, dropped: np.ndarray, col_lower: np.ndarray | None = None,
+                    col_upper: np.ndarray | None = None) -> str:
+        """'optimal' (feasible), 'infeasible' or 'failed': the LP without the rows `dropped`
+        (a mask), with other column bounds if given. The dropped rows are left out of the
+        solve, not given infinite bounds."""
+        import scipy.sparse as sp
+        A = lp.A.tocsr()
+        lo, hi = lp.row_lower, lp.row_upper
+        P = sp.csc_matrix((lp.n_col, lp.n_col))
+        # no objective: only feasibility is asked (and without the move limits the LP's own
+        # could be unbounded)
+        status, _, _ = self._solve_rows(P, np.zeros(lp.n_col), A, lo, hi, lo == hi, ~dropped,
+                                        lp.col_lower if col_lower is None else col_lower,
+                                        lp.col_upper if col_upper is None else col_upper)
+        return status
+
+
 #: PiqpEngine(screen_rows=True): an inequality row is carried into the next solve when the last
 #: solution is within SCREEN_MARGIN (1 + |row value|) of its bound; a solve is repeated with
 #: the rows its solution breaks at most MAX_SCREEN_ROUNDS times before it takes every row.
@@ -177,7 +194,7 @@ ITERATION_UNLIMITED = 2147483647
 class LpSolver:
     """One HiGHS instance reused across iterations (warm-started from the last basis when
     the LP keeps its shape). method: 'simplex' (dual simplex), 'ipm', 'choose', 'pdlp',
-    'piqp' (every LP by PiqpEngine, cold; HiGHS still diagnoses infeasible LPs), or
+    'piqp' (every LP by PiqpEngine, cold), or
     'auto': the interior point method (with crossover to a basis) when there is no basis to
     start from, the dual simplex with Devex pricing from the last basis otherwise (cold LPs of
     large grids solve several times faster by ipm, warm ones faster by simplex, and Devex
@@ -188,6 +205,7 @@ class LpSolver:
             raise ValueError(f"lp_method must be 'simplex', 'ipm', 'choose', 'pdlp', 'piqp' or 'auto', got {method!r}")
         self._piqp = PiqpEngine() if method == "piqp" else None
         self._qp: PiqpEngine | None = None  # the engine of QP subproblems, made when first asked
+        self._diagnosis: PiqpEngine | None = None  # the engine of diagnose_infeasible
         self._screen_rows = screen_rows     # ... with its inequality rows screened lazily
         self._h = _quiet_highs()
         h = self._h
@@ -317,34 +335,41 @@ class LpSolver:
             self._shape = shape
         return sol
 
-    def diagnose_infeasible(self, lp: _core.LpData) -> list[str]:
+    def diagnose_infeasible(self, lp: _core.LpData, move_limits_first: bool = False) -> list[str]:
         """Constraint families whose removal alone makes the LP feasible (the move limits
-        count as the family 'move_limits'). Empty if no single family explains it."""
+        count as the family 'move_limits'). Empty if no single family explains it.
+        move_limits_first: when the move limits alone explain it, return ['move_limits']
+        without testing the other families (all the recovery needs to widen them).
+
+        Each test is a solve by PIQP (0.2-0.3 s on the 50064-row first LP of the paper case with
+        two modes per link, where one HiGHS solve of the same LP ran for more than 10 minutes);
+        HiGHS decides a test PIQP fails on."""
         groups = lp.row_group
-        culprits = []
-        present = [g for g in np.unique(groups) if ROW_GROUPS[g] not in ("dynamics", "move_limits")]
-        for g in present:
-            lo = lp.row_lower.copy()
-            hi = lp.row_upper.copy()
-            sel = groups == g
-            lo[sel] = -np.inf
-            hi[sel] = np.inf
-            self._pass(lp, lo, hi)
-            if self._run().status == "optimal":
-                culprits.append(ROW_GROUPS[g])
-        lo = lp.row_lower.copy()
-        hi = lp.row_upper.copy()
-        sel = groups == ROW_GROUPS.index("move_limits")
-        lo[sel] = -np.inf
-        hi[sel] = np.inf
-        cl = lp.col_lower.copy()
-        cu = lp.col_upper.copy()
-        tcols = slice(lp.col_T, lp.col_zeta)
-        cl[tcols] = -np.inf
-        cu[tcols] = np.inf
+        moves = groups == ROW_GROUPS.index("move_limits")
+        cl, cu = lp.col_lower.copy(), lp.col_upper.copy()
+        cl[lp.col_T:lp.col_zeta], cu[lp.col_T:lp.col_zeta] = -np.inf, np.inf
         cl[lp.col_mp] = 0.0
-        self._pass(lp, lo, hi, col_lower=cl, col_upper=cu)
-        if self._run().status == "optimal":
-            culprits.append("move_limits")
+        tests = [(ROW_GROUPS[g], groups == g, None, None) for g in np.unique(groups)
+                 if ROW_GROUPS[g] not in ("dynamics", "move_limits")]
+        tests.append(("move_limits", moves, cl, cu))
+        if move_limits_first:
+            tests.insert(0, tests.pop())
+        culprits = []
+        for name, dropped, lower, upper in tests:
+            if self._feasible_without(lp, dropped, lower, upper):
+                culprits.append(name)
+                if move_limits_first and name == "move_limits":
+                    break
         self._basis = None
         return culprits
+
+    def _feasible_without(self, lp: _core.LpData, dropped: np.ndarray, col_lower: np.ndarray | None,
+                          col_upper: np.ndarray | None) -> bool:
+        if self._diagnosis is None:
+            self._diagnosis = PiqpEngine()
+        status = self._diagnosis.feasibility(lp, dropped, col_lower, col_upper)
+        if status in ("optimal", "infeasible"):
+            return status == "optimal"
+        lo, hi = np.where(dropped, -np.inf, lp.row_lower), np.where(dropped, np.inf, lp.row_upper)
+        self._pass(lp, lo, hi, col_lower=col_lower, col_upper=col_upper)
+        return self._run().status == "optimal"

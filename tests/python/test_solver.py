@@ -155,7 +155,11 @@ def test_recovery_widens_then_goes_elastic_and_shrinks_failing_lps():
         assert rec.after_failure(5, "unknown", region) is None
     assert np.allclose(region.dT, dT * ELASTIC_SHRINK ** MAX_ELASTIC_SHRINKS)
     stop = rec.after_failure(5, "unknown", region)
-    assert stop.kind == "lp_failed" and stop.text() == "HiGHS returned 'unknown' at iteration 5"
+    assert stop.kind == "lp_failed" and stop.text() == "the LP engine returned 'unknown' at iteration 5"
+    # an elastic LP is feasible by construction: "infeasible" is the engine failing on it
+    settings.elastic, dT = True, region.dT.copy()
+    rec = Recovery(settings, elastic=True)
+    assert rec.after_infeasible(6, [], region) is None and np.allclose(region.dT, dT * ELASTIC_SHRINK)
     # a region that shrank after a rejected step is not widened back: elastic mode instead
     rec = Recovery(types.SimpleNamespace(elastic=False), elastic=True)
     rec.rejected()
@@ -258,3 +262,38 @@ def test_merit_measures_the_tip_by_the_lps_own_polygon():
     merit = Merit(p, opt)
     assert rows > 0.1                       # the smooth start swings the tip far out
     assert merit.tip_violation(X) == pytest.approx(rows, rel=1e-9)
+
+
+# -- the diagnosis of an infeasible subproblem ----------------------------------------------
+
+def test_an_infeasible_lp_is_blamed_on_the_same_families_by_piqp_and_by_highs():
+    """Smooth torques scaled to 1.01 K1 at their peak, move limits of 1e-3 K1, the motor bounds
+    at the grid points only: the motor rows cannot be met inside the move limits, so the LP is
+    infeasible; dropping the motor rows, or the move limits, makes it feasible. PIQP (the
+    diagnosis engine) and HiGHS (its fallback, here forced) blame the same families;
+    move_limits_first stops at the move limits."""
+    from flexdlcc import _core
+    from flexdlcc.lp import LpSolver
+    from flexdlcc.solver import initial_torques
+    from flexdlcc.solver.subproblem import lp_settings
+    p = paper_two_link(set_points=8)
+    T = initial_torques(p, "smooth")
+    T *= 1.01 * p.K1.max() / np.abs(T).max()
+    X = p.rollout(T, 0.0, 0.0)
+    s = lp_settings(p, SolverOptions())
+    s.torque_bound_substeps = False
+    s.Delta_T, s.Delta_m = 1e-3 * p.K1, 1e-3
+    lp = _core.assemble_lp(p.arm.core, p.linearise(X, T, 0.0, 0.0), s)
+    solver = LpSolver()
+    assert solver.solve(lp).status == "infeasible"
+    by_piqp = solver.diagnose_infeasible(lp)
+    assert by_piqp == ["torque_speed", "move_limits"]
+
+    class Failing:
+        def feasibility(self, *args):
+            return "failed"
+
+    highs = LpSolver()
+    highs._diagnosis = Failing()
+    assert highs.diagnose_infeasible(lp) == by_piqp
+    assert solver.diagnose_infeasible(lp, move_limits_first=True) == ["move_limits"]

@@ -306,7 +306,9 @@ class GridSolver:
             self.recovery.solved()
             return Direction(lp, sol.x, sol, tr, -sol.objective + step_cost_paid(lp, sol.x))  # the merit has no step cost
         if sol.status == "infeasible":
-            stop = self.recovery.after_infeasible(k, self.lp_solver.diagnose_infeasible(lp), region)
+            groups = [] if self.recovery.settings.elastic else self.lp_solver.diagnose_infeasible(
+                lp, move_limits_first=self.recovery.may_widen)
+            stop = self.recovery.after_infeasible(k, groups, region)
             if stop is not None:
                 self.status, self.outcome = Status.LP_INFEASIBLE, stop
         else:

@@ -4,7 +4,8 @@ An LP infeasible only because of its move limits is retried with wider ones (unl
 step at the wider ones was just rejected); one infeasible
 for the constraints themselves switches the run to elastic mode (Sl1QP: the path constraints
 penalised like the merit, so the iteration goes on towards the least-violating trajectory);
-an LP the engine fails on does the same, and, already elastic, is retried with a smaller step.
+an LP the engine fails on does the same, and, already elastic, is retried with a smaller step
+(an elastic LP called infeasible counts as such a failure: it is feasible by construction).
 """
 from __future__ import annotations
 
@@ -63,10 +64,21 @@ class Recovery:
             return True
         return False
 
+    @property
+    def may_widen(self) -> bool:
+        """An LP infeasible only inside its move limits would be retried with wider ones."""
+        return self.widenings < MAX_WIDENINGS and not self.after_rejection
+
     def after_infeasible(self, iteration: int, groups: list, region: TrustRegion) -> Event | None:
         """An infeasible LP, blamed on `groups` (LpSolver.diagnose_infeasible): None to try
         again (widened, or now elastic), else the run's outcome event (lp_infeasible)."""
-        if "move_limits" in groups and self.widenings < MAX_WIDENINGS and not self.after_rejection:
+        if self.settings.elastic:
+            # The elastic LP is feasible by construction (the iterate itself, its violations
+            # taken up by the slacks), so "infeasible" is the engine failing on it: PIQP says so
+            # of the paper arm with two modes per link at iteration 6, where every family
+            # dropped alone "makes it feasible".
+            return self.after_failure(iteration, "infeasible (an elastic LP)", region)
+        if "move_limits" in groups and self.may_widen:
             self.widenings += 1
             region.scale(WIDEN)
             self.groups = []

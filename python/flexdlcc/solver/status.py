@@ -65,7 +65,7 @@ _RENDER: dict[str, tuple[str, Any]] = {
                                      "alone would make it feasible")),
     "lp_failed": ("", lambda e: (f"iteration {e.iteration}: {e.data['error']}; the linearised dynamics are out of range"
                                  if "error" in e.data else
-                                 f"HiGHS returned '{e.data['solver_status']}' at iteration {e.iteration}")),
+                                 f"the LP engine returned '{e.data['solver_status']}' at iteration {e.iteration}")),
     "interrupted": ("", lambda e: (
         f"interrupted by the user after {'the start' if e.iteration is None else f'iteration {e.iteration}'}"
         + ("" if e.data.get("returned_iteration") is None else
