@@ -110,6 +110,14 @@ inline CArray stack_blocks(const Mat& blocks, int rows, int cols, int m) {
 
 inline Payload payload(double m, double I) { return Payload{m, I}; }
 
+// f() with the GIL released: the long C++ calls (their inputs converted before, their results
+// converted after, under the GIL).
+template <class F>
+auto without_gil(F&& f) {
+  py::gil_scoped_release release;
+  return f();
+}
+
 // A DynamicsData passed from Python must be the workspace of a model of the same size.
 inline void check_data(const ArmModel& a, const DynamicsData& d) {
   if (d.M.rows() != a.n_coordinates())

@@ -22,7 +22,8 @@ void expose_discretisation(py::module_& mod, py::module_& bench) {
              if (torque == "linear")
                dm.torque = TorqueShape::Linear;
              else if (torque == "hold" && dm.scheme == Scheme::Trapezoid)
-               throw std::invalid_argument("torque 'hold' is not possible with scheme 'trapezoid' (linear between nodes)");
+               throw std::invalid_argument(
+                   "torque 'hold' is not possible with scheme 'trapezoid' (linear between nodes)");
              else if (torque != "hold" && !torque.empty())
                throw std::invalid_argument("torque must be 'hold' or 'linear', got '" + torque + "'");
              dm.validate();
@@ -70,10 +71,7 @@ void expose_discretisation(py::module_& mod, py::module_& bench) {
             const TorqueSeries T(a, T_, dm);
             CArray out = new_series(T.m + 1, a.n_state());
             auto O = series_out(out);
-            {
-              py::gil_scoped_release release;
-              O = rollout(a, dm, X1, T.Tv, payload(mp, Ip), T.m);
-            }
+            O = without_gil([&] { return rollout(a, dm, X1, T.Tv, payload(mp, Ip), T.m); });
             return out;
           }, "X1"),
           py::arg("model"), py::arg("map"), py::arg("X1"), py::arg("T"), py::arg("payload_mass"),
@@ -82,11 +80,7 @@ void expose_discretisation(py::module_& mod, py::module_& bench) {
           convert_call(+[](const ArmModel& a, const DiscreteMap& dm, const Vec& X1, const py::object& T_, double mp,
                            double Ip) {
             const TorqueSeries T(a, T_, dm);
-            Linearisation lin;
-            {
-              py::gil_scoped_release release;
-              lin = rollout_values(a, dm, X1, T.Tv, payload(mp, Ip), T.m);
-            }
+            Linearisation lin = without_gil([&] { return rollout_values(a, dm, X1, T.Tv, payload(mp, Ip), T.m); });
             CArray states = to_series(lin.Xs);
             return py::make_tuple(states, std::move(lin));
           }, "X1"),
@@ -100,11 +94,7 @@ void expose_discretisation(py::module_& mod, py::module_& bench) {
             const CArray qp = as_carray(q_path_, "q_path"); const CArray T = as_carray(T_, "T");
             auto Qv = series_view(qp, a.n_links(), "q_path");
             auto Tv = series_view(T, a.n_links(), "T");
-            PathTracking tr;
-            {
-              py::gil_scoped_release release;
-              tr = track_joint_path(a, dm, X1, Qv, Tv, payload(mp, Ip));
-            }
+            const PathTracking tr = without_gil([&] { return track_joint_path(a, dm, X1, Qv, Tv, payload(mp, Ip)); });
             return py::make_tuple(to_series(tr.T), to_series(tr.Xs), tr.max_residual, tr.failed_interval);
           }, "X1"),
           py::arg("model"), py::arg("map"), py::arg("X1"), py::arg("q_path"), py::arg("T"), py::arg("payload_mass"),
@@ -116,8 +106,7 @@ void expose_discretisation(py::module_& mod, py::module_& bench) {
           [](const ArmModel& a, const DiscreteMap& dm, const py::object& Xs_, const py::object& T_, double mp,
              double Ip, int threads) {
             const Trajectory it(a, Xs_, T_);
-            py::gil_scoped_release release;
-            return linearise(a, dm, it.Xv, it.Tv, payload(mp, Ip), threads);
+            return without_gil([&] { return linearise(a, dm, it.Xv, it.Tv, payload(mp, Ip), threads); });
           },
           py::arg("model"), py::arg("map"), py::arg("states"), py::arg("T"), py::arg("payload_mass"),
           py::arg("payload_inertia"), py::arg("threads") = 0,
@@ -128,11 +117,7 @@ void expose_discretisation(py::module_& mod, py::module_& bench) {
             [](const ArmModel& a, const DiscreteMap& dm, const py::object& Xs_, const py::object& T_, double mp,
                double Ip, int threads) {
               const Trajectory it(a, Xs_, T_);
-              Shooting sh;
-              {
-                py::gil_scoped_release release;
-                sh = shoot(a, dm, it.Xv, it.Tv, payload(mp, Ip), threads);
-              }
+              const Shooting sh = without_gil([&] { return shoot(a, dm, it.Xv, it.Tv, payload(mp, Ip), threads); });
               return py::make_tuple(to_series(sh.F), to_series(sh.sub_x));
             },
             py::arg("model"), py::arg("map"), py::arg("states"), py::arg("T"), py::arg("payload_mass"),
@@ -146,11 +131,8 @@ void expose_discretisation(py::module_& mod, py::module_& bench) {
               const CArray W = as_carray(W_, "weights");
               const Vec step = as_vec(step_, "step");
               auto Wv = series_view(W, W.ndim() == 2 ? W.shape(1) : 0, "weights");
-              Mat H;
-              {
-                py::gil_scoped_release release;
-                H = lagrangian_hessian(a, dm, it.Xv, it.Tv, payload(mp, Ip), Wv, step, threads);
-              }
+              const Mat H = without_gil(
+                  [&] { return lagrangian_hessian(a, dm, it.Xv, it.Tv, payload(mp, Ip), Wv, step, threads); });
               return stack_blocks(H, static_cast<int>(H.rows()), static_cast<int>(H.rows()),
                                   static_cast<int>(H.cols() / std::max<Eigen::Index>(1, H.rows())));
             },
@@ -165,10 +147,7 @@ void expose_discretisation(py::module_& mod, py::module_& bench) {
       .def_readonly("has_jacobians", &Linearisation::has_jacobians,
                     "False for rollout_values: the values of a linearisation, every Jacobian zero.")
       .def("transition",
-           [](const Linearisation& l) {
-             py::gil_scoped_release release;
-             return transition_recursion(l);
-           },
+           [](const Linearisation& l) { return without_gil([&] { return transition_recursion(l); }); },
            "The condensed state-transition recursion (X0, gamma, alpha) of this linearisation.")
       .def_property_readonly("affine_terms", [](const Linearisation& l) { return to_series(affine_terms(l)); },
                              "Psi_j = F_j - Psi_x X^k(j) - Psi_p p^k (m, 2n1).")

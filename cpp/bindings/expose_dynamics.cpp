@@ -24,7 +24,8 @@ void expose_dynamics(py::module_& mod, py::module_& bench) {
             inverse_dynamics(a, z, zd, zdd, payload(mp, Ip), Q);
             return Q;
           }, "z", "zd", "zdd"),
-          py::arg("model"), py::arg("z"), py::arg("zdot"), py::arg("zddot"), py::arg("payload_mass"), py::arg("payload_inertia"));
+          py::arg("model"), py::arg("z"), py::arg("zdot"), py::arg("zddot"), py::arg("payload_mass"),
+          py::arg("payload_inertia"));
   mod.def("static_stiffness",
           convert_call(+[](const ArmModel& a, const Vec& z, double mp, double Ip) {
             Mat K(a.n_coordinates(), a.n_coordinates());
@@ -39,7 +40,8 @@ void expose_dynamics(py::module_& mod, py::module_& bench) {
             state_derivative(a, d, X, tau, payload(mp, Ip), Xd);
             return Xd;
           }, "X", "tau"),
-          py::arg("model"), py::arg("data"), py::arg("X"), py::arg("tau"), py::arg("payload_mass"), py::arg("payload_inertia"));
+          py::arg("model"), py::arg("data"), py::arg("X"), py::arg("tau"), py::arg("payload_mass"),
+          py::arg("payload_inertia"));
   mod.def("state_derivative_jacobians",
           convert_call(+[](const ArmModel& a, DynamicsData& d, const Vec& X, const Vec& tau, double mp, double Ip) {
             check_data(a, d);
@@ -49,7 +51,8 @@ void expose_dynamics(py::module_& mod, py::module_& bench) {
             state_derivative_jacobians(a, d, X, tau, payload(mp, Ip), Xd, fX, fT, fm, fI);
             return py::make_tuple(Xd, fX, fT, fm, fI);
           }, "X", "tau"),
-          py::arg("model"), py::arg("data"), py::arg("X"), py::arg("tau"), py::arg("payload_mass"), py::arg("payload_inertia"));
+          py::arg("model"), py::arg("data"), py::arg("X"), py::arg("tau"), py::arg("payload_mass"),
+          py::arg("payload_inertia"));
   mod.def("kinetic_energy",
           convert_call(+[](const ArmModel& a, const Vec& X, double mp, double Ip) {
             return kinetic_energy(a, X, payload(mp, Ip)); }, "X"),
@@ -90,7 +93,8 @@ void expose_dynamics(py::module_& mod, py::module_& bench) {
             require_finite_output(R, "tip_paths");
             return py::make_tuple(tip, rigid);
           },
-          py::arg("model"), py::arg("X"), "Tip positions (K, 2) and rigid-pose tip positions (K, 2) along states X (K, 2 n1).");
+          py::arg("model"), py::arg("X"),
+          "Tip positions (K, 2) and rigid-pose tip positions (K, 2) along states X (K, 2 n1).");
   mod.def("link_shape",
           convert_call(+[](const ArmModel& a, const Vec& z, int samples) {
             return Mat(link_shape(a, z, samples).transpose()); }, "z"),

@@ -184,8 +184,7 @@ void expose_lp(py::module_& mod) {
 
   mod.def("assemble_lp",
           [](const ArmModel& a, const Linearisation& lin, const LpSettings& s, const Transition* tr) {
-            py::gil_scoped_release release;
-            return assemble_lp(a, lin, s, tr);
+            return without_gil([&] { return assemble_lp(a, lin, s, tr); });
           },
           py::arg("model"), py::arg("linearisation"), py::arg("settings"), py::arg("transition") = nullptr,
           "Assemble the LP of one ILP iteration about the linearisation (condensed form: pass its "

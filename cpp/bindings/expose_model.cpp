@@ -4,6 +4,16 @@
 
 namespace flexdlcc::bindings {
 
+namespace {
+
+Vec2 gravity_of(const py::object& v) {
+  const Vec g = as_vec(v, "gravity");
+  if (g.size() != 2) throw std::invalid_argument("gravity must have 2 entries, got " + std::to_string(g.size()));
+  return g;
+}
+
+}  // namespace
+
 void expose_model(py::module_& mod, py::class_<ArmModel>& arm) {
   mod.attr("MAX_MODES_PER_LINK") = kMaxModesPerLink;
   mod.def("clamped_free_root", &clamped_free_root, py::arg("k"),
@@ -27,13 +37,11 @@ void expose_model(py::module_& mod, py::class_<ArmModel>& arm) {
   py::class_<ArmParams>(mod, "ArmParams", "The arm's parameters: links from the base out, tip body, gravity.")
       .def(py::init([](const std::vector<LinkParams>& links, double tip_mass, double tip_inertia,
                        const py::object& gravity) {
-             const Vec g = as_vec(gravity, "gravity");
-             if (g.size() != 2) throw std::invalid_argument("gravity must have 2 entries, got " + std::to_string(g.size()));
              ArmParams p;
              p.links = links;
              p.tip_mass = tip_mass;
              p.tip_inertia = tip_inertia;
-             p.gravity = g;
+             p.gravity = gravity_of(gravity);
              return p;
            }),
            py::arg("links"), py::arg("tip_mass") = 0.0, py::arg("tip_inertia") = 0.0,
@@ -41,11 +49,9 @@ void expose_model(py::module_& mod, py::class_<ArmModel>& arm) {
       .def_readwrite("links", &ArmParams::links)
       .def_readwrite("tip_mass", &ArmParams::tip_mass, "m_e [kg]")
       .def_readwrite("tip_inertia", &ArmParams::tip_inertia, "I_e [kg m^2]")
-      .def_property("gravity", [](const ArmParams& p) { return Vec(p.gravity); }, [](ArmParams& p, const py::object& v) {
-        const Vec g = as_vec(v, "gravity");
-        if (g.size() != 2) throw std::invalid_argument("gravity must have 2 entries, got " + std::to_string(g.size()));
-        p.gravity = g;
-      }, "g [m/s^2], in the plane of motion");
+      .def_property(
+          "gravity", [](const ArmParams& p) { return Vec(p.gravity); },
+          [](ArmParams& p, const py::object& v) { p.gravity = gravity_of(v); }, "g [m/s^2], in the plane of motion");
 
   arm.def(py::init<const ArmParams&>(), py::arg("params"))
       .def_property_readonly("n_links", &ArmModel::n_links)
