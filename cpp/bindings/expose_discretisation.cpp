@@ -9,6 +9,24 @@
 
 namespace flexdlcc::bindings {
 
+namespace {
+
+// Binds name(model, map, states (m+1, 2n1), T (m or m+1, n), payload_mass, payload_inertia,
+// threads = 0): run(model, map, X, T, payload, threads) with the GIL released, then convert.
+template <class Run, class Convert>
+void def_along_trajectory(py::module_& m, const char* name, Run run, Convert convert, const char* doc) {
+  m.def(name,
+        [run, convert](const ArmModel& a, const DiscreteMap& dm, const py::object& Xs_, const py::object& T_,
+                       double mp, double Ip, int threads) {
+          const Trajectory it(a, Xs_, T_);
+          return convert(without_gil([&] { return run(a, dm, it.Xv, it.Tv, payload(mp, Ip), threads); }));
+        },
+        py::arg("model"), py::arg("map"), py::arg("states"), py::arg("T"), py::arg("payload_mass"),
+        py::arg("payload_inertia"), py::arg("threads") = 0, doc);
+}
+
+}  // namespace
+
 void expose_discretisation(py::module_& mod, py::module_& bench) {
   py::class_<DiscreteMap>(mod, "DiscreteMap",
                           "The discrete map of one interval: scheme ('euler', 'trapezoid', 'rk4'), n_sub "
@@ -102,28 +120,20 @@ void expose_discretisation(py::module_& mod, py::module_& bench) {
           "Discrete inverse dynamics along a joint path: q_path (m+1, n) [rad], torque guess T "
           "(m or m+1, n) [N m] -> (T, states (m+1, 2 n1), max joint residual [rad], index of the "
           "interval where Newton failed or -1).");
-  mod.def("linearise",
-          [](const ArmModel& a, const DiscreteMap& dm, const py::object& Xs_, const py::object& T_, double mp,
-             double Ip, int threads) {
-            const Trajectory it(a, Xs_, T_);
-            return without_gil([&] { return linearise(a, dm, it.Xv, it.Tv, payload(mp, Ip), threads); });
-          },
-          py::arg("model"), py::arg("map"), py::arg("states"), py::arg("T"), py::arg("payload_mass"),
-          py::arg("payload_inertia"), py::arg("threads") = 0,
-          "The discrete map linearised about the trajectory states (m+1, 2 n1), torques T (m or m+1, n) "
-          "(0 threads: one per core).");
-
-  bench.def("shoot",
-            [](const ArmModel& a, const DiscreteMap& dm, const py::object& Xs_, const py::object& T_, double mp,
-               double Ip, int threads) {
-              const Trajectory it(a, Xs_, T_);
-              const Shooting sh = without_gil([&] { return shoot(a, dm, it.Xv, it.Tv, payload(mp, Ip), threads); });
-              return py::make_tuple(to_series(sh.F), to_series(sh.sub_x));
-            },
-            py::arg("model"), py::arg("map"), py::arg("states"), py::arg("T"), py::arg("payload_mass"),
-            py::arg("payload_inertia"), py::arg("threads") = 0,
-            "Multiple shooting from every node state: (F_j (m, 2n1), interior sub-step "
-            "[z, thetadot] (m, (n1 + n)(n_sub - 1))).");
+  def_along_trajectory(
+      mod, "linearise",
+      [](const ArmModel& a, const DiscreteMap& dm, const ConstMap& X, const ConstMap& T, const Payload& pl,
+         int threads) { return linearise(a, dm, X, T, pl, threads); },
+      [](Linearisation&& lin) { return std::move(lin); },
+      "The discrete map linearised about the trajectory states (m+1, 2 n1), torques T (m or m+1, n) "
+      "(0 threads: one per core).");
+  def_along_trajectory(
+      bench, "shoot",
+      [](const ArmModel& a, const DiscreteMap& dm, const ConstMap& X, const ConstMap& T, const Payload& pl,
+         int threads) { return shoot(a, dm, X, T, pl, threads); },
+      [](Shooting&& sh) { return py::make_tuple(to_series(sh.F), to_series(sh.sub_x)); },
+      "Multiple shooting from every node state: (F_j (m, 2n1), interior sub-step "
+      "[z, thetadot] (m, (n1 + n)(n_sub - 1))).");
   bench.def("lagrangian_hessian",
             [](const ArmModel& a, const DiscreteMap& dm, const py::object& Xs_, const py::object& T_, double mp,
                double Ip, const py::object& W_, const py::object& step_, int threads) {
