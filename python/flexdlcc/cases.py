@@ -39,16 +39,17 @@ def paper_tip_path(t, a: float = 1.0, b: float = 1.0, L: float = PAPER_L):
 
 
 def paper_two_link(d_max: float | None = None, set_points: int = PAPER_SET_POINTS, hub_inertia: float = 0.0,
-                   **kwargs):
+                   modes: int = 1, **kwargs):
     """docs/method.md §6, optimal trajectory: the paper's arm from joint angles (0, 90 deg) (tip at
     (L, L)) to the tip point (L - 1/6, L - 1/12) m in 1 s, m = 30 set points, with the
     end-effector deflection bound d_max [m] (None: actuator constraints only). hub_inertia
-    [kg m^2]: a variant with motor rotor inertia (the paper's hubs are massless). Further
-    Problem fields may be given as keyword arguments."""
+    [kg m^2]: a variant with motor rotor inertia (the paper's hubs are massless); modes:
+    clamped-free modes per link (the paper's one). Further Problem fields may be given as
+    keyword arguments."""
     import numpy as np
     from .kinematics import TipPoint
     from .problem import Problem
-    arm, motors = paper_two_link_arm(hub_inertia=hub_inertia)
+    arm, motors = paper_two_link_arm(modes=modes, hub_inertia=hub_inertia)
     end = paper_tip_path([PAPER_T_FINAL])[0]
     kwargs.setdefault("name", "paper-two-link")
     return Problem(arm, motors, start=np.array([0.0, np.pi / 2]), goal=TipPoint(end[0], end[1]),
