@@ -362,7 +362,7 @@ class Arm:
         tolerance atol, restarted at every node; samples_per_interval output points per
         interval. Returns a Simulation.
         """
-        if torque not in ("hold", "linear"):
+        if torque not in TORQUE_SHAPES:
             raise ValueError(f"torque must be 'hold' or 'linear', got {torque!r}")
         X0 = self._X(X0, "X0")
         t = V.array(t, "t", (None,))
@@ -433,10 +433,12 @@ class Arm:
 
 
 _SCHEMES = ("euler", "trapezoid", "rk4")
+#: The torque between two nodes: held over the interval, or linear to the next node.
+TORQUE_SHAPES = ("hold", "linear")
 
 
 def _map(scheme: str, n_sub: Any, interval: Any, torque: Any) -> Any:
-    if torque not in (None, "hold", "linear"):
+    if torque is not None and torque not in TORQUE_SHAPES:
         raise ValueError(f"torque must be 'hold', 'linear' or None, got {torque!r}")
     return _core.DiscreteMap(scheme, V.integer(n_sub, "n_sub", 1), V.positive(interval, "interval"), torque or "")
 

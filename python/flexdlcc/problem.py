@@ -11,7 +11,7 @@ import numpy as np
 from . import _core
 from . import _validate as V
 from .kinematics import TipPoint, inverse_kinematics, joint_path
-from .model import Arm, Motor
+from .model import TORQUE_SHAPES, Arm, Motor
 
 __all__ = ["Problem", "FinalTolerance", "static_load_capacity", "holding_torque", "unheld_joints", "choose_sub_steps"]
 
@@ -234,7 +234,7 @@ class Problem:
             raise ValueError(f"scheme must be one of {SCHEMES} or None, got {self.scheme!r}")
         if self.n_sub is not None:
             self.n_sub = V.integer(self.n_sub, "n_sub", 1)
-        if self.torque not in (None, "hold", "linear"):
+        if self.torque is not None and self.torque not in TORQUE_SHAPES:
             raise ValueError(f"torque must be 'hold', 'linear' or None, got {self.torque!r}")
         if self.torque == "hold" and self.scheme == "trapezoid":
             raise ValueError("torque 'hold' is not possible with scheme 'trapezoid' (its torque is linear "

@@ -251,7 +251,7 @@ def parse_problem(data: dict, source: str = "<problem>") -> ProblemFile:
     """Validate a problem description (the parsed TOML) and build the Problem."""
     import warnings
     from .kinematics import TipPoint, inverse_kinematics
-    from .model import Arm, Link, Motor
+    from .model import TORQUE_SHAPES, Arm, Link, Motor
     from .problem import FinalTolerance, Problem
 
     c = _Checker(source)
@@ -263,7 +263,7 @@ def parse_problem(data: dict, source: str = "<problem>") -> ProblemFile:
     set_points = c.integer(data.get("set_points", 30), "set_points", 2, 100000)
     scheme = c.choice(data["scheme"], "scheme", ("euler", "trapezoid", "rk4")) if "scheme" in data else None
     n_sub = c.integer(data["n_sub"], "n_sub", 1, 100000) if "n_sub" in data else None
-    torque = c.choice(data["torque"], "torque", ("hold", "linear")) if "torque" in data else None
+    torque = c.choice(data["torque"], "torque", TORQUE_SHAPES) if "torque" in data else None
 
     # --- arm ------------------------------------------------------------------------------
     arm_d = c.table(data["arm"], "arm", ARM_KEYS, ("links",))
