@@ -165,12 +165,12 @@ class PiqpEngine:
 
 
     def feasibility(self, lp: _core.LpData, dropped: np.ndarray, col_lower: np.ndarray | None = None,
-                    col_upper: np.ndarray | None = None) -> str:
+                    col_upper: np.ndarray | None = None, A: Any = None) -> str:
         """'optimal' (feasible), 'infeasible' or 'failed': the LP without the rows `dropped`
         (a mask), with other column bounds if given. The dropped rows are left out of the
-        solve, not given infinite bounds."""
+        solve, not given infinite bounds. A: lp.A as CSR when the caller has it."""
         import scipy.sparse as sp
-        A = lp.A.tocsr()
+        A = lp.A.tocsr() if A is None else A
         lo, hi = lp.row_lower, lp.row_upper
         P = sp.csc_matrix((lp.n_col, lp.n_col))
         # no objective: only feasibility is asked (and without the move limits the LP's own
@@ -355,19 +355,20 @@ class LpSolver:
         if move_limits_first:
             tests.insert(0, tests.pop())
         culprits = []
+        A = lp.A.tocsr()  # once for all the tests
         for name, dropped, lower, upper in tests:
-            if self._feasible_without(lp, dropped, lower, upper):
+            if self._feasible_without(lp, A, dropped, lower, upper):
                 culprits.append(name)
                 if move_limits_first and name == "move_limits":
                     break
         self._basis = None
         return culprits
 
-    def _feasible_without(self, lp: _core.LpData, dropped: np.ndarray, col_lower: np.ndarray | None,
+    def _feasible_without(self, lp: _core.LpData, A: Any, dropped: np.ndarray, col_lower: np.ndarray | None,
                           col_upper: np.ndarray | None) -> bool:
         if self._diagnosis is None:
             self._diagnosis = PiqpEngine()
-        status = self._diagnosis.feasibility(lp, dropped, col_lower, col_upper)
+        status = self._diagnosis.feasibility(lp, dropped, col_lower, col_upper, A)
         if status in ("optimal", "infeasible"):
             return status == "optimal"
         lo, hi = np.where(dropped, -np.inf, lp.row_lower), np.where(dropped, np.inf, lp.row_upper)
