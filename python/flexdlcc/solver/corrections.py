@@ -50,8 +50,7 @@ def project(problem: Problem, opt: SolverOptions, tr: Any, settings: Any, lp: _c
     from ..projection import project_step
     core, n, m, ns = problem.arm.core, problem.arm.n_links, problem.set_points, problem.arm.n_state
     K = problem.torque_nodes
-    c_T, c_mp, c_Ip, c_X = int(lp.col_T), int(lp.col_mp), int(lp.col_Ip), int(lp.col_X)
-    n_col = int(lp.n_col)
+    c_T, c_mp, c_Ip, c_X, n_col = lp.col_T, lp.col_mp, lp.col_Ip, lp.col_X, lp.n_col
     inertia = problem.inertia_weight is not None
     # Only the torques are corrected: the payload is the LP's decision (a correction that moved
     # it would undo what the step gained, or take back the payload a step gives up).
@@ -85,8 +84,9 @@ def project(problem: Problem, opt: SolverOptions, tr: Any, settings: Any, lp: _c
         last["values"] = values
         return (T, X, mp, Ip), _core.assemble_lp(core, values, settings, values.transition() if tr is not None else None)
 
-    proj = project_step(lp, x, columns(*iterate), variable_scale=scale, step_scale=step_scale, state_scale=evaluator.scale, evaluate=evaluate,
-                        max_passes=opt.projection_passes, n_states=ns * m if c_X >= 0 else 0)
+    proj = project_step(lp, x, columns(*iterate), variable_scale=scale, step_scale=step_scale,
+                        state_scale=evaluator.scale, evaluate=evaluate, max_passes=opt.projection_passes,
+                        n_states=ns * m if c_X >= 0 else 0)
     if proj is not None:
         proj.values = last["values"]
         if problem.q_path is not None:
