@@ -67,12 +67,16 @@ class PiqpEngine:
     HiGHS's interior point): cost preconditioning with the LDL^T on the condensed inequalities at
     eps 1e-9 / 1e-10 (at 1e-8 the row residuals, chained over 1000 intervals, cost 1e-6 of
     the objective); when that does not solve it, from scratch without cost scaling; then
-    PIQP's defaults with more iterations. No single setting solved all hard LPs."""
+    PIQP's defaults with more iterations; last without its equilibration (a QP of the paper
+    case that the three before left at their iteration limits solved so in 137 iterations,
+    0.24 s). No single setting solved all hard LPs. Fixed columns are left out
+    (`_without_fixed_columns`)."""
 
     CHAIN = (
         {"preconditioner_scale_cost": True, "kkt_solver": "sparse_ldlt_ineq_cond", "max_iter": 100},
         {"preconditioner_scale_cost": False, "kkt_solver": "sparse_ldlt_ineq_cond", "max_iter": 100},
         {"max_iter": 500},
+        {"max_iter": 500, "preconditioner_iter": 0},
     )
 
     def __init__(self, eps_abs: float = 1e-9, eps_rel: float = 1e-10, screen_rows: bool = False) -> None:
@@ -119,28 +123,26 @@ class PiqpEngine:
         solution that meets every row is that of the whole problem (the rows left out are
         inactive at it: their multipliers are zero), and a screened problem that is
         infeasible proves the whole one infeasible (it is a relaxation)."""
-        import scipy.sparse as sp
-        n_col, n_row = lp.n_col, lp.n_row
-        A = lp.A.tocsr()
-        lo, hi = lp.row_lower, lp.row_upper
-        eq = lo == hi  # the dynamics rows (and any other equality)
+        n_row = lp.n_row
         c = lp.cost + (0.0 if q is None else q)
-        P_upper = sp.csc_matrix((n_col, n_col)) if P is None else sp.triu(P, format="csc")
+        t0 = time.perf_counter()
+        P_upper, c_free, A, lo, hi, free = _without_fixed_columns(lp, c, P)
+        eq = lo == hi  # the dynamics rows (and any other equality)
         every = np.ones(n_row, dtype=bool)
         rows = every
         if self.screen_rows and self._working is not None and self._working.shape[0] == n_row:
             rows = self._working | eq
-        t0 = time.perf_counter()
         iterations = 0
         for round_ in range(MAX_SCREEN_ROUNDS + 1):
-            status, solver, its = self._solve_rows(P_upper, c, A, lo, hi, eq, rows, lp.col_lower, lp.col_upper)
+            status, solver, its = self._solve_rows(P_upper, c_free, A, lo, hi, eq, rows, lp.col_lower[free],
+                                                   lp.col_upper[free])
             iterations += its
             if status == "failed" and not rows.all():
                 rows = every  # a screened QP PIQP cannot solve: the whole one
                 continue
             if status != "optimal" or rows.all():
                 break
-            value = A @ np.asarray(solver.result.x)
+            value = A @ np.asarray(solver.result.x)  # the free columns' rows (bounds shifted by the fixed ones)
             tol = 10 * self.eps_abs * (1.0 + np.abs(value))
             broken = (value < lo - tol) | (value > hi + tol)
             if not broken.any():
@@ -152,15 +154,16 @@ class PiqpEngine:
             self._working = None
             return QpSolution(status, None, None, math.nan, seconds, iterations)
         r = solver.result
-        x = np.array(r.x)
+        x = np.array(lp.col_lower)  # the fixed columns at their value
+        x[free] = r.x
         y = np.zeros(n_row)
         y[eq & rows] = r.y
         y[~eq & rows] = np.asarray(r.z_u) - np.asarray(r.z_l)
         if self.screen_rows:
-            value = A @ x
+            value = A @ x[free]
             near = SCREEN_MARGIN * (1.0 + np.abs(value))
             self._working = ~eq & ((value - lo <= near) | (hi - value <= near))
-        objective = float(c @ x) + (0.0 if P is None else 0.5 * float(x @ (P @ x)))
+        objective = float(c @ x) + (0.0 if P is None else 0.5 * float(x @ (_symmetric(P) @ x)))
         return QpSolution(status, x, y, objective, seconds, iterations)
 
 
@@ -169,16 +172,49 @@ class PiqpEngine:
         """'optimal' (feasible), 'infeasible' or 'failed': the LP without the rows `dropped`
         (a mask), with other column bounds if given. The dropped rows are left out of the
         solve, not given infinite bounds. A: lp.A as CSR when the caller has it."""
-        import scipy.sparse as sp
-        A = lp.A.tocsr() if A is None else A
-        lo, hi = lp.row_lower, lp.row_upper
-        P = sp.csc_matrix((lp.n_col, lp.n_col))
+        col_lower = lp.col_lower if col_lower is None else col_lower
+        col_upper = lp.col_upper if col_upper is None else col_upper
         # no objective: only feasibility is asked (and without the move limits the LP's own
         # could be unbounded)
-        status, _, _ = self._solve_rows(P, np.zeros(lp.n_col), A, lo, hi, lo == hi, ~dropped,
-                                        lp.col_lower if col_lower is None else col_lower,
-                                        lp.col_upper if col_upper is None else col_upper)
+        P, _, A, lo, hi, free = _without_fixed_columns(lp, np.zeros(lp.n_col), None, A, col_lower, col_upper)
+        status, _, _ = self._solve_rows(P, np.zeros(int(free.sum())), A, lo, hi, lp.row_lower == lp.row_upper,
+                                        ~dropped, col_lower[free], col_upper[free])
         return status
+
+
+def _symmetric(P: Any) -> Any:
+    """The symmetric matrix whose upper triangle P holds (P may be symmetric already)."""
+    import scipy.sparse as sp
+    U = sp.triu(P, format="csc")
+    return U + sp.triu(U, 1, format="csc").T
+
+
+def _without_fixed_columns(lp: _core.LpData, c: np.ndarray, P: Any, A: Any = None, col_lower: np.ndarray | None = None,
+                           col_upper: np.ndarray | None = None) -> tuple[Any, np.ndarray, Any, np.ndarray, np.ndarray,
+                                                                         np.ndarray]:
+    """The QP in its free columns (lower < upper): the fixed ones (the payload inertia I_p unless
+    it is optimised) moved into the row bounds and the cost. Returns (upper triangle of P,
+    cost, A as CSR, row lower, row upper, mask of the free columns). Why: on the paper arm
+    with 2 modes the fixed I_p column is dense (a coefficient in every dynamics and motor row,
+    up to 4.6e6) and PIQP's equilibration over it called feasible elastic QPs (feasible by
+    construction; HiGHS solves them) primal infeasible in 8 to 14 iterations; without the
+    column the same QPs solve in 31 to 84 iterations."""
+    import scipy.sparse as sp
+    A = lp.A.tocsr() if A is None else A
+    lower = lp.col_lower if col_lower is None else col_lower
+    upper = lp.col_upper if col_upper is None else col_upper
+    lo, hi = lp.row_lower, lp.row_upper
+    n = lp.n_col
+    fixed = lower == upper
+    free = ~fixed
+    P_sym = sp.csc_matrix((n, n)) if P is None else _symmetric(P)
+    if not fixed.any():
+        return sp.triu(P_sym, format="csc"), c, A, lo, hi, free
+    x_fixed = lower[fixed]
+    shift = A[:, fixed] @ x_fixed
+    P_free = P_sym[free][:, free]
+    return (sp.triu(P_free, format="csc"), c[free] + P_sym[free][:, fixed] @ x_fixed, A[:, free].tocsr(),
+            lo - shift, hi - shift, free)
 
 
 #: PiqpEngine(screen_rows=True): an inequality row is carried into the next solve when the last

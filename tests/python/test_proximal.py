@@ -76,7 +76,9 @@ def test_the_proximal_step_shrinks_with_its_weight_and_becomes_the_lp_step():
         objectives.append(sol.objective)  # the LP part of the QP's objective
     # (not to zero: the smooth start's rollout breaks motor bounds that the LP holds, and the
     # step that meets them is forced whatever the weight)
-    assert all(a >= b - 1e-9 for a, b in zip(lengths, lengths[1:]))
+    # (from mu = 1e-4 on: at 1e-8 the proximal term is below the engine's tolerances, so its
+    # step is any point of the LP's optimal face, here one shorter than mu = 1e-4's)
+    assert all(a >= b - 1e-9 for a, b in zip(lengths[1:], lengths[2:]))
     assert lengths[-1] < 0.5 * lengths[0]
     # the LP's objective is the best any step reaches; the nearly unweighted QP reaches it
     assert all(o >= lp_sol.objective - 1e-7 for o in objectives)
@@ -150,3 +152,27 @@ def test_screened_rows_give_the_whole_qps_solution():
         assert np.all(value >= np.asarray(this.row_lower) - 1e-8) and np.all(value <= np.asarray(this.row_upper) + 1e-8)
         rows.append(screened.rows_solved)
     assert rows[0] == int(lp.n_row) and max(rows[1:]) < 0.5 * int(lp.n_row)
+
+
+def test_piqp_leaves_fixed_columns_out_and_solves_the_same_problem():
+    """The payload inertia column is fixed (I_p not optimised); PiqpEngine moves fixed columns
+    into the row bounds. Fixed at a nonzero inertia, the LP solved by PIQP and by HiGHS has the
+    same objective, the column keeps its value, the rows hold, and cost + A'y vanishes on the
+    free columns off their bounds (the multipliers are the whole LP's)."""
+    from flexdlcc.lp import PiqpEngine
+    p = _short_paper_move()
+    lp, _ = _lp_at_smooth_start(p)
+    lo, hi = np.array(lp.col_lower), np.array(lp.col_upper)
+    assert lo[lp.col_Ip] == hi[lp.col_Ip]  # fixed
+    lo[lp.col_Ip] = hi[lp.col_Ip] = 1e-4  # (at 2e-3 kg m^2 the LP is infeasible within its move limits)
+    lp2 = lp.with_bounds(None, None, lo, hi)
+    highs = LpSolver().solve(lp2)
+    for screen in (False, True):
+        sol = PiqpEngine(screen_rows=screen).solve(lp2)
+        assert sol.status == highs.status == "optimal"
+        assert sol.objective == pytest.approx(highs.objective, abs=1e-7)
+        assert sol.x[lp.col_Ip] == 1e-4
+        value = lp2.A @ sol.x
+        assert np.all(value >= lp2.row_lower - 1e-7) and np.all(value <= lp2.row_upper + 1e-7)
+        free = (sol.x > lo + 1e-6) & (sol.x < hi - 1e-6)
+        assert np.abs((lp2.cost + lp2.A.T @ sol.y)[free]).max() < 1e-6
