@@ -59,6 +59,22 @@ def _add_grid(p: argparse.ArgumentParser, default_note: str) -> None:
                    help="torque held over each interval or linear between nodes (default: the scheme's, hold for rk4)")
 
 
+def _add_mode_continuation(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--mode-continuation", default=None, metavar="N,...",
+                   help="solve the same arm with N modes per link first (fewest first, each below the arm's), "
+                        "each from the previous solution, e.g. 1 for a 3-mode arm")
+
+
+def _mode_list(text: str | None) -> list[int] | None:
+    """--mode-continuation's comma-separated mode counts."""
+    if text is None:
+        return None
+    try:
+        return [int(x) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise _BadInput(f"--mode-continuation must be comma-separated integers (modes per link), got {text!r}") from None
+
+
 def _parser() -> argparse.ArgumentParser:
     from . import __version__
     ap = _Parser(prog="flexdlcc", description="Dynamic load carrying capacity of flexible-link arms (ILP).")
@@ -72,6 +88,9 @@ def _parser() -> argparse.ArgumentParser:
                    help="with --path: report (default) the final joint speeds and vibration the path fixes, "
                         "or impose the free path's final-state rows")
     _add_grid(c, "the case's")
+    c.add_argument("--modes", type=int, default=None,
+                   help="clamped-free modes per link of the case's arm (default: the case's, 1 on the paper arm)")
+    _add_mode_continuation(c)
     c.add_argument("--form", choices=("sparse", "condensed"), default="sparse", help="LP form")
     c.add_argument("--max-iterations", type=int, default=None, help="ILP iterations per stage (default 2000: one stage with the step projection)")
     c.add_argument("--accept-long", action="store_true",
@@ -96,6 +115,7 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--starts", default=None, metavar="START,...",
                    help="solve from each of these initial guesses (zero, smooth, rigid, best, random, "
                         "random:SEED) in parallel processes and keep the best result")
+    _add_mode_continuation(s)
     s.add_argument("--min-t-final", action="store_true",
                    help="if the goal is not reached, find the shortest t_final that reaches it without payload "
                         "(bisection, one ILP per trial) and report it")
@@ -268,6 +288,8 @@ def _case(args: argparse.Namespace) -> int:
         kw["n_sub"] = args.n_sub
     if args.torque is not None:
         kw["torque"] = args.torque
+    if args.modes is not None:
+        kw["modes"] = args.modes
     if args.path_end is not None:
         if not args.path:
             raise _BadInput("--path-end needs --path (it says what happens to the end state along a given path)")
@@ -281,6 +303,8 @@ def _case(args: argparse.Namespace) -> int:
             warnings.simplefilter("ignore" if args.quiet else "default")
             problem = (path if args.path else free)(d_max=args.d_max, **kw)
         kw = {} if args.max_iterations is None else {"max_iterations": args.max_iterations}
+        if args.mode_continuation is not None:
+            kw["mode_continuation"] = _mode_list(args.mode_continuation)
         if args.accept_long:
             kw["max_lp_seconds"] = math.inf
         options = SolverOptions(form=args.form, progress=_progress(args), **kw)
@@ -304,7 +328,8 @@ def _case(args: argparse.Namespace) -> int:
 # ---- solve ----------------------------------------------------------------------------------
 def _solve(args: argparse.Namespace) -> int:
     over = {"form": args.form, "max_iterations": args.max_iterations, "initial_torque": args.initial_torque,
-            "starts": None if args.starts is None else [x.strip() for x in args.starts.split(",")]}
+            "starts": None if args.starts is None else [x.strip() for x in args.starts.split(",")],
+            "mode_continuation": _mode_list(args.mode_continuation)}
     for k in ("max_iterations",):
         if over[k] is not None and over[k] < 1:
             raise _BadInput(f"--max-iterations must be >= 1, got {over[k]}")
@@ -340,6 +365,10 @@ def _solve(args: argparse.Namespace) -> int:
 def _run_solve(problem, options: SolverOptions):
     """solve(), with a problem too large for its LP engine reported as bad input (exit 2)."""
     from .solver import ProblemTooLargeError
+    try:
+        options.check_problem(problem)
+    except ValueError as exc:
+        raise _BadInput(f"{exc}") from None
     try:
         return solve(problem, options)
     except ProblemTooLargeError as exc:

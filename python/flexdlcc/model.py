@@ -6,8 +6,9 @@ angles (relative) then modal tip deflections link by link; state X = [z, zdot].
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import asdict, dataclass, field
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -209,6 +210,20 @@ class Arm:
     def from_dict(cls, d: dict) -> "Arm":
         return cls([Link(**l) for l in d["links"]], d.get("tip_mass", 0.0), d.get("tip_inertia", 0.0),
                    d.get("gravity", (0.0, 0.0)))
+
+    @property
+    def max_modes(self) -> int:
+        """The most clamped-free modes of any link (0: a rigid arm)."""
+        return max(l.modes for l in self._links)
+
+    def with_modes(self, modes: Callable[[int], int] | int) -> "Arm":
+        """The same arm with other mode counts on its flexible links: `modes` per link, or
+        modes(N) for a link of N modes (capped at MAX_MODES_PER_LINK). Rigid links (0 modes)
+        stay rigid."""
+        count = modes if callable(modes) else (lambda n: modes)
+        links = [dataclasses.replace(l, modes=min(max(int(count(l.modes)), 1), _core.MAX_MODES_PER_LINK))
+                 if l.modes else l for l in self._links]
+        return Arm(links, self._tip_mass, self._tip_inertia, self._gravity)
 
     def __repr__(self) -> str:
         return (f"Arm(n_links={self.n_links}, modes={[l.modes for l in self._links]}, "

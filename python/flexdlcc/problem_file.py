@@ -455,6 +455,10 @@ def _solver(c: _Checker, sd: Any) -> dict:
             if not isinstance(v, list):
                 c.fail(key, v, "expected an array of factors >= 1 on the final-state tolerances (loosest first)")
             out[k] = [c.real(x, f"{key}[{i}]", 1.0) for i, x in enumerate(v)]
+        elif k == "mode_continuation":
+            if not isinstance(v, list):
+                c.fail(key, v, "expected an array of mode counts per link below the arm's (fewest first)")
+            out[k] = [c.integer(x, f"{key}[{i}]", 1, _max_modes() - 1) for i, x in enumerate(v)]
         elif k == "expand_ratio":
             out[k] = c.real(v, key, 0.0, True)
         elif k == "step_cost":

@@ -2,14 +2,12 @@
 with the adaptive integrator and measure what the discrete map may have hidden."""
 from __future__ import annotations
 
-import dataclasses
 import logging
 import warnings
 
 import numpy as np
 from scipy.linalg import eigh
 
-from . import _core
 from .kinematics import joint_path
 from .model import Arm
 from .problem import Problem
@@ -114,11 +112,10 @@ def refined_arm(arm: Arm, extra_modes: int = REFINED_MODES) -> Arm | None:
     """The same arm with extra_modes more clamped-free modes on every flexible link (at most
     MAX_MODES_PER_LINK); rigid links (modes = 0) stay rigid. None when no link is flexible or
     nothing is added."""
-    links = [dataclasses.replace(l, modes=min(l.modes + extra_modes, _core.MAX_MODES_PER_LINK)) if l.modes else l
-             for l in arm.links]
-    if extra_modes <= 0 or all(a.modes == b.modes for a, b in zip(links, arm.links)):
+    refined = arm.with_modes(lambda n: n + extra_modes)
+    if extra_modes <= 0 or all(a.modes == b.modes for a, b in zip(refined.links, arm.links)):
         return None
-    return Arm(links, arm.tip_mass, arm.tip_inertia, arm.gravity)
+    return refined
 
 
 def verify_refined(problem: Problem, torques: np.ndarray, payload_mass: float, payload_inertia: float,

@@ -150,13 +150,14 @@ def test_every_solver_key_is_validated(key):
     ("penalty_continuation", [0.1, 1.0], [0.0], ["solver.penalty_continuation[0]", "> 0"]),
     ("verify_rtol", 1e-8, 2.0, ["solver.verify_rtol"]),
     ("lp_tolerance_fraction", 1.0, 1.5, ["solver.lp_tolerance_fraction", "<= 1"]),
+    ("mode_continuation", [1, 2], [1, 0], ["solver.mode_continuation[1]", "[1, 19]"]),
 ])
 def test_solver_keys_ranges(key, good, bad, words):
     data = tomllib.loads(RIGID)
     data["solver"] = {key: good}
     pf = parse_problem(data, "p.toml")
     opt = SolverOptions(**pf.solver)
-    assert getattr(opt, key) == (tuple(good) if key == "penalty_continuation" else good)
+    assert getattr(opt, key) == (tuple(good) if key in ("penalty_continuation", "mode_continuation") else good)
     data["solver"] = {key: bad}
     with pytest.raises(ProblemFileError) as exc:
         parse_problem(data, "p.toml")

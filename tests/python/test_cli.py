@@ -42,6 +42,13 @@ def test_bad_input_exit_code_2():
     assert "d_max" in p.stderr
     p = run("case", "no-such-case")
     assert p.returncode == 2
+    # a mode continuation needs an arm with more modes than its entries, before any solve
+    p = run("case", "paper-two-link", "--mode-continuation", "1", "--quiet")
+    assert p.returncode == 2 and "mode_continuation" in p.stderr and "no coarser flexible model" in p.stderr
+    p = run("case", "paper-two-link", "--modes", "2", "--mode-continuation", "2", "--quiet")
+    assert p.returncode == 2 and "mode_continuation[0] = 2" in p.stderr and "[1, 1]" in p.stderr
+    p = run("case", "paper-two-link", "--modes", "2", "--mode-continuation", "one", "--quiet")
+    assert p.returncode == 2 and "--mode-continuation must be comma-separated integers" in p.stderr
 
 
 def test_ctrl_c_saves_best_iterate_flagged_interrupted(tmp_path):

@@ -70,6 +70,33 @@ def test_plan_of_a_given_path_tightens_its_tolerance_first():
     assert stages[0].label(0, 3, p) == "stage 1/3 (path tolerance 0.1 rad)"
 
 
+def test_plan_of_a_mode_continuation_solves_coarser_models_of_the_arm_first():
+    """mode_continuation (1, 2) on the paper arm with 3 modes: stages on 1 and 2 modes per link,
+    then the problem; a rigid link stays rigid; entries not below the arm's modes are refused
+    before any work, naming the field and the range."""
+    p = paper_two_link(modes=3)
+    stages = plan_stages(p, SolverOptions(mode_continuation=[1, 2]))
+    assert [(s.modes, s.final) for s in stages] == [(1, False), (2, False), (None, True)]
+    coarse = stages[0].problem(p)
+    assert [l.modes for l in coarse.arm.links] == [1, 1] and coarse.arm.n_state == 8
+    assert coarse.set_points == p.set_points and np.array_equal(coarse.q_goal, p.q_goal) and coarse.d_max == p.d_max
+    assert coarse.n_sub_used < p.n_sub_used  # the coarse model's top frequency is lower
+    assert stages[1].label(1, 3, p) == "stage 2/3 (2 modes per link)"
+    assert Solver(p, SolverOptions(mode_continuation=[1])).solve is not None
+    mixed = p.replace(arm=flexdlcc.Arm([p.arm.links[0].__class__(1.0, 1.0, 10.0, modes=0), p.arm.links[1]],
+                                        p.arm.tip_mass))
+    assert [l.modes for l in plan_stages(mixed, SolverOptions(mode_continuation=[2]))[0].problem(mixed).arm.links] \
+        == [0, 2]
+    with pytest.raises(ValueError, match=r"mode_continuation\[1\] = 3.*\[1, 2\]"):
+        plan_stages(p, SolverOptions(mode_continuation=[1, 3]))
+    with pytest.raises(ValueError, match="no coarser flexible model"):
+        flexdlcc.solve(paper_two_link(), mode_continuation=[1])
+    with pytest.raises(ValueError, match="increasing"):
+        SolverOptions(mode_continuation=[2, 1])
+    with pytest.raises(ValueError, match=r"mode_continuation\[0\] must be an integer"):
+        SolverOptions(mode_continuation=[1.5])
+
+
 def test_plan_needs_no_solve_and_a_penalty_stage_caps_the_payload():
     p = paper_two_link()
     stage = plan_stages(p, SolverOptions(penalty_continuation=(0.5,)))[0]
@@ -297,3 +324,21 @@ def test_an_infeasible_lp_is_blamed_on_the_same_families_by_piqp_and_by_highs():
     highs._diagnosis = Failing()
     assert highs.diagnose_infeasible(lp) == by_piqp
     assert solver.diagnose_infeasible(lp, move_limits_first=True) == ["move_limits"]
+
+
+def test_a_mode_continuation_reaches_the_direct_solves_optimum():
+    """A stiff one-link arm with 2 modes, solved on 1 mode first: the run goes through the coarse
+    stage (its iterations recorded as such) and ends at the optimum the direct 2-mode solve
+    finds, both converged and verified."""
+    arm = flexdlcc.Arm([flexdlcc.Link(1.0, 1.0, 3000.0, modes=2, hub_inertia=0.3)], tip_mass=0.1)
+    p = flexdlcc.Problem(arm, [flexdlcc.Motor(4.0, 20.0)], start=[0.0], goal=[1.0], t_final=1.0, set_points=10,
+                         final_tolerance=flexdlcc.FinalTolerance(1e-3, 2e-2, 1e-3, 3e-2))
+    direct = flexdlcc.solve(p, max_iterations=150, initial_torque="rigid")
+    staged = flexdlcc.solve(p, max_iterations=150, initial_torque="rigid", mode_continuation=[1])
+    for r in (direct, staged):
+        assert r.converged and r.verified, r.message
+    phases = [h.phase for h in staged.history if h.phase != "rigid"]
+    first_main = phases.index("main")
+    assert first_main > 0 and set(phases[:first_main]) == {"stage 1/2"} and set(phases[first_main:]) == {"main"}
+    assert list(staged.settings["mode_continuation"]) == [1]
+    assert staged.payload_mass == pytest.approx(direct.payload_mass, rel=1e-4)

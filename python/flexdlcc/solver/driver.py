@@ -131,8 +131,7 @@ def _solve(problem: Problem, options: SolverOptions) -> Result:
         result.message = render_message(result.events)
     result.solve_seconds = time.perf_counter() - t0
     result.settings = options.describe()
-    result.settings["mesh_used"] = [st.set_points for st in stages if st.rho is None and st.eps_path is None
-                                    and st.final_tolerance is None and not st.final]  # the coarse grids
+    result.settings["mesh_used"] = [st.set_points for st in stages if st.grid_only]
     if (options.penalty_continuation is None and any(st.rho is not None for st in stages)
             and result.status in ("max_iterations", "trust_region_collapsed", "not_verified", "lp_infeasible")
             and not result.verified):

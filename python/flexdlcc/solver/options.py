@@ -7,6 +7,7 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from .. import _core
 from .. import _validate as V
 from ..result import IterationRecord
 
@@ -122,6 +123,16 @@ class SolverOptions:
       25 min with them; examples/paper_two_link.toml climbs to 0.5 kg in the loose stages and
       ends max_iterations at 0.49 kg, 0.04 rad short of the goal, against converged 0.059705 kg
       without them.
+    mode_continuation: modes per flexible link of coarser models of the same arm solved
+      first, fewest first, each from the previous one's torques and payload (a link with
+      fewer modes keeps its own); every entry below the arm's most modes per link; () (the
+      default): none. Measured on the paper task (docs/validation.md, "Starting from fewer
+      modes"): it pays where the extra modes barely move the optimum (a stiff heavy-hub link:
+      the same payload); on the paper arm they move it by a fifth or more, the coarse optimum
+      breaks the finer model's motor bounds, and the fine stage first has to shed payload
+      (hubs 0.01 kg m^2 on 2 modes: 103 iterations from the 1-mode optimum against 77 from
+      the default start, the same 0.48894 kg; massless hubs on 2 modes: elastic mode from the
+      first iteration, as from the default start).
     expand_ratio: step ratio above which a step at the move limit doubles them.
     verify: re-simulate the result with the continuous model (rtol verify_rtol).
     elastic: after an LP that is infeasible beyond its move limits, go on in elastic mode (the
@@ -189,6 +200,7 @@ class SolverOptions:
     path_continuation: Sequence[float] = ()
     penalty_continuation: Sequence[float] | None = None
     tolerance_continuation: Sequence[float] | None = None
+    mode_continuation: Sequence[int] = ()
     lp_tolerance_fraction: float = 0.5
     mesh: Sequence[int] | None = None
     verify: bool = True
@@ -237,6 +249,14 @@ class SolverOptions:
         if self.penalty_continuation is not None:
             self.penalty_continuation = tuple(V.positive(r, "penalty_continuation entry")
                                               for r in self.penalty_continuation)
+        if isinstance(self.mode_continuation, (str, int)) or not isinstance(self.mode_continuation, Sequence):
+            raise ValueError(f"mode_continuation must be a list of mode counts per link, fewest first, got "
+                             f"{self.mode_continuation!r}")
+        modes = [V.integer(n, f"mode_continuation[{i}]", 1, _core.MAX_MODES_PER_LINK - 1)
+                 for i, n in enumerate(self.mode_continuation)]
+        if any(b <= a for a, b in zip(modes, modes[1:])):
+            raise ValueError(f"mode_continuation must be increasing (fewest modes first), got {modes}")
+        self.mode_continuation = tuple(modes)
         if self.substep_points is not None:
             self.substep_points = V.integer(self.substep_points, "substep_points", 0, 10**6)
         self.tip_substep_points = V.integer(self.tip_substep_points, "tip_substep_points", 0, 10**6)
@@ -251,6 +271,18 @@ class SolverOptions:
                                      f"array (K, n) [N m], got {how!r}")
         if self.start_workers is not None:
             self.start_workers = V.integer(self.start_workers, "start_workers", 1, 256)
+
+    def check_problem(self, problem: Any) -> None:
+        """Raise ValueError when an option does not fit `problem` (a mode_continuation entry
+        not below the arm's most modes per link)."""
+        top = problem.arm.max_modes
+        for i, n in enumerate(self.mode_continuation):
+            if n >= top:
+                raise ValueError(
+                    f"mode_continuation[{i}] = {n}: a coarser model needs fewer modes per link than the arm's "
+                    f"{top}, i.e. entries in [1, {top - 1}]" if top > 1 else
+                    f"mode_continuation = {list(self.mode_continuation)}: the arm has at most {top} mode per "
+                    "link, so there is no coarser flexible model; use []")
 
     def describe(self) -> dict:
         d = asdict(self)
@@ -276,4 +308,5 @@ def solve_arguments(problem: Any, options: SolverOptions | None, kwargs: dict) -
         raise ValueError("pass either options or keyword arguments, not both")
     if not isinstance(problem, Problem):
         raise ValueError(f"problem must be a flexdlcc.Problem, got {type(problem).__name__}")
+    options.check_problem(problem)
     return options

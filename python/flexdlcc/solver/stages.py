@@ -93,14 +93,22 @@ def auto_mesh(problem: Problem) -> list[int]:
 @dataclass(frozen=True)
 class Stage:
     """One ILP run of a solve: on set_points intervals, with (None: the problem's own) the
-    penalty rho, the path tolerance eps_path [rad] or the final-state tolerances; final: the
-    problem itself (the last stage, whose result is verified and returned)."""
+    penalty rho, the path tolerance eps_path [rad], the final-state tolerances or at most
+    `modes` modes per flexible link; final: the problem itself (the last stage, whose result
+    is verified and returned)."""
 
     set_points: int
     rho: float | None = None
     eps_path: float | None = None
     final_tolerance: FinalTolerance | None = None
+    modes: int | None = None
     final: bool = False
+
+    @property
+    def grid_only(self) -> bool:
+        """A coarse-grid stage of the mesh: it changes nothing but the grid."""
+        return (not self.final and self.rho is None and self.eps_path is None and self.final_tolerance is None
+                and self.modes is None)
 
     def problem(self, problem: Problem, payload_max: float | None = None) -> Problem:
         """The stage's problem: the user's, on the stage's grid with its tolerances (and the
@@ -114,6 +122,8 @@ class Stage:
             changes["eps_path"] = self.eps_path
         if self.final_tolerance is not None:
             changes["final_tolerance"] = self.final_tolerance
+        if self.modes is not None:
+            changes["arm"] = problem.arm.with_modes(lambda n: min(n, self.modes))
         return problem.replace(**changes)
 
     def label(self, index: int, count: int, problem: Problem) -> str:
@@ -129,6 +139,8 @@ class Stage:
             f = [a / b for a, b in zip(self.final_tolerance.as_tuple(), problem.final_tolerance.as_tuple())
                  if math.isfinite(a) and math.isfinite(b) and b > 0]
             notes.append(f"final tolerances x{max(f):g}" if f else "loose final tolerances")
+        if self.modes is not None:
+            notes.append(f"{self.modes} mode{'s' if self.modes > 1 else ''} per link")
         if self.set_points != problem.set_points:
             notes.append(f"{self.set_points} set points")
         return f"stage {index + 1}/{count}" + (f" ({', '.join(notes)})" if notes else "")
@@ -138,18 +150,19 @@ def plan_stages(problem: Problem, options: SolverOptions) -> list[Stage]:
     """The continuation plan of a solve, in order (each stage starts from the previous one's
     torques and payload):
 
-    1. penalty stages (SolverOptions.penalty_continuation: smaller penalties rho first; by
+    1. coarser models (SolverOptions.mode_continuation: fewer modes per link first);
+    2. penalty stages (SolverOptions.penalty_continuation: smaller penalties rho first; by
        default only with correction 'lp' or 'none' on a flexible arm with light hubs whose
        final deflections are imposed): the ILP may trade final-state error for payload and
        climb to a heavier payload than it reaches while the end condition binds every step;
-    2. given path: the path tolerances of SolverOptions.path_continuation above the
+    3. given path: the path tolerances of SolverOptions.path_continuation above the
        problem's, loosest first;
-    3. flexible arm whose final deflections are imposed: the final-state tolerances x each
+    4. flexible arm whose final deflections are imposed: the final-state tolerances x each
        factor of SolverOptions.tolerance_continuation above 1 (default (100, 10) with the 'lp'
        and 'none' corrections, none with the projection): the nonlinearity of the final
        vibration state limits the ILP's steps, and a loose end condition lets it find the
        payload first;
-    (all on the first grid) then 4. each coarse grid of SolverOptions.mesh (None: `auto_mesh`)
+    (all on the first grid) then 5. each coarse grid of SolverOptions.mesh (None: `auto_mesh`)
     and last the problem itself."""
     mesh = auto_mesh(problem) if options.mesh is None else options.mesh
     grids = [V.integer(int(m), "mesh entry", 2) for m in mesh] + [problem.set_points]
@@ -161,7 +174,9 @@ def plan_stages(problem: Problem, options: SolverOptions) -> list[Stage]:
     if penalties is None:
         light = end_vibration and light_hubs(problem) and options.correction != "projection"
         penalties = (0.1, 1.0) if light else ()
-    stages = [Stage(grids[0], rho=r) for r in penalties if r < options.rho]
+    options.check_problem(problem)
+    stages = [Stage(grids[0], modes=n) for n in options.mode_continuation]
+    stages += [Stage(grids[0], rho=r) for r in penalties if r < options.rho]
     for eps in (options.path_continuation if problem.q_path is not None else ()):
         if eps > problem.eps_path:
             stages.append(Stage(grids[0], eps_path=eps))
