@@ -109,8 +109,14 @@ def _solve(problem: Problem, options: SolverOptions) -> Result:
                 if prob.q_path is not None and prob.set_points != result.t.size - 1:
                     # held coarse torques leave a finer grid's path points: back onto the path
                     T0 = track_path(prob, T0, mp0)
-                dT = 0.25 * float(prob.K1.max()) if options.torque_move_limit is None else options.torque_move_limit
-                dm = max(0.05 * mp0, 1e-3) if options.payload_move_limit is None else options.payload_move_limit
+                dT, dm = options.torque_move_limit, options.payload_move_limit
+                if stages[level - 1].modes is None:
+                    # Near the last stage's solution (another grid or tolerance): smaller first
+                    # moves. After a coarser model the optimum moves by a fifth or more on the
+                    # paper arm, and the run starts as from any guess (hubs 0.01 kg m^2 on 2
+                    # modes from the 1-mode optimum: 365 iterations with these, 103 without).
+                    dT = 0.25 * float(prob.K1.max()) if dT is None else dT
+                    dm = max(0.05 * mp0, 1e-3) if dm is None else dm
                 result = run(T0, mp0, dT, dm, Ip0)
             for h in result.history:
                 h.phase = "main" if last else f"stage {level + 1}/{len(stages)}"
