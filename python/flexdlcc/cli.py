@@ -93,8 +93,6 @@ def _parser() -> argparse.ArgumentParser:
     _add_mode_continuation(c)
     c.add_argument("--form", choices=("sparse", "condensed"), default="sparse", help="LP form")
     c.add_argument("--max-iterations", type=int, default=None, help="ILP iterations per stage (default 2000: one stage with the step projection)")
-    c.add_argument("--accept-long", action="store_true",
-                   help="solve even when one LP is estimated to take longer than an hour (refused otherwise)")
     c.add_argument("--out", default=None, help="folder for result.json, trajectory.npz and trajectory.csv")
     c.add_argument("--plots", action="store_true",
                    help="also write the figures (png and pdf) into --out, drawn from the saved result (needs "
@@ -108,8 +106,8 @@ def _parser() -> argparse.ArgumentParser:
     s.add_argument("--form", choices=("sparse", "condensed"), default=None, help="LP form (default: the file's, else sparse)")
     s.add_argument("--max-iterations", type=int, default=None, help="ILP iterations per stage (default: the file's, else 2000: one stage with the step projection)")
     s.add_argument("--accept-long", action="store_true",
-                   help="solve even when one LP is estimated to take longer than the file's max_lp_seconds "
-                        "(default an hour; refused otherwise)")
+                   help="solve even when one LP of the file's HiGHS lp_method is estimated to take longer than its "
+                        "max_lp_seconds (default an hour; refused otherwise)")
     s.add_argument("--initial-torque", choices=("auto", "zero", "smooth", "rigid", "best"), default=None,
                    help="initial guess (default: the file's, else auto)")
     s.add_argument("--starts", default=None, metavar="START,...",
@@ -305,8 +303,6 @@ def _case(args: argparse.Namespace) -> int:
         kw = {} if args.max_iterations is None else {"max_iterations": args.max_iterations}
         if args.mode_continuation is not None:
             kw["mode_continuation"] = _mode_list(args.mode_continuation)
-        if args.accept_long:
-            kw["max_lp_seconds"] = math.inf
         options = SolverOptions(form=args.form, progress=_progress(args), **kw)
     except ValueError as exc:
         raise _BadInput(str(exc)) from None

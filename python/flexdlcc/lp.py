@@ -15,7 +15,7 @@ import numpy as np
 
 from . import _core
 
-__all__ = ["LpSolution", "LpSolver", "PiqpEngine", "QpSolution", "ROW_GROUPS"]
+__all__ = ["LpSolution", "LpSolver", "PiqpEngine", "QpSolution", "ROW_GROUPS", "AUTO_PIQP_COLUMNS"]
 
 ROW_GROUPS: list[str] = list(_core.ROW_GROUPS)
 
@@ -223,6 +223,14 @@ def _without_fixed_columns(lp: _core.LpData, c: np.ndarray, P: Any, A: Any = Non
 SCREEN_MARGIN, MAX_SCREEN_ROUNDS = 0.01, 4
 
 
+#: lp_method 'auto' solves an LP of more columns than this by PIQP (HiGHS below). Measured on
+#: the paper arm's rigid counterpart, whole solves (2 cores, one thread): m = 30 (186 columns)
+#: 0.13 s by HiGHS, 0.10 s by PIQP; m = 300 (1806) 1.16 / 0.74 s; m = 1000 (6006) 8.2 / 6.4 s;
+#: m = 3000 (18006) 96 / 10.0 s, the same payload to 1e-5. Below it HiGHS keeps the simplex
+#: vertex solutions that the paper's pure ILP (method 'none') and its baselines are measured with.
+AUTO_PIQP_COLUMNS = 5000
+
+
 #: HiGHS's default simplex_iteration_limit (no limit in practice).
 ITERATION_UNLIMITED = 2147483647
 
@@ -240,6 +248,7 @@ class LpSolver:
         if method not in ("simplex", "ipm", "choose", "pdlp", "auto", "piqp"):
             raise ValueError(f"lp_method must be 'simplex', 'ipm', 'choose', 'pdlp', 'piqp' or 'auto', got {method!r}")
         self._piqp = PiqpEngine() if method == "piqp" else None
+        self._large: PiqpEngine | None = None  # 'auto': the engine of LPs above AUTO_PIQP_COLUMNS
         self._qp: PiqpEngine | None = None  # the engine of QP subproblems, made when first asked
         self._diagnosis: PiqpEngine | None = None  # the engine of diagnose_infeasible
         self._screen_rows = screen_rows     # ... with its inequality rows screened lazily
@@ -339,9 +348,12 @@ class LpSolver:
             if r.status != "failed":
                 objective = float(lp.cost @ r.x) if r.x is not None else math.nan
                 return LpSolution(r.status, r.x, objective, r.seconds, r.iterations)
-        if self._piqp is not None:
-            q = self._piqp.solve(lp)
-            return LpSolution(q.status, q.x, q.objective, q.seconds, q.iterations)
+        if self._piqp is not None or (self._method == "auto" and lp.n_col > AUTO_PIQP_COLUMNS):
+            if self._piqp is None:
+                self._large = self._large or PiqpEngine()
+            q = (self._piqp or self._large).solve(lp)
+            if q.status != "failed" or self._piqp is not None:  # ('auto': HiGHS takes over from PIQP)
+                return LpSolution(q.status, q.x, q.objective, q.seconds, q.iterations)
         self._pass(lp)
         shape = (lp.n_col, lp.n_row)
         warm = self._basis is not None and self._shape == shape

@@ -3,6 +3,7 @@ when asked, so an interrupt ends the LP within a second instead of after it (min
 to 10^5 set points), and a solve returns its best iterate."""
 from __future__ import annotations
 
+import math
 import os
 import signal
 import threading
@@ -81,10 +82,12 @@ def test_ctrl_c_during_the_first_lp_of_a_solve_returns_an_interrupted_result():
 
 
 def test_a_grid_whose_lp_would_take_hours_is_refused_with_the_estimate():
-    """10^5 set points: one cold HiGHS LP is estimated at ~24 h (the measured law), so the solve
-    is refused before any work, naming the estimate and the ways out; max_lp_seconds=inf (CLI
-    --accept-long) or lp_method='piqp' accept it."""
+    """10^5 set points: one cold HiGHS LP is estimated at ~24 h (the measured law), so a solve by
+    a HiGHS method is refused before any work, naming the estimate and the ways out;
+    max_lp_seconds=inf (CLI --accept-long) accepts it, and lp_method 'auto' (PIQP above
+    AUTO_PIQP_COLUMNS) or 'piqp' are not refused."""
     from flexdlcc.solver import ProblemTooLargeError, estimated_lp_seconds
+    from flexdlcc.solver.stages import refuse_hopeless_lps
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         p = cases.paper_two_link(set_points=100000)
@@ -92,17 +95,22 @@ def test_a_grid_whose_lp_would_take_hours_is_refused_with_the_estimate():
     assert estimated_lp_seconds(cases.paper_two_link(set_points=30)) < 1.0
     t0 = time.perf_counter()
     with pytest.raises(ProblemTooLargeError, match=r"set_points = 100000: one LP is estimated to take \d+ h"):
-        flexdlcc.solve(p)
+        flexdlcc.solve(p, lp_method="ipm")
     assert time.perf_counter() - t0 < 1.0  # refused before linearising anything
+    for options in (SolverOptions(), SolverOptions(lp_method="piqp"), SolverOptions(lp_method="ipm", max_lp_seconds=math.inf)):
+        refuse_hopeless_lps(p, options, [30, 100000])  # accepted
     with pytest.raises(ValueError, match="max_lp_seconds"):
         SolverOptions(max_lp_seconds=0.0)
 
 
-def test_cli_refuses_a_hopeless_grid_with_exit_2_and_accept_long_is_an_option(capsys):
+def test_cli_refuses_a_hopeless_grid_with_exit_2_and_accept_long_is_an_option(capsys, tmp_path):
     from flexdlcc import cli
-    rc = cli.main(["case", "paper-two-link", "--set-points", "100000", "--quiet"])
+    from _problems import RIGID
+    f = tmp_path / "long.toml"
+    f.write_text(RIGID.replace("set_points = 10", "set_points = 100000") + '\n[solver]\nlp_method = "ipm"\n')
+    rc = cli.main(["solve", str(f), "--quiet"])
     assert rc == 2
     err = capsys.readouterr().err
     assert "estimated to take" in err and "--accept-long" in err
-    args = cli._parser().parse_args(["case", "paper-two-link", "--accept-long"])
+    args = cli._parser().parse_args(["solve", str(f), "--accept-long"])
     assert args.accept_long

@@ -146,12 +146,12 @@ class SolverOptions:
       with 4 it ended first-order optimal at 0.063451 kg, not verified, the continuous tip
       peaking at 0.05166 m between the points (193 iterations, 78 s); with 16 converged and
       verified, 0.061352 kg, 73 iterations, 41 s).
-    lp_method: LP engine: 'auto' (HiGHS: interior point with crossover for an LP without a
-      basis to start from, dual simplex from the previous basis otherwise: measured fastest
-      of HiGHS's, see bench/RESULTS.md), 'simplex', 'ipm', 'choose', 'pdlp' (HiGHS), or
+    lp_method: LP engine: 'auto' (up to AUTO_PIQP_COLUMNS = 5000 columns HiGHS: interior
+      point with crossover for an LP without a basis to start from, dual simplex from the
+      previous basis otherwise: measured fastest of HiGHS's, see bench/RESULTS.md; above it
+      PIQP, measured 10x faster at 3000 set points), 'simplex', 'ipm', 'choose', 'pdlp' (HiGHS), or
       'piqp' (PIQP's sparse interior point on every LP); max_lp_seconds [s]: a grid whose
-      first LP is estimated (`estimated_lp_seconds`) to take longer than this with a HiGHS
-      method is refused before anything is solved, naming the estimate (inf: accept it);
+      first LP is estimated (`estimated_lp_seconds`) to take longer than this with HiGHS is refused before anything is solved, naming the estimate (inf: accept it);
       threads: C++ linearisation threads
       (0: all cores). callback(record) after each iteration.
     progress: the progress display on stderr, one per ILP run (each stage of the solve, the

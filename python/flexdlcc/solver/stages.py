@@ -9,11 +9,12 @@ from typing import Sequence
 import numpy as np
 
 from .. import _validate as V
+from ..lp import AUTO_PIQP_COLUMNS
 from ..problem import FinalTolerance, Problem
 from .options import SolverOptions
 from .scales import light_hubs
 
-__all__ = ["Stage", "plan_stages", "auto_mesh", "estimated_lp_seconds", "ProblemTooLargeError",
+__all__ = ["Stage", "plan_stages", "auto_mesh", "estimated_lp_seconds", "lp_columns", "ProblemTooLargeError",
            "refuse_hopeless_lps", "AUTO_MESH_ABOVE", "AUTO_MESH_COARSE"]
 
 class ProblemTooLargeError(ValueError):
@@ -33,19 +34,27 @@ def estimated_lp_seconds(problem: Problem, set_points: int | None = None) -> flo
     LP_TIME_AT_COLUMNS x (columns / LP_TIME_COLUMNS)^LP_TIME_EXPONENT (sparse form: the
     torques, payload, slacks and every state are columns). An order of magnitude, not a
     promise: it was measured on one arm and one machine."""
+    return LP_TIME_AT_COLUMNS * (lp_columns(problem, set_points) / LP_TIME_COLUMNS) ** LP_TIME_EXPONENT
+
+
+def lp_columns(problem: Problem, set_points: int | None = None) -> int:
+    """Columns of the problem's LP in the sparse form on `set_points` intervals (default: its
+    own): torques, payload, slacks and every state."""
     m = problem.set_points if set_points is None else set_points
     n, ns = problem.arm.n_links, problem.arm.n_state
     K = m + 1 if problem.linear_torque else m
-    columns = 2 + n * K + 4 + ns * m
-    return LP_TIME_AT_COLUMNS * (columns / LP_TIME_COLUMNS) ** LP_TIME_EXPONENT
+    return 2 + n * K + 4 + ns * m
 
 
 def refuse_hopeless_lps(problem: Problem, options: SolverOptions, grids: Sequence[int]) -> None:
     """Refuse, before any work, a grid whose single HiGHS LP would outlast max_lp_seconds (a
-    user asking for 10^5 set points waited 11 minutes inside the first LP)."""
-    if options.lp_method == "piqp" or not math.isfinite(options.max_lp_seconds):
-        return
+    user asking for 10^5 set points waited 11 minutes inside the first LP). PIQP's LPs
+    (lp_method 'piqp', and 'auto' above AUTO_PIQP_COLUMNS) are not refused: 1.4 s at 10^4
+    set points."""
     m = max(grids)  # the problem's own grid (the coarse grids of a mesh come before it)
+    by_piqp = options.lp_method == "piqp" or (options.lp_method == "auto" and lp_columns(problem, m) > AUTO_PIQP_COLUMNS)
+    if by_piqp or not math.isfinite(options.max_lp_seconds):
+        return
     est = estimated_lp_seconds(problem, m)
     if est > options.max_lp_seconds:
         fit = [k for k in (10000, 3000, 1000, 300, 100, 30) if estimated_lp_seconds(problem, k) <= options.max_lp_seconds]
@@ -53,9 +62,8 @@ def refuse_hopeless_lps(problem: Problem, options: SolverOptions, grids: Sequenc
             f"set_points = {m}: one LP is estimated to take {duration(est)} with HiGHS (cold interior point, "
             f"{LP_TIME_AT_COLUMNS:g} s x (columns / {LP_TIME_COLUMNS})^{LP_TIME_EXPONENT:g}, measured on the paper "
             f"case), above max_lp_seconds = {options.max_lp_seconds:g} s, and a solve takes tens to hundreds of "
-            f"them; use set_points <= {fit[0] if fit else 30}, or lp_method='piqp' (its LPs measured 1.4 s at "
-            "10^4 set points, though the ILP converges less reliably with it), or max_lp_seconds=inf "
-            "(CLI: --accept-long) to run it anyway")
+            f"them; use set_points <= {fit[0] if fit else 30}, or lp_method='auto' (the default) or 'piqp' (PIQP's "
+            "LPs measured 1.4 s at 10^4 set points), or max_lp_seconds=inf (CLI: --accept-long) to run it anyway")
 
 
 def duration(seconds: float) -> str:
