@@ -2,7 +2,8 @@
 N = 1, 2, ..., and each result re-simulated on N + 2 modes (`Verification.refined`).
 
     PYTHONPATH=python python3 bench/mode_convergence.py [--arms paper,paper_hubs] [--modes 1,2,3,4]
-        [--torques hold,linear] [--timeout 1800] [--jobs 1] [--out mode_convergence] [--append] [--no-write]
+        [--torques hold,linear] [--from-fewer-modes] [--timeout 1800] [--jobs 1] [--out mode_convergence]
+        [--append] [--no-write]
     PYTHONPATH=python python3 bench/mode_convergence.py --rewrite [--out NAME]   # the .md from the .json
 
 The held-against-linear torque table of docs/validation.md is
@@ -13,7 +14,9 @@ The held-against-linear torque table of docs/validation.md is
 Each row: the payload [kg], status, verified (on its own model), iterations and wall seconds of
 the solve on N modes, the highest free-joint frequency and n_sub of that model, and on the
 refined model (N + 2 modes): the largest joint speed and the tip speed at t_f, the tip's
-distance from the goal, the worst motor-bound excess and whether it verifies. A converged
+distance from the goal, the worst motor-bound excess and whether it verifies; start: the
+default initial guess, or with --from-fewer-modes the solutions on 1 .. N - 1 modes
+(SolverOptions.mode_continuation), which make rows of their own. A converged
 modal truncation shows as payloads and residuals that stop changing with N. Runs are
 independent processes (--jobs at a time, one C++ thread each); a run past --timeout seconds is
 reported as such. --append keeps the rows of the last table that this run does not redo (each
@@ -45,12 +48,12 @@ import json, sys, time
 import flexdlcc
 from flexdlcc import cases
 from flexdlcc.solver import SolverOptions
-kw, modes, torque = json.loads(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+kw, modes, torque, fewer = json.loads(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4] == "1"
 p = cases.paper_two_link(modes=modes, torque=torque, **kw)
 t0 = time.perf_counter()
-r = flexdlcc.solve(p, SolverOptions(threads=1, progress=False))
+r = flexdlcc.solve(p, SolverOptions(threads=1, progress=False, mode_continuation=list(range(1, modes)) if fewer else []))
 row = dict(payload=r.payload_mass, status=str(r.status), verified=r.verification.verified, iterations=r.iterations,
-           seconds=time.perf_counter() - t0, n_sub=p.n_sub_used, w_max=p.w_max)
+           seconds=time.perf_counter() - t0, n_sub=p.n_sub_used, w_max=p.w_max, message=r.message)
 f = r.verification.refined
 if f is not None:
     row["refined"] = dict(modes=f.modes, verified=f.verified, joint_speed=f.joint_speed, tip_speed=f.tip_speed,
@@ -59,13 +62,15 @@ print("ROW " + json.dumps(row))
 """
 
 
-def run(arm: str, modes: int, torque: str, timeout: float) -> dict:
-    """One solve in its own interpreter: the row, or its failure."""
+def run(arm: str, modes: int, torque: str, fewer: bool, timeout: float) -> dict:
+    """One solve in its own interpreter (fewer: from the solutions on 1 .. modes - 1 modes,
+    SolverOptions.mode_continuation): the row, or its failure."""
     env = dict(os.environ, PYTHONWARNINGS="ignore")
-    row = dict(arm=arm, modes=modes, torque=torque)
+    row = dict(arm=arm, modes=modes, torque=torque, start=START_FEWER if fewer else START_DEFAULT)
     t0 = time.perf_counter()
     try:
-        p = subprocess.run([sys.executable, "-c", _RUN, json.dumps(ARMS[arm][1]), str(modes), torque], env=env,
+        p = subprocess.run([sys.executable, "-c", _RUN, json.dumps(ARMS[arm][1]), str(modes), torque,
+                            "1" if fewer else "0"], env=env,
                            capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
         return {**row, "status": "timeout", "seconds": time.perf_counter() - t0}
@@ -73,6 +78,18 @@ def run(arm: str, modes: int, torque: str, timeout: float) -> dict:
     if p.returncode != 0 or not lines:
         return {**row, "status": "error", "error": p.stderr.strip().splitlines()[-1:] or ["?"]}
     return {**row, **json.loads(lines[-1][4:])}
+
+
+START_DEFAULT, START_FEWER = "default", "fewer modes"
+
+
+def _start(row: dict) -> str:
+    return row.get("start", START_DEFAULT)
+
+
+def _key(row: dict) -> tuple:
+    """A row's identity for --append."""
+    return row["arm"], row["modes"], row["torque"], _start(row)
 
 
 def _f(x, fmt):
@@ -90,12 +107,12 @@ def markdown(rows: list[dict], meta: dict) -> str:
         if not sel:
             continue
         L += [f"**{arm}**: {desc}.", "",
-              "| modes | torque | payload [kg] | status | verified | iterations | s | w_max [rad/s] | n_sub "
+              "| modes | torque | start | payload [kg] | status | verified | iterations | s | w_max [rad/s] | n_sub "
               "| refined: joint speed [rad/s] | tip speed [m/s] | tip from goal [m] | motor excess [N m] | verified |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-        for r in sorted(sel, key=lambda r: (r["torque"], r["modes"])):
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in sorted(sel, key=lambda r: (r["torque"], r["modes"], _start(r) != START_DEFAULT)):
             f = r.get("refined") or {}
-            L.append(f"| {r['modes']} | {r['torque']} | {_f(r.get('payload'), '.6f')} | {r['status']} | "
+            L.append(f"| {r['modes']} | {r['torque']} | {_start(r)} | {_f(r.get('payload'), '.6f')} | {r['status']} | "
                      f"{r.get('verified', '-')} | {r.get('iterations', '-')} | {_f(r.get('seconds'), '.0f')} | "
                      f"{_f(r.get('w_max'), '.0f')} | {r.get('n_sub', '-')} | {_f(f.get('joint_speed'), '.3g')} | "
                      f"{_f(f.get('tip_speed'), '.3g')} | {_f(f.get('tip_deviation'), '.2g')} | "
@@ -109,6 +126,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--arms", default=",".join(ARMS))
     ap.add_argument("--modes", default="1,2,3,4")
     ap.add_argument("--torques", default="hold")
+    ap.add_argument("--from-fewer-modes", action="store_true",
+                    help="solve N modes from the solutions on 1 .. N - 1 modes (mode_continuation), rows of their own")
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per solve")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--out", default="mode_convergence", help="bench/results/OUT.md and .json")
@@ -125,7 +144,8 @@ def main(argv: list[str] | None = None) -> int:
     unknown = [s for s in arms if s not in ARMS]
     if unknown:
         ap.error(f"unknown arm(s) {unknown}; known: {', '.join(ARMS)}")
-    jobs = [(arm, int(n), t) for arm in arms for t in a.torques.split(",") for n in a.modes.split(",")]
+    jobs = [(arm, int(n), t, a.from_fewer_modes and int(n) > 1) for arm in arms for t in a.torques.split(",")
+            for n in a.modes.split(",")]
     command = "PYTHONPATH=python python3 bench/mode_convergence.py " + " ".join(argv or sys.argv[1:])
     with ThreadPoolExecutor(max_workers=max(1, a.jobs)) as ex:
         rows = []
@@ -135,10 +155,10 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(row)
     jobs_at_once = a.jobs
     if a.append and out_json.exists():
-        redone = {(r["arm"], r["modes"], r["torque"]) for r in rows}
+        redone = {_key(r) for r in rows}
         last = json.loads(out_json.read_text())
         jobs_at_once = max(jobs_at_once, int(last["meta"].get("jobs", 1)))
-        kept = [r for r in last["rows"] if (r["arm"], r["modes"], r["torque"]) not in redone]
+        kept = [r for r in last["rows"] if _key(r) not in redone]
         for r in kept:
             r.setdefault("command", last["meta"]["command"])
         rows = kept + rows
