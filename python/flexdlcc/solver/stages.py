@@ -37,13 +37,13 @@ def estimated_lp_seconds(problem: Problem, set_points: int | None = None) -> flo
     return LP_TIME_AT_COLUMNS * (lp_columns(problem, set_points) / LP_TIME_COLUMNS) ** LP_TIME_EXPONENT
 
 
-def lp_columns(problem: Problem, set_points: int | None = None) -> int:
-    """Columns of the problem's LP in the sparse form on `set_points` intervals (default: its
-    own): torques, payload, slacks and every state."""
+def lp_columns(problem: Problem, set_points: int | None = None, form: str = "sparse") -> int:
+    """Columns of the problem's LP on `set_points` intervals (default: its own): torques,
+    payload and slacks, and in the sparse form every state."""
     m = problem.set_points if set_points is None else set_points
     n, ns = problem.arm.n_links, problem.arm.n_state
     K = m + 1 if problem.linear_torque else m
-    return 2 + n * K + 4 + ns * m
+    return 2 + n * K + 4 + (ns * m if form == "sparse" else 0)
 
 
 def refuse_hopeless_lps(problem: Problem, options: SolverOptions, grids: Sequence[int]) -> None:
@@ -52,7 +52,8 @@ def refuse_hopeless_lps(problem: Problem, options: SolverOptions, grids: Sequenc
     (lp_method 'piqp', and 'auto' above AUTO_PIQP_COLUMNS) are not refused: 1.4 s at 10^4
     set points."""
     m = max(grids)  # the problem's own grid (the coarse grids of a mesh come before it)
-    by_piqp = options.lp_method == "piqp" or (options.lp_method == "auto" and lp_columns(problem, m) > AUTO_PIQP_COLUMNS)
+    by_piqp = options.lp_method == "piqp" or (options.lp_method == "auto"
+                                              and lp_columns(problem, m, options.form) > AUTO_PIQP_COLUMNS)
     if by_piqp or not math.isfinite(options.max_lp_seconds):
         return
     est = estimated_lp_seconds(problem, m)
