@@ -447,7 +447,8 @@ class Arm:
         return _core.rollout(self._core, dmap, X1, T, mp, Ip)
 
 
-_SCHEMES = ("euler", "trapezoid", "rk4")
+#: The discrete maps (docs/method.md §2.1).
+SCHEMES = ("euler", "trapezoid", "rk4")
 #: The torque between two nodes: held over the interval, or linear to the next node.
 TORQUE_SHAPES = ("hold", "linear")
 
@@ -459,6 +460,6 @@ def _map(scheme: str, n_sub: Any, interval: Any, torque: Any) -> Any:
 
 
 def _scheme(scheme: Any) -> str:
-    if not isinstance(scheme, str) or scheme not in _SCHEMES:
-        raise ValueError(f"scheme must be one of {', '.join(repr(x) for x in _SCHEMES)}, got {scheme!r}")
+    if not isinstance(scheme, str) or scheme not in SCHEMES:
+        raise ValueError(f"scheme must be one of {', '.join(repr(x) for x in SCHEMES)}, got {scheme!r}")
     return scheme

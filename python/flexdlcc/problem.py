@@ -11,11 +11,10 @@ import numpy as np
 from . import _core
 from . import _validate as V
 from .kinematics import TipPoint, inverse_kinematics, joint_path
-from .model import TORQUE_SHAPES, Arm, Motor
+from .model import SCHEMES, TORQUE_SHAPES, Arm, Motor
 
 __all__ = ["Problem", "FinalTolerance", "static_load_capacity", "holding_torque", "unheld_joints", "choose_sub_steps"]
 
-SCHEMES = ("euler", "trapezoid", "rk4")
 #: h * w_max bounds of docs/method.md §2.3: accurate (rk4, trapezoid) and stable (rk4) step sizes.
 ACCURATE_H_OMEGA = 0.5
 RK4_STABLE_H_OMEGA = 2.8
