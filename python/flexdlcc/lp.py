@@ -15,7 +15,8 @@ import numpy as np
 
 from . import _core
 
-__all__ = ["LpSolution", "LpSolver", "PiqpEngine", "QpSolution", "ROW_GROUPS", "AUTO_PIQP_COLUMNS"]
+__all__ = ["LpSolution", "LpSolver", "PiqpEngine", "QpSolution", "ROW_GROUPS", "AUTO_PIQP_COLUMNS",
+           "solved_by_piqp"]
 
 ROW_GROUPS: list[str] = list(_core.ROW_GROUPS)
 
@@ -231,6 +232,11 @@ SCREEN_MARGIN, MAX_SCREEN_ROUNDS = 0.01, 4
 AUTO_PIQP_COLUMNS = 5000
 
 
+def solved_by_piqp(lp_method: str, n_col: int) -> bool:
+    """Whether an LP of n_col columns is solved by PIQP under lp_method (else by HiGHS)."""
+    return lp_method == "piqp" or (lp_method == "auto" and n_col > AUTO_PIQP_COLUMNS)
+
+
 #: HiGHS's default simplex_iteration_limit (no limit in practice).
 ITERATION_UNLIMITED = 2147483647
 
@@ -247,10 +253,10 @@ class LpSolver:
     def __init__(self, method: str = "simplex", time_limit: float | None = None, screen_rows: bool = False) -> None:
         if method not in ("simplex", "ipm", "choose", "pdlp", "auto", "piqp"):
             raise ValueError(f"lp_method must be 'simplex', 'ipm', 'choose', 'pdlp', 'piqp' or 'auto', got {method!r}")
-        self._piqp = PiqpEngine() if method == "piqp" else None
-        self._large: PiqpEngine | None = None  # 'auto': the engine of LPs above AUTO_PIQP_COLUMNS
+        # PIQP without row screening (it keeps no state between solves): the LPs it solves
+        # (lp_method 'piqp', or 'auto' above AUTO_PIQP_COLUMNS) and diagnose_infeasible's tests.
+        self._lp_engine: PiqpEngine | None = None
         self._qp: PiqpEngine | None = None  # the engine of QP subproblems, made when first asked
-        self._diagnosis: PiqpEngine | None = None  # the engine of diagnose_infeasible
         self._screen_rows = screen_rows     # ... with its inequality rows screened lazily
         self._h = _quiet_highs()
         h = self._h
@@ -273,6 +279,11 @@ class LpSolver:
         self._basis = None
         self._shape: tuple[int, int] | None = None
         self._continuous = np.zeros(0, dtype=np.int32)  # integrality of every column: continuous
+
+    def _piqp_lp(self) -> PiqpEngine:
+        if self._lp_engine is None:
+            self._lp_engine = PiqpEngine()
+        return self._lp_engine
 
     def _pass(self, lp: _core.LpData, row_lower: np.ndarray | None = None, row_upper: np.ndarray | None = None,
               col_lower: np.ndarray | None = None, col_upper: np.ndarray | None = None) -> None:
@@ -343,16 +354,14 @@ class LpSolver:
         PIQP fails on (neither solved nor infeasible) is solved as the LP."""
         if P is not None:
             if self._qp is None:
-                self._qp = self._piqp or PiqpEngine(screen_rows=self._screen_rows)
+                self._qp = self._piqp_lp() if self._method == "piqp" else PiqpEngine(screen_rows=self._screen_rows)
             r = self._qp.solve(lp, P, q)
             if r.status != "failed":
                 objective = float(lp.cost @ r.x) if r.x is not None else math.nan
                 return LpSolution(r.status, r.x, objective, r.seconds, r.iterations)
-        if self._piqp is not None or (self._method == "auto" and lp.n_col > AUTO_PIQP_COLUMNS):
-            if self._piqp is None:
-                self._large = self._large or PiqpEngine()
-            q = (self._piqp or self._large).solve(lp)
-            if q.status != "failed" or self._piqp is not None:  # ('auto': HiGHS takes over from PIQP)
+        if solved_by_piqp(self._method, lp.n_col):
+            q = self._piqp_lp().solve(lp)
+            if q.status != "failed" or self._method == "piqp":  # ('auto': HiGHS takes over from PIQP)
                 return LpSolution(q.status, q.x, q.objective, q.seconds, q.iterations)
         self._pass(lp)
         shape = (lp.n_col, lp.n_row)
@@ -414,9 +423,7 @@ class LpSolver:
 
     def _feasible_without(self, lp: _core.LpData, A: Any, dropped: np.ndarray, col_lower: np.ndarray | None,
                           col_upper: np.ndarray | None) -> bool:
-        if self._diagnosis is None:
-            self._diagnosis = PiqpEngine()
-        status = self._diagnosis.feasibility(lp, dropped, col_lower, col_upper, A)
+        status = self._piqp_lp().feasibility(lp, dropped, col_lower, col_upper, A)
         if status in ("optimal", "infeasible"):
             return status == "optimal"
         lo, hi = np.where(dropped, -np.inf, lp.row_lower), np.where(dropped, np.inf, lp.row_upper)

@@ -321,7 +321,7 @@ def test_an_infeasible_lp_is_blamed_on_the_same_families_by_piqp_and_by_highs():
             return "failed"
 
     highs = LpSolver()
-    highs._diagnosis = Failing()
+    highs._lp_engine = Failing()  # the PIQP engine of its tests
     assert highs.diagnose_infeasible(lp) == by_piqp
     assert solver.diagnose_infeasible(lp, move_limits_first=True) == ["move_limits"]
 

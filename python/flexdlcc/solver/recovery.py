@@ -74,9 +74,9 @@ class Recovery:
         again (widened, or now elastic), else the run's outcome event (lp_infeasible)."""
         if self.settings.elastic:
             # The elastic LP is feasible by construction (the iterate itself, its violations
-            # taken up by the slacks), so "infeasible" is the engine failing on it: PIQP says so
-            # of the paper arm with two modes per link at iteration 6, where every family
-            # dropped alone "makes it feasible".
+            # taken up by the slacks), so "infeasible" is the engine failing on it. (PIQP said so
+            # of the paper arm with two modes per link while the dense fixed I_p column was in its
+            # QPs: flexdlcc.lp._without_fixed_columns.)
             return self.after_failure(iteration, "infeasible (an elastic LP)", region)
         if "move_limits" in groups and self.may_widen:
             self.widenings += 1

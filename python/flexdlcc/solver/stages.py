@@ -9,7 +9,7 @@ from typing import Sequence
 import numpy as np
 
 from .. import _validate as V
-from ..lp import AUTO_PIQP_COLUMNS
+from ..lp import solved_by_piqp
 from ..problem import FinalTolerance, Problem
 from .options import SolverOptions
 from .scales import light_hubs
@@ -52,8 +52,7 @@ def refuse_hopeless_lps(problem: Problem, options: SolverOptions, grids: Sequenc
     (lp_method 'piqp', and 'auto' above AUTO_PIQP_COLUMNS) are not refused: 1.4 s at 10^4
     set points."""
     m = max(grids)  # the problem's own grid (the coarse grids of a mesh come before it)
-    by_piqp = options.lp_method == "piqp" or (options.lp_method == "auto"
-                                              and lp_columns(problem, m, options.form) > AUTO_PIQP_COLUMNS)
+    by_piqp = solved_by_piqp(options.lp_method, lp_columns(problem, m, options.form))
     if by_piqp or not math.isfinite(options.max_lp_seconds):
         return
     est = estimated_lp_seconds(problem, m)
