@@ -11,6 +11,7 @@ import flexdlcc
 from flexdlcc.cases import paper_two_link, paper_two_link_path
 from flexdlcc.solver import (EVENT_KINDS, Event, GridSolver, Solver, SolverOptions, Stage, Status, TrustRegion,
                              plan_stages)
+from flexdlcc.solver.subproblem import halving_weight, iterate_columns, proximal_cost, proximal_terms
 from flexdlcc.solver.recovery import ELASTIC_SHRINK, MAX_ELASTIC_SHRINKS, MAX_WIDENINGS, WIDEN, Recovery
 from flexdlcc.solver.status import is_outcome, render_message
 from flexdlcc.solver.trust_region import (MIN_PROXIMAL_WEIGHT, PROXIMAL_DECREASE, PROXIMAL_FAST_DECREASE,
@@ -163,6 +164,47 @@ def test_proximal_weight_is_the_trust_region_of_the_proximal_step():
     assert np.allclose(r.dT, [1.0, 2.0]) and r.dm == 0.1   # back to, not beyond, the start
     r.mu = 0.011 / 1e-3
     assert r.collapsed() == {"cause": "proximal_weight", "factor": 1e3}
+
+
+def test_a_rejected_proximal_step_halves_even_when_rows_set_its_length():
+    """A step whose length the rows set (mu far below the weight that would shorten it) raises
+    mu to the halving weight G / C at once, not by doubling: on the step's own line the
+    subproblem max t G - mu t^2 C then takes t = 1/2 (measured on the paper case: 106 -> 93
+    iterations, 25 -> 18 rejected, 7 of them a run of rejections of the same step)."""
+    G, C = 0.003, 2e-5                      # a payload gain [kg] and its proximal cost at mu = 1
+    mu_half = halving_weight(G, C)
+    t = G / (2 * mu_half * C)
+    assert math.isclose(t, 0.5)
+    r = _region(proximal=True)
+    r.update(-1.0, False, halving_weight=mu_half)
+    assert math.isclose(r.mu, mu_half)      # 150, where doubling gives 0.02
+    # a step the weight set (G = 2 mu C): the halving weight is the doubling
+    r = _region(proximal=True)
+    assert math.isclose(halving_weight(2 * r.mu * C, C), PROXIMAL_INCREASE * r.mu)
+    r.update(-1.0, False, halving_weight=1e-6)
+    assert math.isclose(r.mu, PROXIMAL_INCREASE * 0.01)
+    r.update(0.2, True, halving_weight=1e3)  # accepted but poor: doubling only
+    assert math.isclose(r.mu, PROXIMAL_INCREASE ** 2 * 0.01)
+    assert halving_weight(0.0, C) == 0.0 and halving_weight(G, 0.0) == 0.0
+
+
+
+def test_proximal_cost_is_the_subproblems_quadratic_term_of_the_step():
+    """1/2 d' P d of proximal_cost equals the QP's 1/2 x' P x + q' x plus its constant 1/2 x^k' P x^k
+    (P, q of proximal_terms), with the torque smoothing on."""
+    rng = np.random.default_rng(3)
+    K, n = 6, 2
+    lp = types.SimpleNamespace(n_col=2 + K * n + 4 + 3 * 3, col_T=2, col_mp=0, col_Ip=1, col_X=2 + K * n + 4)
+    T, mp, Ip = rng.standard_normal((K, n)), 0.3, 0.01
+    X = rng.standard_normal((4, 3))
+    P, q = proximal_terms(lp, T, mp, Ip, (np.array([2.0, 0.5]), 3.0, 7.0), smoothing=0.4)
+    xk = iterate_columns(lp, T, X, mp, Ip)
+    assert np.array_equal(xk[2:2 + K * n], T.ravel()) and np.array_equal(xk[lp.col_X:], X[1:].ravel())
+    assert xk[0] == mp and xk[1] == Ip and not xk[2 + K * n:lp.col_X].any()
+    x = xk + rng.standard_normal(lp.n_col)
+    qp = 0.5 * x @ (P @ x) + q @ x + 0.5 * xk @ (P @ xk)
+    assert math.isclose(proximal_cost(P, x, xk), qp, rel_tol=1e-12)
+    assert proximal_cost(P, xk, xk) == 0.0
 
 
 # -- the recovery policy -------------------------------------------------------------------
@@ -342,3 +384,4 @@ def test_a_mode_continuation_reaches_the_direct_solves_optimum():
     assert first_main > 0 and set(phases[:first_main]) == {"stage 1/2"} and set(phases[first_main:]) == {"main"}
     assert list(staged.settings["mode_continuation"]) == [1]
     assert staged.payload_mass == pytest.approx(direct.payload_mass, rel=1e-4)
+

@@ -36,8 +36,8 @@ from .progress import Progress
 from .recovery import Recovery
 from .scales import PAYLOAD_CAP_FACTOR, payload_cap, payload_scale
 from .status import Event, Status, render_message
-from .subproblem import (CRITICALITY_FRACTION, full_radius_gain, lp_settings, proximal_smoothing, proximal_terms,
-                         step_cost_paid, takes_proximal_step)
+from .subproblem import (CRITICALITY_FRACTION, full_radius_gain, halving_weight, iterate_columns, lp_settings,
+                         proximal_cost, proximal_smoothing, proximal_terms, step_cost_paid, takes_proximal_step)
 from .trust_region import ACCEPT_RATIO, AT_LIMIT, POOR_RATIO, TrustRegion
 
 __all__ = ["GridSolver", "Iterate", "Direction", "Trial", "RolloutError", "finish_run", "MAX_FALLBACK_VERIFICATIONS"]
@@ -93,6 +93,7 @@ class Direction:
     solution: Any
     transition: Any
     predicted: float
+    proximal_cost: float = 0.0  # 1/2 |step|^2 in the proximal metric at unit weight (mu = 1)
 
     @property
     def torques(self) -> np.ndarray:
@@ -238,7 +239,9 @@ class GridSolver:
                 self.record(k, direction, trial, t_start, (t_lin - t_it, t_asm - t_lin))
                 self.trust_region.update(trial.ratio, trial.accepted, at_limit=relative > AT_LIMIT,
                                          linear_enough=trial.linear_enough,
-                                         iterate_breaks_rows=self.iterate_breaks_rows)
+                                         iterate_breaks_rows=self.iterate_breaks_rows,
+                                         halving_weight=halving_weight(trial.gain_predicted, direction.proximal_cost)
+                                         if self.iterate_feasible() else 0.0)
                 if not trial.accepted:
                     self.recovery.rejected()
                 elif self.accept(k, direction, trial, relative):
@@ -294,6 +297,7 @@ class GridSolver:
         lp = _core.assemble_lp(self.problem.arm.core, self.lin, settings, tr)
         self.assembled_at = time.perf_counter()
         try:
+            P = None
             if self.proximal:
                 P, q = proximal_terms(lp, it.T, it.mp, it.Ip, region.proximal_weights(), self.smoothing)
                 sol = self.lp_solver.solve(lp, P, q)
@@ -304,7 +308,10 @@ class GridSolver:
             return None
         if sol.status == "optimal":
             self.recovery.solved()
-            return Direction(lp, sol.x, sol, tr, -sol.objective + step_cost_paid(lp, sol.x))  # the merit has no step cost
+            unit_cost = (0.0 if P is None else
+                         proximal_cost(P, sol.x, iterate_columns(lp, it.T, it.X, it.mp, it.Ip)) / region.mu)
+            # the merit has no step cost
+            return Direction(lp, sol.x, sol, tr, -sol.objective + step_cost_paid(lp, sol.x), unit_cost)
         if sol.status == "infeasible":
             groups = [] if self.recovery.settings.elastic else self.lp_solver.diagnose_infeasible(
                 lp, move_limits_first=self.recovery.may_widen)
@@ -389,9 +396,15 @@ class GridSolver:
         it = self.iterate = Iterate(trial.T, trial.X, trial.mp, trial.Ip, trial.merit)
         self.lin = None
         self.iterates.accept(self.problem, it.T, it.mp, it.Ip, self.first_iteration + k)
-        if self.final_level and it.mp + self.merit.w_I * it.Ip - it.merit <= self.opt.rho * self.opt.slack_tol:
+        if self.final_level and self.iterate_feasible():
             self.iterates.feasible.append((it.mp, it.Ip, it.T, it.X, self.first_iteration + k))
         return stop
+
+    def iterate_feasible(self) -> bool:
+        """The iterate meets every row the merit penalises (its merit is its objective, within
+        rho slack_tol)."""
+        it = self.iterate
+        return it.mp + self.merit.w_I * it.Ip - it.merit <= self.opt.rho * self.opt.slack_tol
 
     def stopping_criteria(self, k: int, d: Direction, trial: Trial, relative: float) -> bool:
         """The stopping tests of an accepted step (eqs. 35-37: final-state slack, state change,

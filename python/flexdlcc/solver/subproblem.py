@@ -14,7 +14,7 @@ from .options import SolverOptions
 from .scales import light_hubs, payload_cap, payload_scale
 
 __all__ = ["lp_settings", "step_cost_paid", "full_radius_gain", "takes_proximal_step",
-           "proximal_terms", "proximal_smoothing", "CRITICALITY_FRACTION", "PROXIMAL_TIME_FRACTION"]
+           "proximal_terms", "iterate_columns", "proximal_cost", "halving_weight", "proximal_smoothing", "CRITICALITY_FRACTION", "PROXIMAL_TIME_FRACTION"]
 
 def lp_settings(problem: Problem, opt: SolverOptions) -> Any:
     s = _core.LpSettings()
@@ -131,6 +131,34 @@ def proximal_terms(lp: _core.LpData, T: np.ndarray, mp: float, Ip: float, weight
     q[c_T:c_T + T.size] = -(P_T @ T.ravel())
     q[c_mp], q[c_Ip] = -weights[1] * mp, -weights[2] * Ip
     return P, q
+
+
+def iterate_columns(lp: Any, T: np.ndarray, X: np.ndarray | None, mp: float, Ip: float) -> np.ndarray:
+    """The iterate as the subproblem's columns x^k: torques T (K, n) [N m], payload mp [kg] and
+    inertia Ip [kg m^2], the states X (m+1, 2 n1) where the form has them (sparse), every slack
+    0 (there the rows hold their nonlinear values at the iterate)."""
+    x = np.zeros(lp.n_col)
+    x[lp.col_T:lp.col_T + T.size] = T.ravel()
+    x[lp.col_mp], x[lp.col_Ip] = mp, Ip
+    if lp.col_X >= 0 and X is not None:
+        x[lp.col_X:lp.col_X + X[1:].size] = X[1:].ravel()
+    return x
+
+
+def proximal_cost(P: Any, x: np.ndarray, reference: np.ndarray) -> float:
+    """The proximal term 1/2 d' P d of the step d = x - x^k (reference: x^k, `iterate_columns`)."""
+    d = np.asarray(x, dtype=float) - reference
+    return 0.5 * float(d @ (P @ d))
+
+
+def halving_weight(gain_predicted: float, unit_cost: float) -> float:
+    """The proximal weight mu at which the subproblem would take half of a step that predicted
+    gain_predicted of merit and cost unit_cost (1/2 |d|^2 at mu = 1) along the same direction:
+    on the line x^k + t d the subproblem maximises t G - mu t^2 C, whose maximum t = G / (2 mu C)
+    is 1/2 at mu = G / C (0: no such weight, a step without gain or proximal cost). When the step
+    was set by the weight, G = 2 mu C and this is 2 mu; when rows or move limits set it, the
+    weight that shortens it can be orders of magnitude above mu."""
+    return gain_predicted / unit_cost if gain_predicted > 0 and unit_cost > 0 else 0.0
 
 
 def proximal_smoothing(problem: Problem, opt: SolverOptions) -> float:

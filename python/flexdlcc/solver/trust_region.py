@@ -12,11 +12,14 @@ MIN_PROXIMAL_WEIGHT = 1e-9
 
 
 #: The proximal weight is the trust region of the proximal step: x PROXIMAL_INCREASE after a
-#: rejected step (or a ratio below 0.25), / PROXIMAL_DECREASE after a ratio above expand_ratio.
+#: rejected step (or a ratio below 0.25; a rejected step from a feasible iterate raises it to at
+#: least the weight that halves that step, `subproblem.halving_weight`), / PROXIMAL_DECREASE
+#: after a ratio above expand_ratio.
 #: On the paper case an accepted step's ratio is ~1 and a rejected one's projection failed, so
 #: the pair sets the share of rejected iterations (log 1.25 / log 2.5 = 1 in 4). Measured there
 #: (identity metric, no smoothing): 4 / 2: 472 iterations, 149 rejected; 4 / 1.25: 387, 49
-#: rejected; 2 / 1.25: 347, 72 rejected.
+#: rejected; 2 / 1.25: 347, 72 rejected. With the halving weight and the smoothing (paper case):
+#: 93 iterations, 18 rejected, at / 1.25; 96, 27 rejected, at / 1.5; 108, 43 rejected, at / 2.
 PROXIMAL_INCREASE, PROXIMAL_DECREASE = 2.0, 1.25
 
 
@@ -76,15 +79,18 @@ class TrustRegion:
         return w / self.dT0 ** 2, w / self.dm0 ** 2, w / self.dI0 ** 2
 
     def update(self, ratio: float, accepted: bool, *, at_limit: bool = False, linear_enough: bool = False,
-               iterate_breaks_rows: bool = False) -> None:
+               iterate_breaks_rows: bool = False, halving_weight: float = 0.0) -> None:
         """A step's outcome: ratio (gained / predicted merit), accepted; at_limit: it reached
         the move limits; linear_enough: its own rollout matched the model (no correction was
         needed); iterate_breaks_rows: the iterate it started from breaks rows the subproblem
         holds (a ringing start's motor bounds: any step must restore them whatever the weight,
-        so the move limits shorten it until the iterate is feasible)."""
+        so the move limits shorten it until the iterate is feasible); halving_weight: the weight
+        at which the subproblem would take half of this step (`subproblem.halving_weight`): a
+        rejected proximal step raises mu to at least that, so that the next step is shorter even
+        when rows, not the weight, set this one's length."""
         poor = not accepted or ratio < POOR_RATIO
         if poor and self.proximal and not iterate_breaks_rows:
-            self.mu *= PROXIMAL_INCREASE
+            self.mu = max(self.mu * PROXIMAL_INCREASE, halving_weight if not accepted else 0.0)
         elif poor:
             self.scale(REJECT_SHRINK if not accepted else POOR_SHRINK)
         elif self.proximal:
