@@ -59,6 +59,7 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from .solver import SolverOptions
+from .solver.options import MAX_SUB_STEP_REFINEMENTS
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -429,6 +430,8 @@ def _solver(c: _Checker, sd: Any) -> dict:
             out[k] = c.choice(v, key, ("projection", "lp", "none"))
         elif k == "projection_passes":
             out[k] = c.integer(v, key, 1, 100)
+        elif k == "refine_sub_steps":
+            out[k] = c.integer(v, key, 0, MAX_SUB_STEP_REFINEMENTS)
         elif k == "step":
             out[k] = c.choice(v, key, ("auto", "lp", "proximal"))
         elif k == "proximal_weight":

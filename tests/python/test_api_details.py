@@ -151,6 +151,7 @@ def test_every_solver_key_is_validated(key):
     ("verify_rtol", 1e-8, 2.0, ["solver.verify_rtol"]),
     ("lp_tolerance_fraction", 1.0, 1.5, ["solver.lp_tolerance_fraction", "<= 1"]),
     ("mode_continuation", [1, 2], [1, 0], ["solver.mode_continuation[1]", "[1, 19]"]),
+    ("refine_sub_steps", 1, 7, ["solver.refine_sub_steps", "[0, 6]"]),
 ])
 def test_solver_keys_ranges(key, good, bad, words):
     data = tomllib.loads(RIGID)

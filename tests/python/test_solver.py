@@ -385,3 +385,25 @@ def test_a_mode_continuation_reaches_the_direct_solves_optimum():
     assert list(staged.settings["mode_continuation"]) == [1]
     assert staged.payload_mass == pytest.approx(direct.payload_mass, rel=1e-4)
 
+
+def test_a_result_the_continuous_model_rejects_is_solved_on_finer_sub_steps():
+    """Hubs of 0.01 kg m^2: on the automatic n_sub = 6 the optimum breaks a motor bound in the
+    continuous re-simulation by 6.6e-4 N m (allowed 6.3e-4) however densely it is sampled; the
+    solve goes on from it on n_sub = 12, where the same optimum (to 1e-4) verifies. Without the
+    refinement it ends not_verified."""
+    p = paper_two_link(hub_inertia=0.01)
+    assert p.n_sub_used == 6
+    plain = flexdlcc.solve(p, refine_sub_steps=0, progress=False)
+    assert plain.status == "not_verified" and plain.verification.worst_torque_violation > 6.3e-4
+    r = flexdlcc.solve(p, progress=False)
+    assert r.status == "converged" and r.verified, r.message
+    assert r.problem["n_sub"] == 12 and r.verification.worst_torque_violation < 6.3e-4
+    event = next(e for e in r.events if e.kind == "sub_steps_refined")
+    assert event.data["n_sub"] == [6, 12] and event.data["kept"] == "refined"
+    assert event.data["other"]["status"] == "not_verified" and "n_sub = 12" in r.message
+    phases = [h.phase for h in r.history]
+    assert "n_sub 6" in phases and phases[-1] == "main" and len(r.history) > plain.iterations
+    assert r.payload_mass == pytest.approx(plain.payload_mass, rel=1e-4)
+    # an explicit n_sub is the user's: not refined
+    fixed = flexdlcc.solve(p.replace(n_sub=6), progress=False)
+    assert fixed.status == "not_verified" and not any(e.kind == "sub_steps_refined" for e in fixed.events)

@@ -115,8 +115,7 @@ def _solve(problem: Problem, options: SolverOptions) -> Result:
                     # moves. After a coarser model the optimum moves by a fifth or more on the
                     # paper arm, and the run starts as from any guess (hubs 0.01 kg m^2 on 2
                     # modes from the 1-mode optimum: 365 iterations with these, 103 without).
-                    dT = 0.25 * float(prob.K1.max()) if dT is None else dT
-                    dm = max(0.05 * mp0, 1e-3) if dm is None else dm
+                    dT, dm = _near_move_limits(prob, options, mp0)
                 result = run(T0, mp0, dT, dm, Ip0)
             for h in result.history:
                 h.phase = "main" if last else f"stage {level + 1}/{len(stages)}"
@@ -128,6 +127,7 @@ def _solve(problem: Problem, options: SolverOptions) -> Result:
                 going_on += ("lp_infeasible",)
             if result.status not in going_on and not last:
                 break
+        result = _refine_sub_steps(problem, options, result, history, iterates)
     except (KeyboardInterrupt, _Interrupted):
         result = _interrupted_result(problem, options, iterates, history)
     result.history = history
@@ -142,6 +142,57 @@ def _solve(problem: Problem, options: SolverOptions) -> Result:
             and result.status in ("max_iterations", "trust_region_collapsed", "not_verified", "lp_infeasible")
             and not result.verified):
         result = _retry_without_penalty_stages(problem, options, result)
+    return result
+
+
+def _near_move_limits(problem: Problem, options: SolverOptions, mp0: float) -> tuple[float, float]:
+    """The first move limits [N m, kg] of a run that starts near the solution of a problem
+    almost the same (another grid, tolerance or n_sub): a quarter of the largest stall torque
+    and 5 % of the payload mp0 [kg] (at least 1 g), unless the options set them."""
+    dT, dm = options.torque_move_limit, options.payload_move_limit
+    return (0.25 * float(problem.K1.max()) if dT is None else dT,
+            max(0.05 * mp0, 1e-3) if dm is None else dm)
+
+
+def _refine_sub_steps(problem: Problem, options: SolverOptions, result: Result, history: list,
+                      iterates: Iterates) -> Result:
+    """SolverOptions.refine_sub_steps: a result that converged on the discrete problem but that
+    the continuous model does not verify is the optimum of a discrete problem too coarse for
+    the constraints active at it. With n_sub chosen automatically, solve again from it on twice
+    the sub-steps, and keep the better result (`_ranking`: verified first); up to
+    refine_sub_steps times while the result stays unverified. The history holds every run (the
+    earlier ones as phase 'n_sub N')."""
+    if problem.n_sub is not None or not options.verify:
+        return result
+    rank = _ranking(problem, options)
+    n_sub = problem.n_sub_used
+    for _ in range(options.refine_sub_steps):
+        if result.status != Status.NOT_VERIFIED:
+            break
+        fine = problem.replace(n_sub=2 * n_sub)
+        reasons = list(result.verification.reasons)
+        Progress.announce(options.progress, f"the result on n_sub = {n_sub} does not verify ({'; '.join(reasons)}); "
+                          f"solving again on n_sub = {fine.n_sub_used}")
+        for h in history:
+            if h.phase == "main":
+                h.phase = f"n_sub {n_sub}"
+        iterates.feasible = []  # the fallbacks of the finer run are its own iterates
+        dT, dm = _near_move_limits(fine, options, result.payload_mass)
+        with Progress.stage(f"n_sub {fine.n_sub_used}"):
+            refined = _run(fine, options, result.torques, result.payload_mass, dT, dm, len(history), True,
+                           result.payload_inertia, iterates)
+        history.extend(refined.history)
+        if refined.status == Status.INTERRUPTED:
+            raise _Interrupted
+        kept = "refined" if rank(refined) > rank(result) else "first"
+        best, other = (refined, result) if kept == "refined" else (result, refined)
+        best.events = list(best.events) + [Event("sub_steps_refined", data={
+            "n_sub": [n_sub, fine.n_sub_used], "reasons": reasons, "kept": kept,
+            "other": {"status": other.status, "payload_mass": other.payload_mass, "verified": other.verified}})]
+        best.message = render_message(best.events)
+        result, n_sub = best, fine.n_sub_used
+        if kept == "first":
+            break
     return result
 
 

@@ -21,6 +21,10 @@ START_NAMES = ("auto", "zero", "smooth", "path", "rigid", "best", "random")
 CORRECTIONS = ("projection", "lp", "none")
 
 
+#: Most refinements of SolverOptions.refine_sub_steps (each doubles n_sub: 64 times the sub-steps).
+MAX_SUB_STEP_REFINEMENTS = 6
+
+
 #: The subproblem of an iteration (SolverOptions.step).
 STEPS = ("auto", "lp", "proximal")
 
@@ -135,6 +139,14 @@ class SolverOptions:
       first iteration, as from the default start).
     expand_ratio: step ratio above which a step at the move limit doubles them.
     verify: re-simulate the result with the continuous model (rtol verify_rtol).
+    refine_sub_steps: with n_sub chosen automatically, a result that converged on the discrete
+      problem but that the continuous model does not verify is solved again from there on
+      twice the sub-steps, up to this many times (0: never), keeping the best result
+      (verified first). n_sub is chosen for the fastest mode's phase error, but at the optimum
+      the motor bounds are active and take the discrete map's joint speeds at their word:
+      hubs 0.01 kg m^2 on n_sub = 6 broke a bound by 6.6e-4 N m (allowed 6.3e-4) at every
+      sample density (8 to 256 per interval); on n_sub = 12 by 2.8e-4, verified, the payload
+      0.615959 -> 0.615928 kg.
     elastic: after an LP that is infeasible beyond its move limits, go on in elastic mode (the
       path constraints penalised at rho, like the merit) instead of stopping; the result is
       'lp_infeasible' unless the ILP gets back to a feasible trajectory.
@@ -204,6 +216,7 @@ class SolverOptions:
     lp_tolerance_fraction: float = 0.5
     mesh: Sequence[int] | None = None
     verify: bool = True
+    refine_sub_steps: int = 2
     verify_rtol: float = 1e-9
     substep_points: int | None = None
     tip_substep_points: int = 16
@@ -230,6 +243,7 @@ class SolverOptions:
         if self.correction not in CORRECTIONS:
             raise ValueError(f"correction must be one of {', '.join(CORRECTIONS)}, got {self.correction!r}")
         self.projection_passes = V.integer(self.projection_passes, "projection_passes", 1, 100)
+        self.refine_sub_steps = V.integer(self.refine_sub_steps, "refine_sub_steps", 0, MAX_SUB_STEP_REFINEMENTS)
         if self.step not in STEPS:
             raise ValueError(f"step must be one of {', '.join(STEPS)}, got {self.step!r}")
         self.proximal_weight = V.positive(self.proximal_weight, "proximal_weight")

@@ -99,6 +99,10 @@ _RENDER: dict[str, tuple[str, Any]] = {
         "the cap if a payload that heavy is meant)")),
     "start_diverged": ("; ", lambda e: (f"the automatic initial guess diverged ({e.data['error']}), so the solve "
                                         "started from zero torque")),
+    "sub_steps_refined": ("(", lambda e: (
+        f"n_sub = {e.data['n_sub'][0]} gave a result the continuous model does not verify ("
+        + "; ".join(e.data["reasons"]) + f"), so it was solved again on n_sub = {e.data['n_sub'][1]}"
+        + ("" if e.data["kept"] == "refined" else f", which ended {_said(e.data['other'])}; the first result is kept"))),
     "retry_without_penalty_stages": ("(", lambda e: (
         f"solved again without the penalty stages: with them the solve ended {_said(e.data['other'])}"
         if e.data["kept"] == "retry" else f"a second solve without the penalty stages ended {_said(e.data['other'])}")),
