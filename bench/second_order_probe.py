@@ -14,6 +14,12 @@ map (`LpData.curvature`), solved by PIQP (`flexdlcc.lp.PiqpEngine`).
    payload kg alike), the node-state change it predicts and the nonlinear defects of its
    multiple-shooting iterate (scaled by the slack units), i.e. how far the linear model of
    one interval holds on this arm.
+4. Along the default solve (the iterate after 40 iterations, ~0.243 kg): five steps of the
+   proximal QP against five steps of an SQP with the exact Hessian of the Lagrangian (the
+   proximal QP's multipliers), convexified by sigma A_a' A_a over the equality and active rows
+   (sigma x 4 until positive semidefinite, then any negative eigenvalue clipped), each judged
+   by the solver's own try_step (rollout, projection, merit); and the inertia of the Hessian
+   reduced to the null space of the rows and column bounds active at the QP's solution.
 
 Run:  .venv/bin/python bench/second_order_probe.py   (the installed package; writes bench/results/second_order.md)
 """
@@ -58,6 +64,105 @@ def unpack(p, lp, x):
     T = x[lp.col_T:lp.col_T + 2 * p.torque_nodes].reshape(p.torque_nodes, 2)
     Xs = np.vstack([p.X_initial, x[lp.col_X:lp.col_X + 8 * p.set_points].reshape(p.set_points, 8)])
     return Xs, T, float(x[lp.col_mp])
+
+
+def _hessian_columns(p, lp, H):
+    """The Hessian blocks (m, 12, 12) over [X(j), T(j), m_p, I_p] placed on the LP's columns (dense)."""
+    m, ns, size = p.set_points, p.arm.n_state, H.shape[1]
+    idx = np.full((m, size), -1)
+    j = np.arange(m)
+    idx[1:, :ns] = lp.col_X + ns * (j[1:, None] - 1) + np.arange(ns)
+    idx[:, ns:ns + 2] = lp.col_T + 2 * j[:, None] + np.arange(2)
+    idx[:, ns + 2], idx[:, ns + 3] = lp.col_mp, lp.col_Ip
+    r, c = np.broadcast_to(idx[:, :, None], H.shape), np.broadcast_to(idx[:, None, :], H.shape)
+    keep = (r >= 0) & (c >= 0)
+    return sp.csc_matrix((H[keep], (r[keep], c[keep])), shape=(lp.n_col, lp.n_col)).toarray()
+
+
+def sqp_steps(p, start_iterations: int = 40, steps: int = 5, mu: float = 0.04) -> list[str]:
+    """Section 4: proximal against convexified exact-Hessian steps from the same iterate."""
+    import flexdlcc
+    from flexdlcc.solver.iteration import Direction, GridSolver, Iterate
+    from flexdlcc.solver.subproblem import proximal_terms
+    core, m, ns = p.arm.core, p.set_points, p.arm.n_state
+    dmap = _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval)
+    start = flexdlcc.solve(p, progress=False, max_iterations=start_iterations, verify=False, threads=1)
+    rows, runs = [], {}
+    for kind in ("proximal", "sqp"):
+        gs = GridSolver(p, SolverOptions(progress=False, threads=1))
+        gs.start(start.torques, start.payload_mass)
+        weight, payloads, seconds = mu, [], []
+        for k in range(steps):
+            it = gs.iterate
+            gs.lin = None
+            gs.linearise()
+            region = gs.trust_region
+            region.mu = weight
+            s = gs.settings
+            s.Delta_T, s.Delta_m, s.Delta_I = region.dT, region.dm, region.dI
+            lp = _core.assemble_lp(core, gs.lin, s, None)
+            P0, q0 = proximal_terms(lp, it.T, it.mp, it.Ip, region.proximal_weights(), gs.smoothing)
+            sol = PiqpEngine().solve(lp, P0, q0)
+            t0 = time.perf_counter()
+            if kind == "sqp":
+                W = (lp.curvature.T @ sol.y).reshape(m, -1)
+                step = 1e-5 * np.concatenate([SCALE, [0.63, 0.63], [max(it.mp, 0.1), 1.0]])
+                PH = _hessian_columns(p, lp, _core.bench.lagrangian_hessian(core, dmap, it.X, it.T, it.mp, 0.0, W,
+                                                                            step, 1))
+                A = lp.A.toarray()
+                eq = lp.row_lower == lp.row_upper
+                act = (~eq) & (np.abs(sol.y) > 1e-9)
+                at_bound = (sol.x <= lp.col_lower + 1e-9) | (sol.x >= lp.col_upper - 1e-9)
+                Z = sla.null_space(np.vstack([A[eq | act], np.eye(lp.n_col)[at_bound]]))
+                er = np.linalg.eigvalsh(Z.T @ PH @ Z)
+                Aa, sigma = A[eq | act], 1.0
+                while True:
+                    Pt = PH + sigma * Aa.T @ Aa + P0.toarray()
+                    w, V = np.linalg.eigh(0.5 * (Pt + Pt.T))
+                    if w.min() > -1e-10 * np.abs(w).max() or sigma > 1e12:
+                        break
+                    sigma *= 4
+                Pt = (V * np.maximum(w, 0.0)) @ V.T
+                xk = np.zeros(lp.n_col)
+                xk[lp.col_T:lp.col_T + it.T.size] = it.T.ravel()
+                xk[lp.col_mp], xk[lp.col_Ip] = it.mp, it.Ip
+                xk[lp.col_X:lp.col_X + ns * m] = it.X[1:].ravel()
+                sol = PiqpEngine().solve(lp, sp.csc_matrix(Pt), -(Pt @ xk))
+                rows.append(f"| {k + 1} | {Z.shape[1]} | {int((er < 0).sum())} | {er.min():.3g} .. {er.max():.3g} | "
+                            f"{sigma:g} |")
+            seconds.append(time.perf_counter() - t0)
+            if sol.status != "optimal":
+                payloads.append(f"QP {sol.status}")
+                break
+            trial = gs.try_step(Direction(lp, sol.x, sol, None, -float(lp.cost @ sol.x), 0.0))
+            if trial.accepted:
+                gs.iterate = Iterate(trial.T, trial.X, trial.mp, trial.Ip, trial.merit)
+                payloads.append(f"{trial.mp:.6f}")
+            else:
+                weight *= 2
+                payloads.append("rejected")
+        runs[kind] = (payloads, seconds)
+    out = ["## Exact-Hessian steps along the solve", "",
+           f"From the default solve's iterate after {start_iterations} iterations ({start.payload_mass:.6f} kg), "
+           f"{steps} steps each, proximal weight mu = {mu} (doubled after a rejection), every step judged by the "
+           "solver's own try_step (rollout, projection, merit). SQP: the exact Hessian of the Lagrangian at the "
+           "proximal QP's multipliers plus the proximal term, convexified by sigma A_a' A_a over the equality and "
+           "active rows, then any negative eigenvalue clipped.", "",
+           "| step | proximal: payload kg | SQP: payload kg | SQP: Hessian + QP s |", "|---|---|---|---|"]
+    for k in range(steps):
+        cell = [runs[kind][0][k] if k < len(runs[kind][0]) else "-" for kind in ("proximal", "sqp")]
+        t = f"{runs['sqp'][1][k]:.2f}" if k < len(runs["sqp"][1]) else "-"
+        out.append(f"| {k + 1} | {cell[0]} | {cell[1]} | {t} |")
+    out += ["", "The Hessian reduced to the null space of the rows and column bounds active at the proximal QP's "
+            "solution (one C++ thread):", "",
+            "| step | dimension | negative eigenvalues | eigenvalues | sigma |", "|---|---|---|---|---|"] + rows
+    last = {kind: next((float(v) for v in reversed(runs[kind][0]) if v[0].isdigit()), start.payload_mass)
+            for kind in runs}
+    out += ["", f"After {steps} steps: proximal {last['proximal']:.6f} kg, SQP {last['sqp']:.6f} kg, each SQP step "
+            f"{min(runs['sqp'][1]):.1f} to {max(runs['sqp'][1]):.1f} s for its Hessian and QP. On the active manifold "
+            "the Hessian has about as many negative eigenvalues as positive, of the same size: the convexified "
+            "model drops the negative half of the curvature, and its steps gain no more than the proximal ones.", ""]
+    return out
 
 
 def main() -> None:
@@ -115,7 +220,7 @@ def main() -> None:
     Ax = A @ sol.x
     active = (~eq) & ((np.abs(Ax - lo) < 1e-7 * (1 + np.abs(lo))) | (np.abs(Ax - hi) < 1e-7 * (1 + np.abs(hi))))
     out += ["## At the IPOPT optimum (0.25327 kg), LP with move limits 1e-4, PIQP", "",
-            f"- LP payload {sol.x[lp['col_mp']]:.6f} kg (inside its move limits), PIQP {sol.iterations} iterations, "
+            f"- LP payload {sol.x[lp.col_mp]:.6f} kg (inside its move limits), PIQP {sol.iterations} iterations, "
             f"{sol.seconds:.3f} s; stationarity |cost + A'y| on the {int(free.sum())} free columns: "
             f"{np.abs(g[free]).max():.1e}; largest |y|: {np.abs(sol.y).max():.3g}.",
             f"- Active rows at the LP's solution: {int(active.sum())} (a vertex: as many as the 61 torques and "
@@ -149,6 +254,7 @@ def main() -> None:
             "deflection rates of later nodes by tenths (the light arm's fast mode), and the interval "
             "maps' second-order error on that change (the defects, x 1e3 in the merit) outweighs "
             "the payload the step gains until the move limits are ~1e-5.", ""]
+    out += sqp_steps(p)
     path = os.path.join(HERE, "results", "second_order.md")
     with open(path, "w") as f:
         f.write("\n".join(out))
