@@ -12,7 +12,7 @@ The held-against-linear torque table of docs/validation.md is
         --torques hold,linear --jobs 2 --out torque_shape
 
 Each row: the payload [kg], status, verified (on its own model), iterations and wall seconds of
-the solve on N modes, the highest free-joint frequency and n_sub of that model, and on the
+the solve on N modes, the highest free-joint frequency of that model and the n_sub the result was solved on, and on the
 refined model (N + 2 modes): the largest joint speed and the tip speed at t_f, the tip's
 distance from the goal, the worst motor-bound excess and whether it verifies; start: the
 default initial guess, or with --from-fewer-modes the solutions on 1 .. N - 1 modes
@@ -53,7 +53,7 @@ p = cases.paper_two_link(modes=modes, torque=torque, **kw)
 t0 = time.perf_counter()
 r = flexdlcc.solve(p, SolverOptions(threads=1, progress=False, mode_continuation=list(range(1, modes)) if fewer else []))
 row = dict(payload=r.payload_mass, status=str(r.status), verified=r.verification.verified, iterations=r.iterations,
-           seconds=time.perf_counter() - t0, n_sub=p.n_sub_used, w_max=p.w_max, message=r.message)
+           seconds=time.perf_counter() - t0, n_sub=r.problem["n_sub"], w_max=p.w_max, message=r.message)
 f = r.verification.refined
 if f is not None:
     row["refined"] = dict(modes=f.modes, verified=f.verified, joint_speed=f.joint_speed, tip_speed=f.tip_speed,
