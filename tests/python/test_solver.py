@@ -59,6 +59,19 @@ def test_plan_on_a_fine_grid_goes_through_the_coarse_ones():
     assert plan_stages(p, SolverOptions(mesh=[])) == [Stage(3000, final=True)]
     coarse = plan_stages(p, SolverOptions())[0]
     assert coarse.problem(p).set_points == 30 and coarse.label(0, 3, p) == "stage 1/3 (30 set points)"
+    # a guess on the problem's own grid: no automatic coarse grids (an explicit mesh stays)
+    guess = np.zeros((p.torque_nodes, 2))
+    assert plan_stages(p, SolverOptions(initial_torque=guess)) == [Stage(3000, final=True)]
+    assert [s.set_points for s in plan_stages(p, SolverOptions(initial_torque=guess, mesh=[300]))] == [300, 3000]
+
+
+def test_an_initial_torque_array_on_a_fine_grid_is_the_first_iterate():
+    """m = 300 with the automatic mesh: an array of the problem's shape is taken as it is (it
+    was refused for not having the 30-point stage's shape)."""
+    p = paper_two_link(set_points=300)
+    T0 = flexdlcc.solver.initial_torques(p, "smooth")
+    r = flexdlcc.solve(p, initial_torque=T0, max_iterations=1, verify=False, progress=False)
+    assert r.history[0].phase == "main" and r.torques.shape == T0.shape
 
 
 def test_plan_of_a_given_path_tightens_its_tolerance_first():

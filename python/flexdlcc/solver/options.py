@@ -107,7 +107,8 @@ class SolverOptions:
     mesh: grid sizes to solve on first, coarse to fine (the problem's own set_points last);
       the continuation stages run on the first. None: automatic (`auto_mesh`): a flexible
       arm on more than AUTO_MESH_ABOVE set points (with n_sub chosen automatically) is solved
-      on 30 set points first, then on x10 finer grids below half of its own; [] for none.
+      on 30 set points first, then on x10 finer grids below half of its own, unless
+      initial_torque is an array (a guess on the problem's own grid); [] for none.
     path_continuation: given-path mode: path tolerances [rad] solved for first, loosest first
       (those above the problem's eps_path), each from the previous solution; none by default
       (initial_torque 'path' starts on the path; e.g. (0.1, 0.01, 0.001) helps a start that

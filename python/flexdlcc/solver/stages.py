@@ -170,9 +170,12 @@ def plan_stages(problem: Problem, options: SolverOptions) -> list[Stage]:
        and 'none' corrections, none with the projection): the nonlinearity of the final
        vibration state limits the ILP's steps, and a loose end condition lets it find the
        payload first;
-    (all on the first grid) then 5. each coarse grid of SolverOptions.mesh (None: `auto_mesh`)
-    and last the problem itself."""
-    mesh = auto_mesh(problem) if options.mesh is None else options.mesh
+    (all on the first grid) then 5. each coarse grid of SolverOptions.mesh (None: `auto_mesh`,
+    unless initial_torque is an array) and last the problem itself."""
+    # An initial_torque array is a guess on the problem's own grid: no automatic coarse grid
+    # before it (it would be refused there for its shape).
+    guess_given = not isinstance(options.initial_torque, str)
+    mesh = (([] if guess_given else auto_mesh(problem)) if options.mesh is None else options.mesh)
     grids = [V.integer(int(m), "mesh entry", 2) for m in mesh] + [problem.set_points]
     flexible = problem.arm.n_coordinates > problem.arm.n_links
     # The continuation stages serve the hypersensitive end state of a flexible arm; along a
