@@ -7,7 +7,7 @@ from __future__ import annotations
 import math
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import highspy
@@ -359,6 +359,9 @@ class LpSolver:
             if r.status != "failed":
                 objective = float(lp.cost @ r.x) if r.x is not None else math.nan
                 return LpSolution(r.status, r.x, objective, r.seconds, r.iterations)
+            # the LP below is the step; its time includes the QP's that failed
+            sol = self.solve(lp)
+            return replace(sol, seconds=sol.seconds + r.seconds)
         if solved_by_piqp(self._method, lp.n_col):
             q = self._piqp_lp().solve(lp)
             if q.status != "failed" or self._method == "piqp":  # ('auto': HiGHS takes over from PIQP)

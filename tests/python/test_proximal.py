@@ -176,3 +176,33 @@ def test_piqp_leaves_fixed_columns_out_and_solves_the_same_problem():
         assert np.all(value >= lp2.row_lower - 1e-7) and np.all(value <= lp2.row_upper + 1e-7)
         free = (sol.x > lo + 1e-6) & (sol.x < hi - 1e-6)
         assert np.abs((lp2.cost + lp2.A.T @ sol.y)[free]).max() < 1e-6
+
+
+def test_the_smoothing_weight_is_capped_where_it_would_wreck_the_qp():
+    """(tau / Omega)^4 on the paper case: 1056 at m = 30 (tau = 0.19 s), capped at
+    MAX_PROXIMAL_SMOOTHING from m ~ 530 on (at m = 3000 it would be 1.06e11, and PIQP fails)."""
+    from flexdlcc.solver.subproblem import MAX_PROXIMAL_SMOOTHING, proximal_smoothing
+    opt = SolverOptions()
+    assert proximal_smoothing(cases.paper_two_link(), opt) == pytest.approx((0.19 * 30) ** 4)
+    assert proximal_smoothing(cases.paper_two_link(set_points=3000), opt) == MAX_PROXIMAL_SMOOTHING
+    assert proximal_smoothing(cases.paper_two_link(set_points=300), opt) == pytest.approx((0.19 * 300) ** 4)
+
+
+def test_a_qp_the_engine_fails_on_is_solved_as_the_lp_and_timed_with_it():
+    """The LP fallback of a failed QP reports the QP's time too (the iteration record's LP time
+    hid 25 s a QP at m = 3000 before its smoothing was capped)."""
+    from flexdlcc.lp import QpSolution
+    p = cases.paper_two_link(set_points=10)
+    opt = SolverOptions()
+    s = lp_settings(p, opt)
+    s.Delta_T, s.Delta_m, s.Delta_I = p.K1.copy(), 0.1, 0.1
+    T = initial_torques(p, "smooth")
+    lin = p.linearise(p.rollout(T, 0.0, 0.0), T, 0.0, 0.0)
+    lp = _core.assemble_lp(p.arm.core, lin, s, None)
+    solver = LpSolver("auto")
+    solver._qp = SimpleNamespace(solve=lambda lp, P, q: QpSolution("failed", None, None, float("nan"), 5.0, 100))
+    P, q = proximal_terms(lp, T, 0.0, 0.0, (np.ones(2), 1.0, 1.0), 0.0)
+    sol = solver.solve(lp, P, q)
+    plain = LpSolver("auto").solve(lp)
+    assert sol.status == "optimal" and sol.seconds >= 5.0
+    assert np.allclose(sol.x, plain.x) and sol.objective == pytest.approx(plain.objective)

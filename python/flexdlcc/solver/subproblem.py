@@ -14,7 +14,7 @@ from .options import SolverOptions
 from .scales import light_hubs, payload_cap, payload_scale
 
 __all__ = ["lp_settings", "step_cost_paid", "full_radius_gain", "takes_proximal_step",
-           "proximal_terms", "iterate_columns", "proximal_cost", "halving_weight", "proximal_smoothing", "CRITICALITY_FRACTION", "PROXIMAL_TIME_FRACTION"]
+           "proximal_terms", "iterate_columns", "proximal_cost", "halving_weight", "proximal_smoothing", "CRITICALITY_FRACTION", "PROXIMAL_TIME_FRACTION", "MAX_PROXIMAL_SMOOTHING"]
 
 def lp_settings(problem: Problem, opt: SolverOptions) -> Any:
     s = _core.LpSettings()
@@ -161,11 +161,22 @@ def halving_weight(gain_predicted: float, unit_cost: float) -> float:
     return gain_predicted / unit_cost if gain_predicted > 0 and unit_cost > 0 else 0.0
 
 
+#: Largest weight (tau / Omega)^4 of the second differences in the proximal term. The term
+#: weighs a torque step's component at the grid's highest frequency 16 (tau / Omega)^4 times
+#: its mean square, so that weight is the QP's condition number in the torques; it grows as
+#: m^4. Measured on the paper case's first QP from the smooth start: at m = 3000 (tau / Omega
+#: = 570) PIQP failed after 1200 iterations (25 s, every setting), where at 1e8 it solved in
+#: 21 (0.76 s); m = 300 (1.06e7) solves in 17. Capped, the steps are smooth over
+#: Omega MAX_PROXIMAL_SMOOTHING^(1/4) = 100 intervals instead of tau (still (0.01 s x
+#: 298 rad/s)^4 = 79 times the weight on the paper arm's fast mode at m = 10000).
+MAX_PROXIMAL_SMOOTHING = 1e8
+
+
 def proximal_smoothing(problem: Problem, opt: SolverOptions) -> float:
     """(tau / Omega)^4, the weight of the second differences in the proximal term (tau:
     SolverOptions.proximal_time_scale; None: PROXIMAL_TIME_FRACTION x the motion time on an
-    arm with light hubs, 0 on others)."""
+    arm with light hubs, 0 on others), at most MAX_PROXIMAL_SMOOTHING."""
     tau = opt.proximal_time_scale
     if tau is None:
         tau = PROXIMAL_TIME_FRACTION * (problem.t_final - problem.t_start) if light_hubs(problem) else 0.0
-    return (tau / problem.interval) ** 4
+    return min((tau / problem.interval) ** 4, MAX_PROXIMAL_SMOOTHING)
