@@ -146,8 +146,8 @@ class SolverOptions:
       (verified first). n_sub is chosen for the fastest mode's phase error, but at the optimum
       the motor bounds are active and take the discrete map's joint speeds at their word:
       hubs 0.01 kg m^2 on n_sub = 6 broke a bound by 6.6e-4 N m (allowed 6.3e-4) at every
-      sample density (8 to 256 per interval); on n_sub = 12 by 2.8e-4, verified, the payload
-      0.615959 -> 0.615928 kg.
+      sample density (8 to 256 per interval); solved on from there on n_sub = 12 it converges
+      and verifies after 9 more iterations, 0.615959 -> 0.615919 kg.
     elastic: after an LP that is infeasible beyond its move limits, go on in elastic mode (the
       path constraints penalised at rho, like the merit) instead of stopping; the result is
       'lp_infeasible' unless the ILP gets back to a feasible trajectory.

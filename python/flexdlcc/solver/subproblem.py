@@ -13,8 +13,9 @@ from ..problem import Problem
 from .options import SolverOptions
 from .scales import light_hubs, payload_cap, payload_scale
 
-__all__ = ["lp_settings", "step_cost_paid", "full_radius_gain", "takes_proximal_step",
-           "proximal_terms", "iterate_columns", "proximal_cost", "halving_weight", "proximal_smoothing", "CRITICALITY_FRACTION", "PROXIMAL_TIME_FRACTION", "MAX_PROXIMAL_SMOOTHING"]
+__all__ = ["lp_settings", "step_cost_paid", "full_radius_gain", "takes_proximal_step", "proximal_terms",
+           "iterate_columns", "proximal_cost", "halving_weight", "proximal_smoothing", "CRITICALITY_FRACTION",
+           "PROXIMAL_TIME_FRACTION", "MAX_PROXIMAL_SMOOTHING"]
 
 def lp_settings(problem: Problem, opt: SolverOptions) -> Any:
     s = _core.LpSettings()
