@@ -85,9 +85,12 @@ def auto_mesh(problem: Problem) -> list[int]:
 
     A flexible arm's continuation stages take hundreds of iterations; on a coarse grid each
     costs a fraction of a fine one, and the fine grid then starts from the interpolated coarse
-    torques (paper arm at m = 300: 34 iterations on the fine grid, 153 s in all, against no
-    convergence in 200 fine iterations). Rigid arms and problems with a fixed n_sub (whose
-    coarse step would be longer) get none."""
+    torques (measured with the LP step and its continuation stages, paper arm at m = 300: 34
+    iterations on the fine grid, 153 s in all, against no convergence in 200 fine
+    iterations). With the proximal step the held-torque optimum moves with the grid and the
+    coarse solution is a poor start: at m = 10000 the 300-point stage ran 282 iterations in
+    9 min from the 30-point optimum, the payload climbing from 0.2533 to 0.571 kg. Rigid arms
+    and problems with a fixed n_sub (whose coarse step would be longer) get none."""
     m = problem.set_points
     flexible = problem.arm.n_coordinates > problem.arm.n_links
     if not flexible or problem.n_sub is not None or m <= AUTO_MESH_ABOVE:
