@@ -19,6 +19,9 @@ split into its sub-steps; one rk4-step Function mapped over all m n_sub sub-step
 grid-points-only form (one Function for the whole interval map, F.map(m)) is kept as
 solve_ipopt(..., shooting='interval') but is far too slow at n_sub = 136 (see peer.md).
 Extra rows (--strict-at, default m = 30): IPOPT with the motor bounds at every sub-step point.
+solve_ipopt also models a tip-deflection bound (problem.d_max, not used by main()): flexdlcc's
+tip polygon at its points (CasadiArm.tip_functions, checked against arm.tip_paths by tip_check),
+and, with objective='final_slack' (and payload_fixed), the feasibility problem.
 flexdlcc runs in a forked child with a soft (callback) and a hard (kill) wall-time cap.
 
 CasADi is an optional bench dependency:   pip install casadi      (3.8.x, PyPI)
@@ -184,6 +187,29 @@ class CasadiArm:
         zdd = self._solve(self.mass_matrix(z, mp, Ip), rhs)
         return ca.Function("f", [X, tau, mp, Ip], [ca.vertcat(zd, zdd)], ["X", "tau", "mp", "Ip"], ["Xdot"])
 
+    def tip_functions(self) -> tuple[ca.Function, ca.Function]:
+        """(tip(z) -> (p_tip, p_rigid), d(z) = p_tip - p_rigid), both SX, written out from the
+        chain itself (not from _chain): link i's root angle A_i = sum_{k<=i} theta_k + the tip
+        slopes of the links before it (slope . d_k), its tip at root + R(A_i) [L_i, e_i] with e_i
+        the sum of its modal coordinates (shape functions 1 at the tip); the rigid pose is the
+        same chain with all modal coordinates zero (angles sum_{k<=i} theta_k, tips at L_i)."""
+        z = ca.SX.sym("z", self.n1)
+        A = Ar = 0
+        p = ca.SX.zeros(2, 1)
+        pr = ca.SX.zeros(2, 1)
+        for i, lk in enumerate(self.links):
+            N, f, L = lk["N"], lk["first"], lk["L"]
+            A = A + z[i]
+            Ar = Ar + z[i]
+            e = ca.sum1(z[f:f + N]) if N else 0
+            p = p + ca.vertcat(L * ca.cos(A) - e * ca.sin(A), L * ca.sin(A) + e * ca.cos(A))
+            pr = pr + L * ca.vertcat(ca.cos(Ar), ca.sin(Ar))
+            if N:
+                A = A + ca.dot(ca.DM(lk["slope"]), z[f:f + N])
+        tip = ca.Function("tip", [z], [p, pr], ["z"], ["tip", "rigid"])
+        dfun = ca.Function("tip_deflection", [z], [p - pr], ["z"], ["d"])
+        return tip, dfun
+
 
 def model_check(arm, samples: int = 200, seed: int = 0) -> dict:
     """max over random states of |f_casadi - f_C++| / |f_C++| (and the same for numpy and
@@ -210,6 +236,44 @@ def model_check(arm, samples: int = 200, seed: int = 0) -> dict:
     cond = [np.linalg.cond(arm.mass_matrix(np.r_[rng.uniform(-np.pi, np.pi, n), rng.normal(scale=1e-2, size=n1 - n)],
                                            rng.uniform(0, 2))) for _ in range(50)]
     return {"samples": samples, "max_rel_err": worst, "mass_matrix_cond_range": [float(min(cond)), float(max(cond))]}
+
+
+def tip_check(arm, samples: int = 1000, seed: int = 2) -> dict:
+    """max over random states of |tip_casadi - tip_C++|, |rigid tip| and |d_casadi - d_C++| [m]
+    (C++: arm.tip_paths, d = tip - rigid tip), deflections ~1 cm and ~10 cm."""
+    rng = np.random.default_rng(seed)
+    n, n1, ns = arm.n_links, arm.n_coordinates, arm.n_state
+    tipf, dfun = CasadiArm(arm).tip_functions()
+    worst = {"tip": 0.0, "rigid_tip": 0.0, "deflection": 0.0}
+    peak = 0.0
+    X = np.zeros((samples, ns))
+    X[:, :n] = rng.uniform(-np.pi, np.pi, (samples, n))
+    X[:, n:n1] = rng.normal(scale=1e-2, size=(samples, n1 - n)) * np.where(rng.random((samples, 1)) < 0.5, 1.0, 10.0)
+    X[:, n1:] = rng.normal(size=(samples, ns - n1))
+    tip, rigid = arm.tip_paths(X)
+    for k in range(samples):
+        pt, pr = (np.array(v).ravel() for v in tipf(X[k, :n1]))
+        d = np.array(dfun(X[k, :n1])).ravel()
+        worst["tip"] = max(worst["tip"], float(np.abs(pt - tip[k]).max()))
+        worst["rigid_tip"] = max(worst["rigid_tip"], float(np.abs(pr - rigid[k]).max()))
+        worst["deflection"] = max(worst["deflection"], float(np.abs(d - (tip[k] - rigid[k])).max()))
+        peak = max(peak, float(np.linalg.norm(tip[k] - rigid[k])))
+    return {"samples": samples, "max_abs_err_m": worst, "largest_deflection_m": peak}
+
+
+def tip_substeps(n_sub: int, points: int) -> list[int]:
+    """Interior sub-steps k (1..n_sub-1: the state after k sub-steps of an interval) where
+    flexdlcc's LP imposes the tip polygon with tip_substep_points = points
+    (cpp/src/lp_assembly.cpp: tip_stride = ceil(S / points), k = tip_stride, 2 tip_stride, ...
+    <= S = n_sub - 1; the motor-bound points use the same rule, interior_points)."""
+    return [q + 1 for q in interior_points(n_sub, points)] if points > 0 else []
+
+
+def polygon(d_max: float, sides: int) -> tuple[np.ndarray, float]:
+    """Outward normals (sides x 2) and apothem of the regular polygon of `sides` sides inscribed in
+    the circle of radius d_max, side s normal at angle 2 pi s / sides (as TipPolygon)."""
+    ang = 2 * np.pi * np.arange(sides) / sides
+    return np.column_stack([np.cos(ang), np.sin(ang)]), d_max * math.cos(math.pi / sides)
 
 
 # ------------------------------------------------------------------------------------------
@@ -303,7 +367,8 @@ def rk4_step_function(f: ca.Function, h: float, Ip: float, n: int, ns: int) -> c
 
 
 def solve_ipopt(prob, hessian: str = "exact", max_wall: float = 600.0, tol_fraction: float | None = None,
-                guess=None, print_level: int = 0, shooting: str = "substep", torque_points: str = "flexdlcc") -> dict:
+                guess=None, print_level: int = 0, shooting: str = "substep", torque_points: str = "flexdlcc",
+                tip_points: int | None = None, objective: str = "payload", payload_fixed: float | None = None) -> dict:
     """Direct multiple shooting, IPOPT + MUMPS.
 
     shooting='substep' (default): shooting nodes at every rk4 sub-step (state variables at
@@ -317,10 +382,21 @@ def solve_ipopt(prob, hessian: str = "exact", max_wall: float = 600.0, tol_fract
     final tolerances; m_p >= 0; maximise m_p.
     torque_points='all' (substep shooting only): the motor bounds at every sub-step point
       instead (a stricter problem than flexdlcc's).
-    Not modelled (a ValueError rather than a silently different problem): the tip-deflection
-    bound d_max, joint-angle, speed and deflection bounds, a given path."""
+    The tip-deflection bound (prob.d_max not None; substep shooting only): as flexdlcc's LP,
+      n_s . d(z) <= d_max cos(pi / P) for the P = prob.polygon_sides outward normals n_s of the
+      regular polygon inscribed in the d_max circle, d(z) = tip minus rigid-pose tip
+      (CasadiArm.tip_functions), at the grid points X(2..m+1) and at the interior sub-steps
+      tip_substeps(n_sub, tip_points) of every interval (tip_points None:
+      SolverOptions().tip_substep_points).
+    objective='payload' (default): maximise m_p. objective='final_slack': the feasibility
+      problem, the final-state box relaxed by flexdlcc's four group slacks zeta >= 0 (units
+      SolverOptions.slack_scale: |X(m+1) - X_f| <= tol + scale_g zeta_g), minimise sum zeta.
+    payload_fixed: m_p fixed at this value (None: free, >= 0).
+    Not modelled (a ValueError rather than a silently different problem): joint-angle, speed
+    and deflection bounds, a given path."""
     unmodelled = [name for name, given in (
-        ("d_max", prob.d_max is not None), ("a given path", prob.q_path is not None),
+        ("d_max with shooting='interval'", prob.d_max is not None and shooting != "substep"),
+        ("a given path", prob.q_path is not None),
         ("joint-angle bounds", bool(np.any(np.isfinite(prob.q_lower)) or np.any(np.isfinite(prob.q_upper)))),
         ("joint-speed bounds", bool(np.any(np.isfinite(prob.qd_max)))),
         ("deflection bounds", bool(np.any(np.isfinite(prob.delta_max))))) if given]
@@ -381,27 +457,59 @@ def solve_ipopt(prob, hessian: str = "exact", max_wall: float = 600.0, tol_fract
     K1rep = np.tile(K1, n_tq // n)
     lbg = np.concatenate([np.zeros(n_dyn), -K1rep])
     ubg = np.concatenate([np.zeros(n_dyn), K1rep])
-    w = ca.vertcat(ca.vec(Xvars), ca.vec(Ts), mp)
+    n_tip, tip_k, apothem = 0, [], math.nan
+    if prob.d_max is not None and n1 > n:
+        tp_pts = SolverOptions().tip_substep_points if tip_points is None else int(tip_points)
+        tip_k = tip_substeps(n_sub, tp_pts)
+        tip_cols = sorted([j * n_sub for j in range(1, m + 1)] + [j * n_sub + k for j in range(m) for k in tip_k])
+        normals, apothem = polygon(prob.d_max, prob.polygon_sides)
+        _, dfun = CasadiArm(arm).tip_functions()
+        Dz = dfun.map(len(tip_cols))(Ys[:n1, tip_cols])              # 2 x points
+        g_tip = ca.vec(ca.mtimes(ca.DM(normals), Dz))                 # sides x points
+        n_tip = int(g_tip.numel())
+        g = ca.vertcat(g, g_tip)
+        lbg = np.concatenate([lbg, np.full(n_tip, -np.inf)])
+        ubg = np.concatenate([ubg, np.full(n_tip, apothem)])
+    n_zeta = 4 if objective == "final_slack" else 0
+    zeta = ca.MX.sym("zeta", n_zeta)
+    if objective == "final_slack":
+        # group of each state component (0 joint position, 1 joint speed, 2 deflection, 3 its rate)
+        grp = np.array([(1 if q >= n1 else 0) + (2 if (q - n1 if q >= n1 else q) >= n else 0) for q in range(ns)])
+        sc = np.asarray(SolverOptions().slack_scale, dtype=float)
+        Sel = ca.DM(np.eye(4)[grp] * sc[None, :])                    # ns x 4
+        tolv = frac * prob.tolerance_vector()
+        e_fin = Xvars[:, -1] - ca.DM(prob.X_final)
+        g = ca.vertcat(g, e_fin + ca.mtimes(Sel, zeta), e_fin - ca.mtimes(Sel, zeta))
+        lbg = np.concatenate([lbg, -tolv, np.full(ns, -np.inf)])
+        ubg = np.concatenate([ubg, np.full(ns, np.inf), tolv])
+    elif objective != "payload":
+        raise ValueError(objective)
+    w = ca.vertcat(ca.vec(Xvars), ca.vec(Ts), mp, zeta)
     K = Xvars.shape[1]
     lbX = np.full((ns, K), -np.inf)
     ubX = np.full((ns, K), np.inf)
     lbX[:, 0] = ubX[:, 0] = prob.X_initial
     tol = frac * prob.tolerance_vector()
-    lbX[:, -1], ubX[:, -1] = prob.X_final - tol, prob.X_final + tol
-    lbw = np.concatenate([lbX.ravel(order="F"), np.full(n * m, -np.inf), [0.0]])
-    ubw = np.concatenate([ubX.ravel(order="F"), np.full(n * m, np.inf), [np.inf]])
+    if objective == "payload":
+        lbX[:, -1], ubX[:, -1] = prob.X_final - tol, prob.X_final + tol
+    mp_lo, mp_hi = (0.0, np.inf) if payload_fixed is None else (float(payload_fixed),) * 2
+    lbw = np.concatenate([lbX.ravel(order="F"), np.full(n * m, -np.inf), [mp_lo], np.zeros(n_zeta)])
+    ubw = np.concatenate([ubX.ravel(order="F"), np.full(n * m, np.inf), [mp_hi], np.full(n_zeta, np.inf)])
     opts = {"ipopt.linear_solver": "mumps", "ipopt.max_wall_time": float(max_wall), "ipopt.max_iter": 3000,
             "ipopt.print_level": print_level, "print_time": False, "ipopt.tol": 1e-8,
             "ipopt.constr_viol_tol": 1e-9, "ipopt.sb": "yes"}
     if hessian == "lbfgs":
         opts["ipopt.hessian_approximation"] = "limited-memory"
-    solver = ca.nlpsol("ipopt", "ipopt", {"x": w, "f": -mp, "g": g}, opts)
+    fobj = -mp if objective == "payload" else ca.sum1(zeta)
+    solver = ca.nlpsol("ipopt", "ipopt", {"x": w, "f": fobj, "g": g}, opts)
     build_s = time.perf_counter() - t_build
     if guess is None:
         X0, T0, mp0 = initial_guess(prob, times)
     else:
         X0, T0, mp0 = guess
-    w0 = np.concatenate([X0.T.ravel(order="F"), T0.T.ravel(order="F"), [mp0]])
+    if payload_fixed is not None:
+        mp0 = float(payload_fixed)
+    w0 = np.concatenate([X0.T.ravel(order="F"), T0.T.ravel(order="F"), [mp0], np.ones(n_zeta)])
     t0 = time.perf_counter()
     sol = solver(x0=w0, lbx=lbw, ubx=ubw, lbg=lbg, ubg=ubg)
     solve_s = time.perf_counter() - t0
@@ -411,8 +519,19 @@ def solve_ipopt(prob, hessian: str = "exact", max_wall: float = 600.0, tol_fract
     T = x[ns * K:ns * K + n * m].reshape((m, n))
     gval = np.array(sol["g"]).ravel()
     viol = max(float(np.abs(gval[:n_dyn]).max()),
-               float(np.maximum(np.abs(gval[n_dyn:]) - K1rep, 0).max()) if n_tq else 0.0)
-    return {"status": st["return_status"], "success": bool(st["success"]), "payload": float(x[-1]),
+               float(np.maximum(np.abs(gval[n_dyn:n_dyn + n_tq]) - K1rep, 0).max()) if n_tq else 0.0)
+    out_tip = {}
+    if n_tip:
+        gt = gval[n_dyn + n_tq:n_dyn + n_tq + n_tip]
+        viol = max(viol, float(np.maximum(gt - apothem, 0).max()))
+        out_tip = {"n_tip_rows": n_tip, "tip_substeps": tip_k, "apothem": apothem,
+                   "tip_polygon_max_reach": float(gt.max())}
+    if n_zeta:
+        gz = gval[n_dyn + n_tq + n_tip:]
+        viol = max(viol, float(np.maximum(-tol - gz[:ns], 0).max()), float(np.maximum(gz[ns:] - tol, 0).max()))
+        out_tip["final_slacks"] = x[-n_zeta:].tolist()
+    xb = x[ns * K + n * m:]  # [m_p, zeta]
+    return out_tip | {"status": st["return_status"], "success": bool(st["success"]), "payload": float(xb[0]),
             "iterations": int(st["iter_count"]), "build_seconds": build_s, "solve_seconds": solve_s,
             "wall_seconds": build_s + solve_s, "hessian": hessian, "shooting": shooting,
             "states": Xall[::n_sub] if shooting == "substep" else Xall, "substep_states": Xall, "torques": T,
