@@ -26,7 +26,6 @@ Run:  .venv/bin/python bench/second_order_probe.py   (the installed package; wri
 from __future__ import annotations
 
 import os
-import sys
 import time
 
 import numpy as np
@@ -83,8 +82,8 @@ def sqp_steps(p, start_iterations: int = 40, steps: int = 5, mu: float = 0.04) -
     """Section 4: proximal against convexified exact-Hessian steps from the same iterate."""
     import flexdlcc
     from flexdlcc.solver.iteration import Direction, GridSolver, Iterate
-    from flexdlcc.solver.subproblem import proximal_terms
-    core, m, ns = p.arm.core, p.set_points, p.arm.n_state
+    from flexdlcc.solver.subproblem import iterate_columns, proximal_terms
+    core, m = p.arm.core, p.set_points
     dmap = _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval)
     start = flexdlcc.solve(p, progress=False, max_iterations=start_iterations, verify=False, threads=1)
     rows, runs = [], {}
@@ -123,10 +122,7 @@ def sqp_steps(p, start_iterations: int = 40, steps: int = 5, mu: float = 0.04) -
                         break
                     sigma *= 4
                 Pt = (V * np.maximum(w, 0.0)) @ V.T
-                xk = np.zeros(lp.n_col)
-                xk[lp.col_T:lp.col_T + it.T.size] = it.T.ravel()
-                xk[lp.col_mp], xk[lp.col_Ip] = it.mp, it.Ip
-                xk[lp.col_X:lp.col_X + ns * m] = it.X[1:].ravel()
+                xk = iterate_columns(lp, it.T, it.X, it.mp, it.Ip)
                 sol = PiqpEngine().solve(lp, sp.csc_matrix(Pt), -(Pt @ xk))
                 rows.append(f"| {k + 1} | {Z.shape[1]} | {int((er < 0).sum())} | {er.min():.3g} .. {er.max():.3g} | "
                             f"{sigma:g} |")
@@ -202,16 +198,8 @@ def main() -> None:
     H = _core.bench.lagrangian_hessian(core, _core.DiscreteMap(*args), Xs, T, mp, 0.0, Wy, step)
     ev = np.linalg.eigvalsh(H)
     neg = (ev < -1e-9 * np.abs(ev).max()).sum(axis=1)
-    n_col, ns = int(lp.n_col), 8
-    size = H.shape[1]
-    idx = np.full((p.set_points, size), -1)
-    j = np.arange(p.set_points)
-    idx[1:, :ns] = lp.col_X + ns * (j[1:, None] - 1) + np.arange(ns)
-    idx[:, ns:ns + 2] = lp.col_T + 2 * j[:, None] + np.arange(2)
-    idx[:, ns + 2], idx[:, ns + 3] = lp.col_mp, lp.col_Ip
-    r, c = np.broadcast_to(idx[:, :, None], H.shape), np.broadcast_to(idx[:, None, :], H.shape)
-    keep = (r >= 0) & (c >= 0)
-    P = sp.csc_matrix((H[keep], (r[keep], c[keep])), shape=(n_col, n_col)).toarray()
+    n_col = int(lp.n_col)
+    P = _hessian_columns(p, lp, H)
     lo, hi = lp.row_lower, lp.row_upper
     eq = lo == hi
     cols = np.r_[lp.col_mp, np.arange(lp.col_T, lp.col_T + 60), np.arange(lp.col_X, n_col)]
