@@ -89,8 +89,10 @@ def auto_mesh(problem: Problem) -> list[int]:
     iterations on the fine grid, 153 s in all, against no convergence in 200 fine
     iterations). With the proximal step the held-torque optimum moves with the grid and the
     coarse solution is a poor start: at m = 10000 the 300-point stage ran 282 iterations in
-    9 min from the 30-point optimum, the payload climbing from 0.2533 to 0.571 kg. Rigid arms
-    and problems with a fixed n_sub (whose coarse step would be longer) get none."""
+    9 min from the 30-point optimum, the payload climbing from 0.2533 to 0.571 kg; at m = 300,
+    stopped after 600 s, the solve with this mesh had a verified 0.593131 kg (93 + 319
+    iterations), the one without 0.623781 kg (403). Rigid arms and problems with a fixed n_sub
+    (whose coarse step would be longer) get none."""
     m = problem.set_points
     flexible = problem.arm.n_coordinates > problem.arm.n_links
     if not flexible or problem.n_sub is not None or m <= AUTO_MESH_ABOVE:
