@@ -201,7 +201,6 @@ def test_a_rejected_proximal_step_halves_even_when_rows_set_its_length():
     assert halving_weight(0.0, C) == 0.0 and halving_weight(G, 0.0) == 0.0
 
 
-
 def test_proximal_cost_is_the_subproblems_quadratic_term_of_the_step():
     """1/2 d' P d of proximal_cost equals the QP's 1/2 x' P x + q' x plus its constant 1/2 x^k' P x^k
     (P, q of proximal_terms), with the torque smoothing on."""
