@@ -164,9 +164,9 @@ class SolverOptions:
       previous basis otherwise: measured fastest of HiGHS's, see bench/RESULTS.md; above it
       PIQP, measured 10x faster at 3000 set points), 'simplex', 'ipm', 'choose', 'pdlp' (HiGHS), or
       'piqp' (PIQP's sparse interior point on every LP); max_lp_seconds [s]: a grid whose
-      first LP is estimated (`estimated_lp_seconds`) to take longer than this with HiGHS is refused before anything is solved, naming the estimate (inf: accept it);
-      threads: C++ linearisation threads
-      (0: all cores). callback(record) after each iteration.
+      first LP is estimated (`estimated_lp_seconds`) to take longer than this with HiGHS is
+      refused before anything is solved, naming the estimate (inf: accept it); threads: C++
+      linearisation threads (0: all cores). callback(record) after each iteration.
     progress: the progress display on stderr, one per ILP run (each stage of the solve, the
       rigid counterpart and the probes of an initial guess, the retry without the penalty
       stages), named by its stage, with payload [kg], merit, max slack, trust region and the
