@@ -231,7 +231,7 @@ def test_minimum_t_final_matches_bang_bang_time(payload):
     exact = math.sqrt(4 * THETA_F * (J_ARM + payload * L ** 2) / K1)
     p = rigid_problem(K1, 1e12, 20).replace(t_final=0.3)
     r = flexdlcc.solve(p)
-    assert not r.converged and "goal is not reached" in r.message
+    assert r.status == "lp_infeasible" and "locally infeasible" in r.message and "--min-t-final" in r.message
     mt = flexdlcc.minimum_t_final(p, payload)
     assert mt.t_final is not None and mt.t_unreachable is not None
     assert mt.t_unreachable < exact * (1 + 1e-3) and exact * (1 - 1e-3) < mt.t_final
@@ -684,3 +684,27 @@ def test_step_cost_takes_no_step_where_the_merit_is_flat():
     assert sol.status == "optimal"
     assert sol.x[lp.col_mp] == pytest.approx(0.2, abs=1e-9)
     assert np.abs(sol.x[lp.col_T:lp.col_T + 20] - r.torques[:, 0]).max() <= 1e-6
+
+
+def test_unreachable_goal_ends_locally_infeasible_at_the_closed_form_shortfall():
+    """A goal beyond bang-bang reach ends lp_infeasible, at the least violation, in a few
+    iterations: with |T| <= K1 (K2 = 0) and no payload, the rigid link turns at most
+    K1 t_f^2 / (4 J) rest to rest (3 rad here), and any final speed costs more position than
+    it buys (scaled slacks, 1 rad = 1 rad/s), so the smallest final-state violation is the
+    position shortfall to the 4 rad goal, 1 rad less the final tolerance."""
+    K1, goal = 4.0, 4.0
+    reach = K1 * T_F ** 2 / (4 * J_ARM)
+    problem = flexdlcc.Problem(single_link(), [flexdlcc.Motor(K1, 1e12)], start=[0.0], goal=[goal], t_final=T_F,
+                               set_points=200)
+    r = flexdlcc.solve(problem)
+    assert r.status == "lp_infeasible", r.message
+    outcome = r.events[0]
+    assert outcome.kind == "locally_infeasible"
+    assert r.iterations < 20
+    assert r.payload_mass == 0.0
+    slack = outcome.data["slack"]
+    assert set(slack) == {"joint position"}
+    tolerance = problem.imposed_final_tolerance[0]
+    assert goal - reach - tolerance <= slack["joint position"] <= goal - reach
+    assert r.infeasible_groups == ["final_joint_position"]
+    assert "locally infeasible" in r.message and "joint position slack" in r.message

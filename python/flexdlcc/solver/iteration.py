@@ -273,15 +273,39 @@ class GridSolver:
         a nearly flat optimal face, or the steps creep towards an optimum that is no vertex).
         At a KKT point the LP gains nothing at any move limit, so its gain over the initial
         move limits measures first-order optimality: stop when it is below
-        CRITICALITY_FRACTION payload_tol."""
+        CRITICALITY_FRACTION payload_tol.
+
+        At an iterate that breaks the constraints the merit is rho times the violation, and the
+        same gain bounds what any step can still take off it: below CRITICALITY_FRACTION rho
+        slack_tol (a tenth of the tolerance, to first order) the iterate is a stationary point
+        of the violation, and the run ends lp_infeasible (event 'locally_infeasible'). Measured
+        on the paper case with d_max = 0.02 m: the final joint-position slack creeps to IPOPT's
+        smallest 0.0188196 rad (bench/results/peer_dmax.md) while the gain falls from 790 to
+        0.002 over 300 iterations; without this test the run went on to max_iterations (2000,
+        383 s)."""
         self.check_critical = False
         region = self.trust_region
         gain = full_radius_gain(self.lp_solver, self.problem.arm.core, self.lin, self.settings, tr, region.dT0,
                                 region.dm0, region.dI0, self.iterate.merit)
-        if gain is None or gain > CRITICALITY_FRACTION * self.opt.payload_tol:
+        feasible = self.iterate_feasible()
+        scale = self.opt.payload_tol if feasible else self.opt.rho * self.opt.slack_tol
+        if gain is None or gain > CRITICALITY_FRACTION * scale:
             return False
-        self.status = Status.CONVERGED
-        self.outcome = Event("first_order_optimal", k - 1, {"gain": float(gain), "fraction": CRITICALITY_FRACTION})
+        data = {"gain": float(gain), "fraction": CRITICALITY_FRACTION}
+        if feasible:
+            self.status = Status.CONVERGED
+            self.outcome = Event("first_order_optimal", k - 1, data)
+            return True
+        it = self.iterate
+        names = ("joint position", "joint velocity", "deflection", "deflection rate")
+        slack = self.merit.final_slacks(it.X)
+        data["slack"] = {nm: float(v) for nm, v in zip(names, slack) if v > self.opt.slack_tol}
+        path = float(self.merit.path_violation(it.X, it.T, it.mp, it.Ip))
+        data["path_violation"] = path if path > self.opt.slack_tol else 0.0
+        data["payload_mass"] = float(it.mp)
+        data["rho"] = float(self.opt.rho)
+        self.status = Status.LP_INFEASIBLE
+        self.outcome = Event("locally_infeasible", k - 1, data)
         return True
 
     def compute_direction(self, k: int, tr: Any) -> Direction | None:
@@ -421,8 +445,11 @@ class GridSolver:
         # (with the projection only: the other corrections are the baselines and keep their
         # stopping tests; measured with it, three_link_two_modes under "lp" ended not verified
         # at 0.1004 kg where it converges, verified, at 0.1016 kg)
-        self.check_critical = ((opt.correction == "projection" or self.proximal) and not converged and met
-                               and payload_change <= opt.payload_tol and elastic <= opt.slack_tol)
+        # (at a trial that breaks the constraints, the same test finds a stationary violation)
+        breaks = trial.mp + self.merit.w_I * trial.Ip - trial.merit > opt.rho * opt.slack_tol
+        self.check_critical = ((opt.correction == "projection" or self.proximal) and not converged
+                               and payload_change <= opt.payload_tol
+                               and ((met and elastic <= opt.slack_tol) or breaks))
         if not converged:
             return False
         if elastic > opt.slack_tol:
@@ -449,9 +476,15 @@ class GridSolver:
             if violation > self.opt.slack_tol:
                 self.outcome = self._elastic_unresolved(self.status.value, self.outcome.text(), violation)
                 self.status = Status.LP_INFEASIBLE
-            elif self.status in (Status.MAX_ITERATIONS, Status.TRUST_REGION_COLLAPSED, Status.CONVERGED):
+            elif (self.status in (Status.MAX_ITERATIONS, Status.TRUST_REGION_COLLAPSED, Status.CONVERGED)
+                  or self.outcome.kind == "locally_infeasible"):
                 events.append(Event("elastic_mode", self.recovery.elastic_cause.iteration))
         groups = self.recovery.elastic_groups if self.outcome.kind == "elastic_unresolved" else self.recovery.groups
+        if self.outcome.kind == "locally_infeasible":
+            # the families still broken: the final-state rows the slacks name (and those that
+            # started elastic mode)
+            groups = ["final_" + name.replace(" ", "_") for name in self.outcome.data["slack"]] + (
+                list(self.recovery.elastic_groups) if self.recovery.elastic else [])
         final_level = self.final_level and self.status is not Status.INTERRUPTED  # verified by solve()
         return finish_run(self.problem, self.opt, self.status, [self.outcome] + events, it.T, it.mp, it.Ip, it.X,
                           self.history, groups, t_start, final_level, self.iterates.runs[-1][4],

@@ -56,6 +56,14 @@ _RENDER: dict[str, tuple[str, Any]] = {
     "first_order_optimal": ("", lambda e: (
         f"first-order optimal after {e.iteration} iterations: the LP over the initial move limits gains "
         f"{e.data['gain']:.2g} <= {e.data['fraction']:g} payload_tol")),
+    "locally_infeasible": ("", lambda e: (
+        f"locally infeasible after {e.iteration} iterations: the trajectory breaks the constraints ("
+        + ", ".join([f"final {k} slack {v:.3g}" for k, v in e.data["slack"].items()]
+                    + ([f"path violation {e.data['path_violation']:.3g}"] if e.data["path_violation"] > 0 else []))
+        + ", in units of slack_scale) and the LP over the initial move limits takes at most "
+        f"{e.data['gain'] / e.data['rho']:.2g} more off them (<= {e.data['fraction']:g} slack_tol): no trajectory "
+        f"near this one meets them with {e.data['payload_mass']:.4g} kg (another initial_torque may find one; "
+        "flexdlcc.minimum_t_final, CLI --min-t-final, finds the shortest t_final that reaches the goal)")),
     "max_iterations": ("", lambda e: f"stopped after {e.data['max_iterations']} iterations without meeting {STOPPING_TESTS}"),
     "trust_region_collapsed": ("", lambda e: (
         (f"the proximal weight grew above {e.data['factor']:g} times its start" if e.data["cause"] == "proximal_weight"
