@@ -42,15 +42,17 @@ struct Eval {
   Vec f;
   Mat fX, fT, fp;
   Vec fm, fI;
+  Vec tau;  // the torque applied
   explicit Eval(int n1, int n, int np)
-      : f(2 * n1), fX(2 * n1, 2 * n1), fT(2 * n1, n), fp(2 * n1, np), fm(2 * n1), fI(2 * n1) {}
+      : f(2 * n1), fX(2 * n1, 2 * n1), fT(2 * n1, n), fp(2 * n1, np), fm(2 * n1), fI(2 * n1), tau(n) {}
 };
 
 void eval(const ArmModel& model, DynamicsData& data, const Vec& X, const Vec& Ta, const Vec& Tb,
           double wa, double wb, bool linear, const Payload& pl, Eval& e, bool jac) {
   const int n = model.n_links();
-  Vec tau = wa * Ta;
-  if (linear) tau += wb * Tb;
+  e.tau = wa * Ta;
+  if (linear) e.tau += wb * Tb;
+  const Vec& tau = e.tau;
   if (!jac) {
     state_derivative(model, data, X, tau, pl, e.f);
     return;
@@ -116,6 +118,10 @@ void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& 
   if (record) J->sub_x.resize(n1 + n, map.n_sub - 1);
   Eval e1(n1, n, np), e2(n1, n, np), e3(n1, n, np), e4(n1, n, np);
   const Mat I = Mat::Identity(ns, ns);
+  // RK4's stages and the chain rule through them, allocated once an interval; the products
+  // are small (2 n1 <= a few tens): coefficient-based (lazyProduct), not blocked GEMM.
+  Vec Y2(ns), Y3(ns), Y4(ns);
+  Mat kx(ns, ns), kp(ns, np), sum_x(ns, ns), sum_p(ns, np), stage(ns, ns), stage_p(ns, np), chain(ns, np);
 
   // The weight of T(j) at the fraction lam of the interval (1 for held torque; T(j+1) has lam).
   auto held = [linear](double lam) { return linear ? 1 - lam : 1.0; };
@@ -135,7 +141,6 @@ void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& 
       case Scheme::RK4: {
         // Stages at the start, middle (twice) and end of the sub-step.
         const double lm = 0.5 * (la + lb);
-        Vec Y2(ns), Y3(ns), Y4(ns);
         eval(model, data, Y, TaV, TbV, held(la), la, linear, pl, e1, jac);
         Y2 = Y + 0.5 * h * e1.f;
         eval(model, data, Y2, TaV, TbV, held(lm), lm, linear, pl, e2, jac);
@@ -144,13 +149,28 @@ void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& 
         Y4 = Y + h * e3.f;
         eval(model, data, Y4, TaV, TbV, held(lb), lb, linear, pl, e4, jac);
         if (jac) {
-          // Chain rule through the stages: dk_i = fX(Y_i) dY_i + fp(Y_i).
-          Mat k1x = e1.fX, k1p = e1.fp;
-          Mat k2x = e2.fX * (I + 0.5 * h * k1x), k2p = e2.fX * (0.5 * h * k1p) + e2.fp;
-          Mat k3x = e3.fX * (I + 0.5 * h * k2x), k3p = e3.fX * (0.5 * h * k2p) + e3.fp;
-          Mat k4x = e4.fX * (I + h * k3x), k4p = e4.fX * (h * k3p) + e4.fp;
-          Sx = I + (h / 6) * (k1x + 2 * k2x + 2 * k3x + k4x);
-          Sp = (h / 6) * (k1p + 2 * k2p + 2 * k3p + k4p);
+          // Chain rule through the stages: dk_i = fX(Y_i) dY_i + fp(Y_i), dY_i = I + c_i h dk_(i-1)
+          // (c = 1/2, 1/2, 1); sum_x, sum_p accumulate k1 + 2 k2 + 2 k3 + k4.
+          kx = e1.fX;
+          kp = e1.fp;
+          sum_x = kx;
+          sum_p = kp;
+          const Eval* next_stage[3] = {&e2, &e3, &e4};
+          const double c[3] = {0.5 * h, 0.5 * h, h}, w[3] = {2, 2, 1};
+          for (int i = 0; i < 3; ++i) {
+            const Eval& e = *next_stage[i];
+            stage = c[i] * kx;
+            stage.diagonal().array() += 1.0;
+            stage_p = c[i] * kp;
+            kx = e.fX.lazyProduct(stage);
+            chain = e.fX.lazyProduct(stage_p);
+            kp = chain + e.fp;
+            sum_x += w[i] * kx;
+            sum_p += w[i] * kp;
+          }
+          Sx = (h / 6) * sum_x;
+          Sx.diagonal().array() += 1.0;
+          Sp = (h / 6) * sum_p;
         }
         Y += (h / 6) * (e1.f + 2 * e2.f + 2 * e3.f + e4.f);
         break;
@@ -196,8 +216,10 @@ void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& 
     const int w = n1 + n;
     if (record && sub + 1 < map.n_sub) J->sub_x.col(sub) = Y.head(w);
     if (jac) {
-      Jp = Sx * Jp + Sp;
-      Jx = Sx * Jx;
+      chain = Sx.lazyProduct(Jp);
+      Jp = chain + Sp;
+      stage = Sx.lazyProduct(Jx);
+      Jx.swap(stage);
       if (sub + 1 < map.n_sub) {
         J->sub_Jx.middleRows(w * sub, w) = Jx.topRows(w);
         J->sub_Jp.middleRows(w * sub, w) = Jp.topRows(w);

@@ -4,15 +4,25 @@
 #include <cmath>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 
 namespace flexdlcc {
 
 namespace {
 
-template <class S>
-using VecT = Eigen::Matrix<S, Eigen::Dynamic, 1>;
+// The kernels' local vectors: VecT<S, Max> holds at most Max entries on the stack
+// (Eigen::Dynamic: on the heap). Evaluated for an arm of up to kStackCoordinates coordinates,
+// f and its Jacobians allocate nothing: the paper arm's rollout spent an eighth of its time in
+// malloc and free of these small buffers (py-spy, 4080 RK4 sub-steps a rollout).
+constexpr int kStackCoordinates = 32;
+template <class S, int Max = Eigen::Dynamic>
+using VecT = Eigen::Matrix<S, Eigen::Dynamic, 1, 0, Max, 1>;
+template <class S, int Max = Eigen::Dynamic>
+using Mat2T = Eigen::Matrix<S, 2, Eigen::Dynamic, 0, 2, Max>;
 template <class S>
 using Vec2T = Eigen::Matrix<S, 2, 1>;
+// At most kMaxModesPerLink modal entries of one link (Max bounded), else the heap.
+constexpr int modal_max(int Max) { return Max == Eigen::Dynamic ? Eigen::Dynamic : kMaxModesPerLink; }
 
 // Derivative storage on the stack up to 64 directions (2 n1 + 2 <= 64: n1 <= 31), heap beyond.
 using ADSmall = Eigen::AutoDiffScalar<Eigen::Matrix<double, Eigen::Dynamic, 1, 0, 64, 1>>;
@@ -35,14 +45,14 @@ inline Vec2T<S> rotT(const S& c, const S& s, const Vec2T<S>& v) {
 // element's d'Alembert force projected on dr/dz. The spatial integrals of the mode shapes
 // are the link constants of LinkModel; gravity enters as a base acceleration -g.
 // `zero` is a zero of S with the right derivative size (AutoDiff).
-template <class S>
-void inverse_dynamics_t(const ArmModel& model, const VecT<S>& z, const VecT<S>& zd,
-                        const VecT<S>& zdd, const S& mp, const S& Ip, const S& zero,
-                        VecT<S>& Q) {
+template <class S, int Max = Eigen::Dynamic>
+void inverse_dynamics_t(const ArmModel& model, const VecT<S, Max>& z, const VecT<S, Max>& zd,
+                        const VecT<S, Max>& zdd, const S& mp, const S& Ip, const S& zero,
+                        VecT<S, Max>& Q) {
   const int n = model.n_links(), n1 = model.n_coordinates();
-  Q = VecT<S>::Constant(n1, zero);
-  Eigen::Matrix<S, 2, Eigen::Dynamic> Jp = Eigen::Matrix<S, 2, Eigen::Dynamic>::Constant(2, n1, zero);
-  Vec JA = Vec::Zero(n1);  // dA/dz is constant: A is linear in z
+  Q = VecT<S, Max>::Constant(n1, zero);
+  Mat2T<S, Max> Jp = Mat2T<S, Max>::Constant(2, n1, zero);
+  VecT<double, Max> JA = VecT<double, Max>::Zero(n1);  // dA/dz is constant: A is linear in z
   S A = zero, Ad = zero, Add = zero;
   Vec2T<S> pdd(zero - model.gravity()[0], zero - model.gravity()[1]);
 
@@ -70,7 +80,7 @@ void inverse_dynamics_t(const ArmModel& model, const VecT<S>& z, const VecT<S>& 
     // Modal sums: first moment c_y, tip deflection e, tip slope sl, and their rates.
     S cy = zero, cdy = zero, cddy = zero, e = zero, ed = zero, edd = zero;
     S sl = zero, sld = zero, sldd = zero, wMw = zero, wMwd = zero, xwdd = zero;
-    VecT<S> Md = VecT<S>::Constant(N, zero), Mdd = VecT<S>::Constant(N, zero);
+    VecT<S, modal_max(Max)> Md = VecT<S, modal_max(Max)>::Constant(N, zero), Mdd = Md;
     for (int k = 0; k < N; ++k) {
       const S& d = z[f + k];
       const S& dd = zd[f + k];
@@ -135,22 +145,24 @@ void inverse_dynamics_t(const ArmModel& model, const VecT<S>& z, const VecT<S>& 
   add_moment(It * Add);
 }
 
-// Forward kinematics in double: joint positions, tip Jacobian, dA/dz along the chain.
+// Forward kinematics in double: joint positions, tip Jacobian, dA/dz along the chain (local
+// storage as VecT<double, Max>).
+template <int Max = Eigen::Dynamic>
 struct Kinematics {
-  Mat positions;  // 2 x (n+1)
-  Eigen::Matrix<double, 2, Eigen::Dynamic> Jtip;
-  Vec JAtip;
+  Mat2T<double, Max == Eigen::Dynamic ? Eigen::Dynamic : Max + 1> positions;  // 2 x (n+1)
+  Mat2T<double, Max> Jtip;
+  VecT<double, Max> JAtip;
   double Atip = 0;
 };
 
 // Visits each link with (i, root position p, R cos/sin, Jp, JA) before propagating.
-template <class Visit>
-Kinematics kinematics(const ArmModel& model, const CRefVec& z, Visit&& visit) {
+template <int Max = Eigen::Dynamic, class Visit>
+Kinematics<Max> kinematics(const ArmModel& model, const CRefVec& z, Visit&& visit) {
   const int n = model.n_links(), n1 = model.n_coordinates();
-  Kinematics k;
-  k.positions = Mat::Zero(2, n + 1);
-  Eigen::Matrix<double, 2, Eigen::Dynamic> Jp = Eigen::Matrix<double, 2, Eigen::Dynamic>::Zero(2, n1);
-  Vec JA = Vec::Zero(n1);
+  Kinematics<Max> k;
+  k.positions.setZero(2, n + 1);
+  Mat2T<double, Max> Jp = Mat2T<double, Max>::Zero(2, n1);
+  VecT<double, Max> JA = VecT<double, Max>::Zero(n1);
   Vec2 p = Vec2::Zero();
   double A = 0;
   for (int i = 0; i < n; ++i) {
@@ -204,31 +216,62 @@ void check_payload(const Payload& pl) {
 }
 
 // dID/d[z, z', m_p, I_p] at (z, z', z'') with AutoDiff type AD.
-template <class AD>
+template <class AD, int Max>
 void id_jacobian(const ArmModel& model, const CRefVec& z, const CRefVec& zd, const CRefVec& zdd,
                  const Payload& pl, Mat& out) {
   using D = typename AD::DerType;
   const int n1 = model.n_coordinates(), nd = 2 * n1 + 2;
   const D dz = D::Zero(nd);
-  VecT<AD> za(n1), zda(n1), zdda(n1);
+  VecT<AD, Max> za(n1), zda(n1), zdda(n1);
   for (int j = 0; j < n1; ++j) {
     za[j] = AD(z[j], nd, j);
     zda[j] = AD(zd[j], nd, n1 + j);
     zdda[j] = AD(zdd[j], dz);
   }
   AD mp(pl.mass, nd, 2 * n1), Ip(pl.inertia, nd, 2 * n1 + 1), zero(0.0, dz);
-  VecT<AD> Q;
-  inverse_dynamics_t<AD>(model, za, zda, zdda, mp, Ip, zero, Q);
+  VecT<AD, Max> Q;
+  inverse_dynamics_t<AD, Max>(model, za, zda, zdda, mp, Ip, zero, Q);
   out.resize(n1, nd);
   for (int j = 0; j < n1; ++j) out.row(j) = Q[j].derivatives().transpose();
 }
 
+// Calls fixed(std::integral_constant<int, N>) for an arm of N coordinates, N one of the sizes
+// met most (1 or 2 links, 0 to 3 modes each), general() otherwise: the kernels of fixed size
+// that the compiler unrolls. Measured on the paper arm (n1 = 4): the rollout twice as fast
+// with a fixed-size M and Cholesky factor, the linearisation's AutoDiff more than twice with
+// 2 n1 + 2 = 10 fixed derivative directions. f with and without its Jacobians takes the same
+// path, so that a rollout and a linearisation agree bit for bit.
+template <class Fixed, class General>
+void by_coordinates(int n1, Fixed&& fixed, General&& general) {
+  switch (n1) {
+    case 1: return fixed(std::integral_constant<int, 1>{});
+    case 2: return fixed(std::integral_constant<int, 2>{});
+    case 3: return fixed(std::integral_constant<int, 3>{});
+    case 4: return fixed(std::integral_constant<int, 4>{});
+    case 6: return fixed(std::integral_constant<int, 6>{});
+    case 8: return fixed(std::integral_constant<int, 8>{});
+    default: return general();
+  }
+}
+
+// AutoDiff scalars of a fixed number N of derivative directions.
+template <int N>
+using ADFixed = Eigen::AutoDiffScalar<Eigen::Matrix<double, N, 1>>;
+
 void id_jacobian_dispatch(const ArmModel& model, const CRefVec& z, const CRefVec& zd,
                           const CRefVec& zdd, const Payload& pl, Mat& out) {
-  if (2 * model.n_coordinates() + 2 <= 64)
-    id_jacobian<ADSmall>(model, z, zd, zdd, pl, out);
-  else
-    id_jacobian<ADLarge>(model, z, zd, zdd, pl, out);
+  by_coordinates(
+      model.n_coordinates(),
+      [&](auto size) {
+        constexpr int N = decltype(size)::value;
+        id_jacobian<ADFixed<2 * N + 2>, N>(model, z, zd, zdd, pl, out);
+      },
+      [&] {
+        if (2 * model.n_coordinates() + 2 <= 64)
+          id_jacobian<ADSmall, kStackCoordinates>(model, z, zd, zdd, pl, out);
+        else
+          id_jacobian<ADLarge, Eigen::Dynamic>(model, z, zd, zdd, pl, out);
+      });
 }
 
 }  // namespace
@@ -240,36 +283,36 @@ DynamicsData::DynamicsData(const ArmModel& model)
       zdd(model.n_coordinates()),
       dID(model.n_coordinates(), 2 * model.n_coordinates() + 2) {}
 
-void mass_matrix(const ArmModel& model, const CRefVec& z, const Payload& pl, RefMat M) {
+namespace {
+
+// M = sum over mass elements of mu J^T J, J = dr/dz = Jp + S R u JA + R [0;1] phi E, with
+// local storage VecT<double, Max>.
+template <int Max, class Out>
+void mass_matrix_t(const ArmModel& model, const CRefVec& z, const Payload& pl, Out& M) {
   const int n1 = model.n_coordinates();
-  require_size(z, n1, "z");
-  require_finite(z, "z");
-  check_payload(pl);
-  if (M.rows() != n1 || M.cols() != n1) throw std::invalid_argument("M must be n1 x n1");
   M.setZero();
-  // M = sum over mass elements of mu J^T J, J = dr/dz = Jp + S R u JA + R [0;1] phi E.
-  Kinematics k = kinematics(model, z, [&](int i, const Vec2&, double c, double s,
-                                          const Eigen::Matrix<double, 2, Eigen::Dynamic>& Jp,
-                                          const Vec& JA) {
+  auto k = kinematics<Max>(model, z, [&](int i, const Vec2&, double c, double s, const Mat2T<double, Max>& Jp,
+                                         const VecT<double, Max>& JA) {
     const LinkModel& lm = model.link(i);
     const int N = lm.p.modes, f = lm.first_mode;
     // G = R^T Jp: root velocity Jacobian in the link frame.
-    Eigen::Matrix<double, 2, Eigen::Dynamic> G(2, n1);
+    Mat2T<double, Max> G(2, n1);
     G.row(0) = c * Jp.row(0) + s * Jp.row(1);
     G.row(1) = c * Jp.row(1) - s * Jp.row(0);
     double cy = 0, wMw = 0;
     for (int q = 0; q < N; ++q) cy += lm.S[q] * z[f + q];
-    if (N > 0) {
-      Vec d = z.segment(f, N);
-      wMw = d.dot(lm.Mphi * d);
+    for (int q = 0; q < N; ++q) {  // d' Mphi d, d = z(f .. f+N)
+      double row = 0;
+      for (int r = 0; r < N; ++r) row += lm.Mphi(q, r) * z[f + r];
+      wMw += z[f + q] * row;
     }
     // v_j = (S c) . G_j with S c = [-c_y, Sx].
-    Vec v = -cy * G.row(0).transpose() + lm.Sx * G.row(1).transpose();
+    const VecT<double, Max> v = -cy * G.row(0).transpose() + lm.Sx * G.row(1).transpose();
     M.noalias() += lm.mass * G.transpose() * G;
     M.noalias() += v * JA.transpose() + JA * v.transpose();
     M.noalias() += (lm.Ixx + wMw) * JA * JA.transpose();
     for (int q = 0; q < N; ++q) {
-      Vec cross = lm.S[q] * G.row(1).transpose() + lm.Sxk[q] * JA;
+      const VecT<double, Max> cross = lm.S[q] * G.row(1).transpose() + lm.Sxk[q] * JA;
       M.row(f + q) += cross.transpose();
       M.col(f + q) += cross;
     }
@@ -279,6 +322,30 @@ void mass_matrix(const ArmModel& model, const CRefVec& z, const Payload& pl, Ref
   });
   const double mt = pl.mass + model.tip_mass(), It = pl.inertia + model.tip_inertia();
   M.noalias() += mt * k.Jtip.transpose() * k.Jtip + It * k.JAtip * k.JAtip.transpose();
+}
+
+// The forces b of f = M^-1 (B tau - b) into data.b, with local storage VecT<double, Max>.
+template <int Max>
+void bias_forces_t(const ArmModel& model, const CRefVec& z, const CRefVec& zd, const Payload& pl, Vec& b) {
+  const int n1 = model.n_coordinates();
+  const VecT<double, Max> zz = z, zzd = zd, zero = VecT<double, Max>::Zero(n1);
+  VecT<double, Max> out;
+  inverse_dynamics_t<double, Max>(model, zz, zzd, zero, pl.mass, pl.inertia, 0.0, out);
+  b = out;
+}
+
+}  // namespace
+
+void mass_matrix(const ArmModel& model, const CRefVec& z, const Payload& pl, RefMat M) {
+  const int n1 = model.n_coordinates();
+  require_size(z, n1, "z");
+  require_finite(z, "z");
+  check_payload(pl);
+  if (M.rows() != n1 || M.cols() != n1) throw std::invalid_argument("M must be n1 x n1");
+  if (n1 <= kStackCoordinates)
+    mass_matrix_t<kStackCoordinates>(model, z, pl, M);
+  else
+    mass_matrix_t<Eigen::Dynamic>(model, z, pl, M);
 }
 
 void inverse_dynamics(const ArmModel& model, const CRefVec& z, const CRefVec& zd,
@@ -317,22 +384,86 @@ void factorise_mass_matrix(const ArmModel& model, DynamicsData& data, const CRef
     throw std::runtime_error("mass matrix is not positive definite at this state");
 }
 
-void state_derivative(const ArmModel& model, DynamicsData& data, const CRefVec& X,
-                      const CRefVec& tau, const Payload& pl, RefVec Xdot) {
-  const int n1 = model.n_coordinates(), n = model.n_links();
+namespace {
+
+void check_state_derivative_input(const ArmModel& model, const CRefVec& X, const CRefVec& tau, const Payload& pl,
+                                  const RefVec& Xdot) {
   check_state(model, X, "X");
-  require_size(tau, n, "tau");
+  require_size(tau, model.n_links(), "tau");
   require_finite(tau, "tau");
-  require_size(Xdot, 2 * n1, "Xdot");
+  require_size(Xdot, 2 * model.n_coordinates(), "Xdot");
   check_payload(pl);
+}
+
+// f(X, tau) for an arm of exactly N coordinates: M and its Cholesky factor llt of fixed size,
+// on the stack.
+template <int N>
+void state_derivative_fixed(const ArmModel& model, DynamicsData& data, const CRefVec& X, const CRefVec& tau,
+                            const Payload& pl, RefVec Xdot, Eigen::LLT<Eigen::Matrix<double, N, N>>& llt) {
+  const auto z = X.head(N), zd = X.tail(N);
+  Eigen::Matrix<double, N, N> M;
+  mass_matrix_t<N>(model, z, pl, M);
+  llt.compute(M);
+  if (llt.info() != Eigen::Success || !M.allFinite())
+    throw std::runtime_error("mass matrix is not positive definite at this state");
+  bias_forces_t<N>(model, z, zd, pl, data.b);
+  data.b.head(model.n_links()) -= tau;
+  Eigen::Matrix<double, N, 1> zdd = -data.b;
+  llt.solveInPlace(zdd);
+  data.zdd = zdd;
+  Xdot.head(N) = zd;
+  Xdot.tail(N) = zdd;
+}
+
+// f(X, tau) for any arm, factorising M into data.llt.
+void state_derivative_factorised(const ArmModel& model, DynamicsData& data, const CRefVec& X,
+                                 const CRefVec& tau, const Payload& pl, RefVec Xdot) {
+  const int n1 = model.n_coordinates(), n = model.n_links();
   const auto z = X.head(n1), zd = X.tail(n1);
   factorise_mass_matrix(model, data, z, pl);
-  VecT<double> zz = z, zzd = zd, zero = Vec::Zero(n1), b;
-  inverse_dynamics_t<double>(model, zz, zzd, zero, pl.mass, pl.inertia, 0.0, b);
-  b.head(n) -= tau;
-  data.zdd = data.llt.solve(-b);
+  if (n1 <= kStackCoordinates)
+    bias_forces_t<kStackCoordinates>(model, z, zd, pl, data.b);
+  else
+    bias_forces_t<Eigen::Dynamic>(model, z, zd, pl, data.b);
+  data.b.head(n) -= tau;
+  data.zdd = -data.b;
+  data.llt.solveInPlace(data.zdd);
   Xdot.head(n1) = zd;
   Xdot.tail(n1) = data.zdd;
+}
+
+// The Jacobians of f at data.zdd = f's accelerations, llt the Cholesky factor of M.
+template <class Factor>
+void jacobians_from(const ArmModel& model, DynamicsData& data, const CRefVec& X, const Payload& pl,
+                    const Factor& llt, RefMat fX, RefMat fT, RefVec fm, RefVec fI) {
+  const int n1 = model.n_coordinates(), n = model.n_links();
+  id_jacobian_dispatch(model, X.head(n1), X.tail(n1), data.zdd, pl, data.dID);
+  data.dID *= -1.0;
+  llt.solveInPlace(data.dID);  // -M^-1 dID
+  fX.topRows(n1).setZero();
+  fX.topRightCorner(n1, n1).setIdentity();
+  fX.bottomRows(n1) = data.dID.leftCols(2 * n1);
+  fT.topRows(n1).setZero();
+  fT.bottomRows(n1) = llt.solve(Mat::Identity(n1, n));
+  fm.head(n1).setZero();
+  fm.tail(n1) = data.dID.col(2 * n1);
+  fI.head(n1).setZero();
+  fI.tail(n1) = data.dID.col(2 * n1 + 1);
+}
+
+}  // namespace
+
+void state_derivative(const ArmModel& model, DynamicsData& data, const CRefVec& X,
+                      const CRefVec& tau, const Payload& pl, RefVec Xdot) {
+  check_state_derivative_input(model, X, tau, pl, Xdot);
+  by_coordinates(
+      model.n_coordinates(),
+      [&](auto size) {
+        constexpr int N = decltype(size)::value;
+        Eigen::LLT<Eigen::Matrix<double, N, N>> llt;
+        state_derivative_fixed<N>(model, data, X, tau, pl, Xdot, llt);
+      },
+      [&] { state_derivative_factorised(model, data, X, tau, pl, Xdot); });
 }
 
 void state_derivative_jacobians(const ArmModel& model, DynamicsData& data, const CRefVec& X,
@@ -342,19 +473,19 @@ void state_derivative_jacobians(const ArmModel& model, DynamicsData& data, const
   if (fX.rows() != 2 * n1 || fX.cols() != 2 * n1 || fT.rows() != 2 * n1 || fT.cols() != n ||
       fm.size() != 2 * n1 || fI.size() != 2 * n1)
     throw std::invalid_argument("Jacobian output buffers have the wrong shape");
-  state_derivative(model, data, X, tau, pl, Xdot);
-  id_jacobian_dispatch(model, X.head(n1), X.tail(n1), data.zdd, pl, data.dID);
-  data.dID *= -1.0;
-  data.llt.solveInPlace(data.dID);  // -M^-1 dID
-  fX.topRows(n1).setZero();
-  fX.topRightCorner(n1, n1).setIdentity();
-  fX.bottomRows(n1) = data.dID.leftCols(2 * n1);
-  fT.topRows(n1).setZero();
-  fT.bottomRows(n1) = data.llt.solve(Mat::Identity(n1, n));
-  fm.head(n1).setZero();
-  fm.tail(n1) = data.dID.col(2 * n1);
-  fI.head(n1).setZero();
-  fI.tail(n1) = data.dID.col(2 * n1 + 1);
+  check_state_derivative_input(model, X, tau, pl, Xdot);
+  by_coordinates(
+      n1,
+      [&](auto size) {
+        constexpr int N = decltype(size)::value;
+        Eigen::LLT<Eigen::Matrix<double, N, N>> llt;
+        state_derivative_fixed<N>(model, data, X, tau, pl, Xdot, llt);
+        jacobians_from(model, data, X, pl, llt, fX, fT, fm, fI);
+      },
+      [&] {
+        state_derivative_factorised(model, data, X, tau, pl, Xdot);
+        jacobians_from(model, data, X, pl, data.llt, fX, fT, fm, fI);
+      });
 }
 
 double kinetic_energy(const ArmModel& model, const CRefVec& X, const Payload& pl) {
@@ -371,9 +502,8 @@ double potential_energy(const ArmModel& model, const CRefVec& z, const Payload& 
   check_payload(pl);
   double V = 0;
   const Vec2& g = model.gravity();
-  Kinematics k = kinematics(model, z, [&](int i, const Vec2& p, double c, double s,
-                                          const Eigen::Matrix<double, 2, Eigen::Dynamic>&,
-                                          const Vec&) {
+  auto k = kinematics(model, z, [&](int i, const Vec2& p, double c, double s, const Mat2T<double>&,
+                                    const VecT<double>&) {
     const LinkModel& lm = model.link(i);
     const int N = lm.p.modes, f = lm.first_mode;
     double cy = 0;
@@ -420,8 +550,8 @@ Vec2 tip_deviation(const ArmModel& model, const CRefVec& z,
   if (J.cols() != n1) throw std::invalid_argument("J must be 2 x n1");
   Vec zr = Vec::Zero(n1);
   zr.head(n) = z.head(n);
-  Kinematics kf = kinematics(model, z, NoVisit{});
-  Kinematics kr = kinematics(model, zr, NoVisit{});
+  const auto kf = kinematics(model, z, NoVisit{});
+  const auto kr = kinematics(model, zr, NoVisit{});
   J = kf.Jtip;
   J.leftCols(n) -= kr.Jtip.leftCols(n);
   return kf.positions.col(n) - kr.positions.col(n);
@@ -433,8 +563,7 @@ Mat link_shape(const ArmModel& model, const CRefVec& z, int samples_per_link) {
   if (samples_per_link < 2) throw std::invalid_argument("samples_per_link must be >= 2");
   const int n = model.n_links();
   Mat out(2, n * samples_per_link);
-  kinematics(model, z, [&](int i, const Vec2& p, double c, double s,
-                           const Eigen::Matrix<double, 2, Eigen::Dynamic>&, const Vec&) {
+  kinematics(model, z, [&](int i, const Vec2& p, double c, double s, const Mat2T<double>&, const VecT<double>&) {
     const LinkModel& lm = model.link(i);
     for (int q = 0; q < samples_per_link; ++q) {
       double x = lm.p.length * q / (samples_per_link - 1), w = 0;
