@@ -334,7 +334,8 @@ def test_missing_problem_file_and_bad_options_exit_2(tmp_path):
 
 
 def test_unreachable_goal_reports_minimum_t_final(tmp_path):
-    """A goal out of reach in t_final: exit 1, the message says the goal is not reached, and
+    """A goal out of reach in t_final: exit 1, the message says the run is locally infeasible
+    and names the final-state slack left, and
     --min-t-final reports the shortest reachable t_final, above the bang-bang bound of the
     same arm without back-EMF (K2 = 0), sqrt(4 theta J / K1)."""
     p = write(tmp_path, RIGID.replace("t_final = 1.0", "t_final = 0.2"))
@@ -342,7 +343,8 @@ def test_unreachable_goal_reports_minimum_t_final(tmp_path):
     r = run("solve", p, "--min-t-final", "--out", out, "--no-plots", "--quiet")
     assert r.returncode == 1, r.stderr
     saved = json.loads((out / "result.json").read_text())
-    assert "goal is not reached" in saved["message"]
+    assert saved["status"] == "lp_infeasible"
+    assert "locally infeasible" in saved["message"] and "final joint position slack" in saved["message"]
     t_min = saved["minimum_t_final"]
     J = 1.0 / 3 + 0.1
     assert (4 * 1.0 * J / 4.0) ** 0.5 < t_min < 2.0

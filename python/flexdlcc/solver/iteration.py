@@ -47,6 +47,8 @@ class RolloutError(RuntimeError):
     """The nonlinear discrete rollout left the model's domain (diverged)."""
 
 
+#: The four final-state slacks as events name them (Merit.final_slacks' order).
+FINAL_SLACK_NAMES = ("joint position", "joint velocity", "deflection", "deflection rate")
 #: Re-simulations spent looking for a verified earlier iterate when the last one fails.
 MAX_FALLBACK_VERIFICATIONS = 4
 #: A step that moves less than this of its move limits was not cut short by them (the
@@ -297,9 +299,8 @@ class GridSolver:
             self.outcome = Event("first_order_optimal", k - 1, data)
             return True
         it = self.iterate
-        names = ("joint position", "joint velocity", "deflection", "deflection rate")
         slack = self.merit.final_slacks(it.X)
-        data["slack"] = {nm: float(v) for nm, v in zip(names, slack) if v > self.opt.slack_tol}
+        data["slack"] = {nm: float(v) for nm, v in zip(FINAL_SLACK_NAMES, slack) if v > self.opt.slack_tol}
         path = float(self.merit.path_violation(it.X, it.T, it.mp, it.Ip))
         data["path_violation"] = path if path > self.opt.slack_tol else 0.0
         data["payload_mass"] = float(it.mp)
@@ -525,9 +526,9 @@ def finish_run(problem: Problem, opt: SolverOptions, status: Status, events: lis
     if status not in (Status.CONVERGED, Status.NOT_VERIFIED, Status.LP_INFEASIBLE, Status.LP_FAILED):
         slack = Merit(problem, opt).final_slacks(X)
         if slack.max() > opt.slack_tol:
-            names = ("joint position", "joint velocity", "deflection", "deflection rate")
             events.append(Event("goal_missed", data={
-                "slack": {nm: float(v) for nm, v in zip(names, slack) if v > opt.slack_tol}, "payload_mass": float(mp)}))
+                "slack": {nm: float(v) for nm, v in zip(FINAL_SLACK_NAMES, slack) if v > opt.slack_tol},
+                "payload_mass": float(mp)}))
     cap = payload_cap(problem)
     if cap < problem.payload_bound and mp >= (1 - 1e-6) * cap:
         events.append(Event("payload_at_cap", data={"cap": cap, "factor": PAYLOAD_CAP_FACTOR}))
