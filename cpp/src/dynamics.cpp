@@ -235,21 +235,18 @@ void id_jacobian(const ArmModel& model, const CRefVec& z, const CRefVec& zd, con
   for (int j = 0; j < n1; ++j) out.row(j) = Q[j].derivatives().transpose();
 }
 
-// Calls fixed(std::integral_constant<int, N>) for an arm of N coordinates, N one of the sizes
-// met most (1 or 2 links, 0 to 3 modes each), general() otherwise: the kernels of fixed size
-// that the compiler unrolls. Measured on the paper arm (n1 = 4): the rollout twice as fast
-// with a fixed-size M and Cholesky factor, the linearisation's AutoDiff more than twice with
-// 2 n1 + 2 = 10 fixed derivative directions. f with and without its Jacobians takes the same
-// path, so that a rollout and a linearisation agree bit for bit.
+// Calls fixed(std::integral_constant<int, N>) for an arm of N = 2 or 4 coordinates (one or two
+// links of one mode each, the flexible arms met most), general() otherwise: kernels of fixed
+// size that the compiler unrolls. Measured on the paper arm (n1 = 4): the rollout twice as
+// fast with a fixed-size M and Cholesky factor, the linearisation's AutoDiff more than twice
+// with 2 n1 + 2 = 10 fixed derivative directions. Each size costs about 15 s of compile time
+// (this file: 28 s without, 3 min with six sizes), hence two. f with and without its
+// Jacobians takes the same path, so that a rollout and a linearisation agree bit for bit.
 template <class Fixed, class General>
 void by_coordinates(int n1, Fixed&& fixed, General&& general) {
   switch (n1) {
-    case 1: return fixed(std::integral_constant<int, 1>{});
     case 2: return fixed(std::integral_constant<int, 2>{});
-    case 3: return fixed(std::integral_constant<int, 3>{});
     case 4: return fixed(std::integral_constant<int, 4>{});
-    case 6: return fixed(std::integral_constant<int, 6>{});
-    case 8: return fixed(std::integral_constant<int, 8>{});
     default: return general();
   }
 }
