@@ -44,6 +44,11 @@ def _elastic_note(e: "Event") -> str:
     return f"elastic mode after the infeasible LP of iteration {e.iteration}"
 
 
+def _kg(mass: float) -> str:
+    """A payload [kg] for a message: below 1e-9 kg (an LP's round-off about 0), 0."""
+    return f"{mass if mass > 1e-9 else 0.0:.4g}"
+
+
 def _said(d: dict) -> str:
     """'status, payload kg, verified' of an outcome dict (status, payload_mass, verified)."""
     return f"{d['status']}, {d['payload_mass']:.6g} kg, {'verified' if d['verified'] else 'not verified'}"
@@ -62,7 +67,7 @@ _RENDER: dict[str, tuple[str, Any]] = {
                     + ([f"path violation {e.data['path_violation']:.3g}"] if e.data["path_violation"] > 0 else []))
         + ", in units of slack_scale) and the LP over the initial move limits takes at most "
         f"{e.data['gain'] / e.data['rho']:.2g} more off them (<= {e.data['fraction']:g} slack_tol): no trajectory "
-        f"near this one meets them with {e.data['payload_mass']:.4g} kg (another initial_torque may find one; "
+        f"near this one meets them with {_kg(e.data['payload_mass'])} kg (another initial_torque may find one; "
         "flexdlcc.minimum_t_final, CLI --min-t-final, finds the shortest t_final that reaches the goal)")),
     "max_iterations": ("", lambda e: f"stopped after {e.data['max_iterations']} iterations without meeting {STOPPING_TESTS}"),
     "trust_region_collapsed": ("", lambda e: (
