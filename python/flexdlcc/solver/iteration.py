@@ -426,10 +426,14 @@ class GridSolver:
         return stop
 
     def iterate_feasible(self) -> bool:
-        """The iterate meets every row the merit penalises (its merit is its objective, within
-        rho slack_tol)."""
+        """The iterate meets every row the merit penalises (`feasible`)."""
         it = self.iterate
-        return it.mp + self.merit.w_I * it.Ip - it.merit <= self.opt.rho * self.opt.slack_tol
+        return self.feasible(it.mp, it.Ip, it.merit)
+
+    def feasible(self, mp: float, Ip: float, merit: float) -> bool:
+        """A trajectory of payload mp [kg], inertia Ip [kg m^2] and that merit meets every row
+        the merit penalises: its merit is its objective, within rho slack_tol."""
+        return mp + self.merit.w_I * Ip - merit <= self.opt.rho * self.opt.slack_tol
 
     def stopping_criteria(self, k: int, d: Direction, trial: Trial, relative: float) -> bool:
         """The stopping tests of an accepted step (eqs. 35-37: final-state slack, state change,
@@ -447,7 +451,7 @@ class GridSolver:
         # stopping tests; measured with it, three_link_two_modes under "lp" ended not verified
         # at 0.1004 kg where it converges, verified, at 0.1016 kg)
         # (at a trial that breaks the constraints, the same test finds a stationary violation)
-        breaks = trial.mp + self.merit.w_I * trial.Ip - trial.merit > opt.rho * opt.slack_tol
+        breaks = not self.feasible(trial.mp, trial.Ip, trial.merit)
         self.check_critical = ((opt.correction == "projection" or self.proximal) and not converged
                                and payload_change <= opt.payload_tol
                                and ((met and elastic <= opt.slack_tol) or breaks))
