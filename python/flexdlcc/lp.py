@@ -44,6 +44,11 @@ def _quiet_highs() -> "highspy.Highs":
         os.close(saved)
 
 
+#: PiqpEngine's relative tolerance when its tight one (eps_rel 1e-10) is out of reach: see the
+#: class docstring for the measurement (paper case, m = 10000).
+REDUCED_EPS_REL = 1e-8
+
+
 @dataclass
 class QpSolution:
     """One PIQP solve: status ('optimal', 'infeasible' or 'failed'), columns x, row multipliers y
@@ -67,18 +72,33 @@ class PiqpEngine:
     assemble_lp; cold: 0.08 s at m = 30 and 1.4 s at m = 10000, against 1.2 s and > 120 s by
     HiGHS's interior point): cost preconditioning with the LDL^T on the condensed inequalities at
     eps 1e-9 / 1e-10 (at 1e-8 the row residuals, chained over 1000 intervals, cost 1e-6 of
-    the objective); when that does not solve it, from scratch without cost scaling; then
-    PIQP's defaults with more iterations; last without its equilibration (a QP of the paper
-    case that the three before left at their iteration limits solved so in 137 iterations,
-    0.24 s). No single setting solved all hard LPs. Fixed columns are left out
-    (`_without_fixed_columns`)."""
+    the objective); when that does not solve it, from scratch without cost scaling; then the
+    same two at REDUCED_EPS_REL; then PIQP's defaults with more iterations; last without its
+    equilibration (a QP of the paper case that the three before left at their iteration
+    limits solved so in 137 iterations, 0.24 s). No single setting solved all hard LPs. Fixed
+    columns are left out (`_without_fixed_columns`).
 
-    CHAIN = (
+    Reduced accuracy: the proximal QPs of the paper case at m = 10000 stall with a dual
+    residual of 1e-6 to 1e-4 (absolute; 1e-9 relative to the slack costs rho = 1e3), so the
+    two tight settings ran their 100 iterations each (5 s) and most QPs ended on the
+    500-iteration ones or failed to the LP (first 5 iterations: 135 s of QP). At eps_rel
+    REDUCED_EPS_REL the same QPs solve in 14 to 91 iterations with objectives within 1e-7 of
+    the tight ones and rows met to 1e-9 (28 s). It stays a fallback: every paper-case QP at
+    m = 30 solves tight, and solved at REDUCED_EPS_REL that case took 658 iterations instead
+    of 114 (a dual residual of 1e-5 on the payload column is a step error there). Once a QP
+    has needed it, the next one starts at the reduced settings (the same problem's QPs are
+    alike; `reduced_accuracy`), which saves the two tight attempts."""
+
+    TIGHT = (
         {"preconditioner_scale_cost": True, "kkt_solver": "sparse_ldlt_ineq_cond", "max_iter": 100},
         {"preconditioner_scale_cost": False, "kkt_solver": "sparse_ldlt_ineq_cond", "max_iter": 100},
+    )
+    REDUCED = tuple({**s, "eps_rel": REDUCED_EPS_REL} for s in TIGHT)
+    ROBUST = (
         {"max_iter": 500},
         {"max_iter": 500, "preconditioner_iter": 0},
     )
+    CHAIN = TIGHT + REDUCED + ROBUST
 
     def __init__(self, eps_abs: float = 1e-9, eps_rel: float = 1e-10, screen_rows: bool = False) -> None:
         try:
@@ -90,6 +110,8 @@ class PiqpEngine:
         self.screen_rows = screen_rows
         self._working: np.ndarray | None = None  # the rows carried into the next solve (screen_rows)
         self.rows_solved = 0                     # rows of the last solve's final round (screen_rows)
+        self.reduced_accuracy = False            # a solve has needed REDUCED: start there
+        self.settings_tried: list[dict] = []     # the settings of each attempt of the last solve
 
     def _solve_rows(self, P_upper: Any, c: np.ndarray, A: Any, lo: np.ndarray, hi: np.ndarray, eq: np.ndarray,
                     rows: np.ndarray, col_lower: np.ndarray, col_upper: np.ndarray) -> tuple[str, Any, int]:
@@ -98,18 +120,24 @@ class PiqpEngine:
         A_eq, G = A[eq & rows].tocsc(), A[~eq & rows].tocsc()
         ineq = ~eq & rows
         iterations, status, solver = 0, "failed", None
-        for settings in self.CHAIN:
+        chain = self.REDUCED + self.ROBUST if self.reduced_accuracy else self.CHAIN
+        self.settings_tried = []
+        for settings in chain:
+            self.settings_tried.append(settings)
             solver = piqp.SparseSolver()
             for k, v in (("eps_abs", self.eps_abs), ("eps_rel", self.eps_rel),
                          ("eps_duality_gap_abs", self.eps_abs), ("eps_duality_gap_rel", self.eps_rel)):
                 setattr(solver.settings, k, v)
             for k, v in settings.items():
+                if k == "eps_rel":  # the reduced settings: residuals and duality gap alike
+                    solver.settings.eps_duality_gap_rel = v
                 setattr(solver.settings, k, getattr(piqp, v) if k == "kkt_solver" else v)
             solver.setup(P_upper, c, A_eq, lo[eq & rows], G, lo[ineq], hi[ineq], col_lower, col_upper)
             st = solver.solve()
             iterations += int(solver.result.info.iter)
             if st == piqp.PIQP_SOLVED:
                 status = "optimal"
+                self.reduced_accuracy |= settings in self.REDUCED
                 break
             if st == piqp.PIQP_PRIMAL_INFEASIBLE:
                 status = "infeasible"

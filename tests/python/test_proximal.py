@@ -206,3 +206,33 @@ def test_a_qp_the_engine_fails_on_is_solved_as_the_lp_and_timed_with_it():
     plain = LpSolver("auto").solve(lp)
     assert sol.status == "optimal" and sol.seconds >= 5.0
     assert np.allclose(sol.x, plain.x) and sol.objective == pytest.approx(plain.objective)
+
+
+def test_a_qp_out_of_reach_of_the_tight_tolerance_is_solved_reduced_and_the_next_starts_there(monkeypatch):
+    """PiqpEngine falls back to REDUCED_EPS_REL when its tight settings do not solve a QP (the
+    proximal QPs at m = 10000 stall above eps_rel 1e-10), and the next QP of the engine starts
+    at the reduced settings. Here the tight settings get one interior-point iteration, which
+    solves nothing: the QP is solved reduced, to within the reduced tolerance of the tight
+    solution (an engine with the tight settings intact), and the second solve runs the
+    reduced settings only."""
+    from flexdlcc.lp import PiqpEngine, REDUCED_EPS_REL
+    p = _short_paper_move()
+    lp, T0 = _lp_at_smooth_start(p)
+    P, q = proximal_terms(lp, T0, 0.0, 0.0, (1e-2 / p.K1 ** 2, 1e-2, 0.0), 0.0)
+    tight = PiqpEngine().solve(lp, P, q)
+    assert tight.status == "optimal"
+    engine = PiqpEngine()
+    assert not engine.reduced_accuracy
+    monkeypatch.setattr(PiqpEngine, "TIGHT", tuple({**s, "max_iter": 1} for s in PiqpEngine.TIGHT))
+    monkeypatch.setattr(PiqpEngine, "CHAIN", PiqpEngine.TIGHT + PiqpEngine.REDUCED + PiqpEngine.ROBUST)
+    first = engine.solve(lp, P, q)
+    assert first.status == "optimal" and engine.reduced_accuracy
+    tried = engine.settings_tried
+    assert [s["max_iter"] for s in tried[:2]] == [1, 1] and "eps_rel" not in tried[0] and "eps_rel" not in tried[1]
+    assert tried[2]["eps_rel"] == REDUCED_EPS_REL
+    assert first.objective == pytest.approx(tight.objective, rel=1e-6)
+    value = lp.A @ first.x
+    assert np.all(value >= lp.row_lower - 1e-8) and np.all(value <= lp.row_upper + 1e-8)
+    second = engine.solve(lp, P, q)
+    assert second.status == "optimal" and engine.settings_tried[0] == PiqpEngine.REDUCED[0]
+    assert second.objective == pytest.approx(first.objective, rel=1e-9)
