@@ -43,8 +43,18 @@ struct Eval {
   Mat fX, fT, fp;
   Vec fm, fI;
   Vec tau;  // the torque applied
-  explicit Eval(int n1, int n, int np)
-      : f(2 * n1), fX(2 * n1, 2 * n1), fT(2 * n1, n), fp(2 * n1, np), fm(2 * n1), fI(2 * n1), tau(n) {}
+  int np;
+  // The Jacobians' buffers are sized by the first evaluation that asks for them: a rollout
+  // needs none.
+  explicit Eval(int n1, int n, int np) : f(2 * n1), np(np), tau(n) {}
+  void size_jacobians(int n1, int n) {
+    if (fX.rows() == 2 * n1) return;
+    fX.resize(2 * n1, 2 * n1);
+    fT.resize(2 * n1, n);
+    fp.resize(2 * n1, np);
+    fm.resize(2 * n1);
+    fI.resize(2 * n1);
+  }
 };
 
 void eval(const ArmModel& model, DynamicsData& data, const Vec& X, const Vec& Ta, const Vec& Tb,
@@ -57,6 +67,7 @@ void eval(const ArmModel& model, DynamicsData& data, const Vec& X, const Vec& Ta
     state_derivative(model, data, X, tau, pl, e.f);
     return;
   }
+  e.size_jacobians(model.n_coordinates(), n);
   state_derivative_jacobians(model, data, X, tau, pl, e.f, e.fX, e.fT, e.fm, e.fI);
   e.fp.leftCols(n) = wa * e.fT;
   int c = n;
@@ -118,10 +129,11 @@ void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& 
   if (record) J->sub_x.resize(n1 + n, map.n_sub - 1);
   Eval e1(n1, n, np), e2(n1, n, np), e3(n1, n, np), e4(n1, n, np);
   const Mat I = Mat::Identity(ns, ns);
-  // RK4's stages and the chain rule through them, allocated once an interval; the products
-  // are small (2 n1 <= a few tens): coefficient-based (lazyProduct), not blocked GEMM.
-  Vec Y2(ns), Y3(ns), Y4(ns);
-  Mat kx(ns, ns), kp(ns, np), sum_x(ns, ns), sum_p(ns, np), stage(ns, ns), stage_p(ns, np), chain(ns, np);
+  // RK4's stages and the chain rule through them, allocated by their first assignment (once an
+  // interval, and the chain rule's only with Jacobians); the products are small (2 n1 <= a few
+  // tens): coefficient-based (lazyProduct), not blocked GEMM.
+  Vec Y2, Y3, Y4;
+  Mat kx, kp, sum_x, sum_p, stage, stage_p, chain;
 
   // The weight of T(j) at the fraction lam of the interval (1 for held torque; T(j+1) has lam).
   auto held = [linear](double lam) { return linear ? 1 - lam : 1.0; };

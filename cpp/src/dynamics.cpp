@@ -21,6 +21,15 @@ template <class S, int Max = Eigen::Dynamic>
 using Mat2T = Eigen::Matrix<S, 2, Eigen::Dynamic, 0, 2, Max>;
 template <class S>
 using Vec2T = Eigen::Matrix<S, 2, 1>;
+// f(std::integral_constant<int, Max>{}): Max = kStackCoordinates for an arm of up to that many
+// coordinates n1, Eigen::Dynamic beyond.
+template <class F>
+void by_storage(int n1, F&& f) {
+  if (n1 <= kStackCoordinates)
+    f(std::integral_constant<int, kStackCoordinates>{});
+  else
+    f(std::integral_constant<int, Eigen::Dynamic>{});
+}
 // At most kMaxModesPerLink modal entries of one link (Max bounded), else the heap.
 constexpr int modal_max(int Max) { return Max == Eigen::Dynamic ? Eigen::Dynamic : kMaxModesPerLink; }
 
@@ -339,10 +348,7 @@ void mass_matrix(const ArmModel& model, const CRefVec& z, const Payload& pl, Ref
   require_finite(z, "z");
   check_payload(pl);
   if (M.rows() != n1 || M.cols() != n1) throw std::invalid_argument("M must be n1 x n1");
-  if (n1 <= kStackCoordinates)
-    mass_matrix_t<kStackCoordinates>(model, z, pl, M);
-  else
-    mass_matrix_t<Eigen::Dynamic>(model, z, pl, M);
+  by_storage(n1, [&](auto max) { mass_matrix_t<decltype(max)::value>(model, z, pl, M); });
 }
 
 void inverse_dynamics(const ArmModel& model, const CRefVec& z, const CRefVec& zd,
@@ -418,10 +424,7 @@ void state_derivative_factorised(const ArmModel& model, DynamicsData& data, cons
   const int n1 = model.n_coordinates(), n = model.n_links();
   const auto z = X.head(n1), zd = X.tail(n1);
   factorise_mass_matrix(model, data, z, pl);
-  if (n1 <= kStackCoordinates)
-    bias_forces_t<kStackCoordinates>(model, z, zd, pl, data.b);
-  else
-    bias_forces_t<Eigen::Dynamic>(model, z, zd, pl, data.b);
+  by_storage(n1, [&](auto max) { bias_forces_t<decltype(max)::value>(model, z, zd, pl, data.b); });
   data.b.head(n) -= tau;
   data.zdd = -data.b;
   data.llt.solveInPlace(data.zdd);
@@ -448,10 +451,11 @@ void jacobians_from(const ArmModel& model, DynamicsData& data, const CRefVec& X,
   fI.tail(n1) = data.dID.col(2 * n1 + 1);
 }
 
-}  // namespace
-
-void state_derivative(const ArmModel& model, DynamicsData& data, const CRefVec& X,
-                      const CRefVec& tau, const Payload& pl, RefVec Xdot) {
+// f(X, tau) into Xdot, then then(llt) with the Cholesky factor of M it used (fixed-size for the
+// arm sizes of by_coordinates, data.llt otherwise).
+template <class Then>
+void state_derivative_then(const ArmModel& model, DynamicsData& data, const CRefVec& X, const CRefVec& tau,
+                           const Payload& pl, RefVec Xdot, Then&& then) {
   check_state_derivative_input(model, X, tau, pl, Xdot);
   by_coordinates(
       model.n_coordinates(),
@@ -459,8 +463,19 @@ void state_derivative(const ArmModel& model, DynamicsData& data, const CRefVec& 
         constexpr int N = decltype(size)::value;
         Eigen::LLT<Eigen::Matrix<double, N, N>> llt;
         state_derivative_fixed<N>(model, data, X, tau, pl, Xdot, llt);
+        then(llt);
       },
-      [&] { state_derivative_factorised(model, data, X, tau, pl, Xdot); });
+      [&] {
+        state_derivative_factorised(model, data, X, tau, pl, Xdot);
+        then(data.llt);
+      });
+}
+
+}  // namespace
+
+void state_derivative(const ArmModel& model, DynamicsData& data, const CRefVec& X,
+                      const CRefVec& tau, const Payload& pl, RefVec Xdot) {
+  state_derivative_then(model, data, X, tau, pl, Xdot, [](const auto&) {});
 }
 
 void state_derivative_jacobians(const ArmModel& model, DynamicsData& data, const CRefVec& X,
@@ -470,19 +485,8 @@ void state_derivative_jacobians(const ArmModel& model, DynamicsData& data, const
   if (fX.rows() != 2 * n1 || fX.cols() != 2 * n1 || fT.rows() != 2 * n1 || fT.cols() != n ||
       fm.size() != 2 * n1 || fI.size() != 2 * n1)
     throw std::invalid_argument("Jacobian output buffers have the wrong shape");
-  check_state_derivative_input(model, X, tau, pl, Xdot);
-  by_coordinates(
-      n1,
-      [&](auto size) {
-        constexpr int N = decltype(size)::value;
-        Eigen::LLT<Eigen::Matrix<double, N, N>> llt;
-        state_derivative_fixed<N>(model, data, X, tau, pl, Xdot, llt);
-        jacobians_from(model, data, X, pl, llt, fX, fT, fm, fI);
-      },
-      [&] {
-        state_derivative_factorised(model, data, X, tau, pl, Xdot);
-        jacobians_from(model, data, X, pl, data.llt, fX, fT, fm, fI);
-      });
+  state_derivative_then(model, data, X, tau, pl, Xdot,
+                        [&](const auto& llt) { jacobians_from(model, data, X, pl, llt, fX, fT, fm, fI); });
 }
 
 double kinetic_energy(const ArmModel& model, const CRefVec& X, const Payload& pl) {
