@@ -111,7 +111,7 @@ class PiqpEngine:
         self._working: np.ndarray | None = None  # the rows carried into the next solve (screen_rows)
         self.rows_solved = 0                     # rows of the last solve's final round (screen_rows)
         self.reduced_accuracy = False            # a solve has needed REDUCED: start there
-        self.settings_tried: list[dict] = []     # the settings of each attempt of the last solve
+        self.settings_tried: list[dict] = []     # the settings of each attempt of the last PIQP run
 
     def _solve_rows(self, P_upper: Any, c: np.ndarray, A: Any, lo: np.ndarray, hi: np.ndarray, eq: np.ndarray,
                     rows: np.ndarray, col_lower: np.ndarray, col_upper: np.ndarray) -> tuple[str, Any, int]:
