@@ -6,7 +6,7 @@
 
 Writes bench/results/scaling.md (tables), bench/results/scaling.json (raw numbers) and
 bench/scaling.png (log-log plot), then assembles bench/RESULTS.md (bench/make_results.py).
-The full run takes about 40 min on 2 cores; --quick (m <= 1000, shorter budgets) about 15.
+The full run took 21 min on 2 cores; --quick runs m <= 1000 with 30 s budgets.
 
 Every measurement runs in its own process: its peak resident memory (ru_maxrss: interpreter,
 numpy, C++ and the LP/QP engines) is that measurement's alone, and a process that outlives

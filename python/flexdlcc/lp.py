@@ -93,7 +93,8 @@ class PiqpEngine:
         {"preconditioner_scale_cost": True, "kkt_solver": "sparse_ldlt_ineq_cond", "max_iter": 100},
         {"preconditioner_scale_cost": False, "kkt_solver": "sparse_ldlt_ineq_cond", "max_iter": 100},
     )
-    REDUCED = tuple({**s, "eps_rel": REDUCED_EPS_REL} for s in TIGHT)
+    # residuals and duality gap alike
+    REDUCED = tuple({**s, "eps_rel": REDUCED_EPS_REL, "eps_duality_gap_rel": REDUCED_EPS_REL} for s in TIGHT)
     ROBUST = (
         {"max_iter": 500},
         {"max_iter": 500, "preconditioner_iter": 0},
@@ -129,8 +130,6 @@ class PiqpEngine:
                          ("eps_duality_gap_abs", self.eps_abs), ("eps_duality_gap_rel", self.eps_rel)):
                 setattr(solver.settings, k, v)
             for k, v in settings.items():
-                if k == "eps_rel":  # the reduced settings: residuals and duality gap alike
-                    solver.settings.eps_duality_gap_rel = v
                 setattr(solver.settings, k, getattr(piqp, v) if k == "kkt_solver" else v)
             solver.setup(P_upper, c, A_eq, lo[eq & rows], G, lo[ineq], hi[ineq], col_lower, col_upper)
             st = solver.solve()
