@@ -10,9 +10,13 @@ predicts +1.0e-3 kg, its rollout loses 664 in merit (final deflection rate off b
 units, motor bounds by 1.1e-3); after five projections it gains the predicted +1.0e-3 kg with
 every violation below 1e-9.
 
-The projection is a chord (simplified Newton) iteration with the LP's own Jacobian. Each pass
-rolls out the corrected step, evaluates every LP row at it (the rows assembled about the
-rollout's values, without derivatives: a rollout, not a linearisation, per pass), and
+The projection is a chord (simplified Newton) iteration with the Jacobian of the step's own
+rollout: the first pass linearises the dynamics about it, and every pass rolls out the
+corrected step and evaluates every LP row at it (the rows assembled about the rollout's
+values, without derivatives: a rollout, not a linearisation, per pass). The LP's own
+Jacobian, taken at the iterate, describes the arm poorly where the step lands: with it the
+chord diverged on steps that the step's Jacobian projects (paper case: 114 iterations to the
+optimum with the LP's, 65 with the step's; docs/design.md). Each pass
 takes the smallest torque change (scaled by the move limits' units; the payload stays the
 LP's) that, to first order, puts back
 
@@ -67,7 +71,7 @@ class Projection:
 
 def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scale: np.ndarray,
                  step_scale: np.ndarray, state_scale: np.ndarray, evaluate: Callable[[np.ndarray], tuple],
-                 max_passes: int, n_states: int) -> Projection | None:
+                 linearise: Callable[[], Any], max_passes: int, n_states: int) -> Projection | None:
     """Project the LP solution x onto the rows the LP relies on.
 
     lp: the assembled LP (`flexdlcc._core.LpData`, whose predicted final state X(m+1) the
@@ -79,8 +83,10 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
     e.g. with the payload; state_scale: slack units of the 2 n1 state components;
     evaluate(columns) -> ((T, X, mp, Ip), rows): the rollout of those columns and the LP
     assembled about it (only its row values there are used: a linearisation without
-    derivatives, `rollout_values`, serves); max_passes: corrections at most; n_states: the state
-    columns X(2..m+1) of the sparse form (0 in the condensed one).
+    derivatives, `rollout_values`, serves); linearise() -> rows: the LP assembled about a
+    linearisation of the last evaluated rollout (its Jacobian is the chord's); max_passes:
+    corrections at most; n_states: the state columns X(2..m+1) of the sparse form (0 in the
+    condensed one).
 
     Returns None when a correction is longer than the step or a rollout fails."""
     A = lp.A.tocsr()
@@ -99,9 +105,6 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
         states[lp.col_X:lp.col_X + n_states] = True
     cols = np.flatnonzero(moved | states)
     weight = np.where(moved[cols], 1.0 / np.where(moved, variable_scale, 1.0)[cols] ** 2, 0.0)
-    A_free = A[:, cols]
-    A_dyn = A_free[dyn]
-    J_final = sp.diags(1.0 / state_scale) @ lp.final_state.tocsr()[:, cols]
     counted = step_scale > 0
     step_length = float(np.linalg.norm((x - x_iterate)[counted] / step_scale[counted]))
 
@@ -129,6 +132,11 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
             return Projection(T, mp, Ip, X, passes=k, converged=True)
         if k == max_passes:
             break
+        if k == 0:  # the chord's Jacobian: the rows linearised about the step's rollout
+            lp_step = linearise()
+            A_free = lp_step.A.tocsr()[:, cols]
+            A_dyn = A_free[dyn]
+            J_final = sp.diags(1.0 / state_scale) @ lp_step.final_state.tocsr()[:, cols]
         # min 1/2 |dx|_W^2 s.t. the linearised dynamics (A_dyn dx = 0), the rows back on their
         # targets (A_S dx = -residual) and the final state on the LP's (J_f dx = -error); rows
         # scaled to unit size, a 1e-12 regularisation for rows that repeat one another.

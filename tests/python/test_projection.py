@@ -1,10 +1,10 @@
 """The projection of an LP step back onto its constraints (flexdlcc.projection, docs/method.md
 §5.3), and the first-order optimality of what the solver returns.
 
-The projection is a chord iteration with the LP's Jacobian: its residual must shrink by a
-factor a pass that is smaller the shorter the step (the Jacobian is the step's start's), and
-for a short step it must land on the LP's predicted final state to 1e-9 with the payload the
-LP chose. A converged result must be a KKT point of the discretised problem to within
+The projection is a chord iteration with the Jacobian of the step's own rollout: it must
+need fewer passes the shorter the step, reach where the LP's Jacobian (the iterate's) does
+not, and for a short step land on the LP's predicted final state to 1e-9 with the payload
+the LP chose. A converged result must be a KKT point of the discretised problem to within
 payload_tol: the LP about it gains nothing worth having at any move limit.
 """
 from __future__ import annotations
@@ -20,6 +20,7 @@ from flexdlcc.solver.subproblem import lp_settings
 from flexdlcc.solver.scales import payload_scale
 from flexdlcc.solver.corrections import project
 from flexdlcc.lp import LpSolver
+from flexdlcc import projection
 
 
 def _short_paper_move():
@@ -29,7 +30,7 @@ def _short_paper_move():
                    t_final=1.0, set_points=10)
 
 
-def _lp_step(p, move):
+def _lp_step(p, move, jacobian="step"):
     opt = SolverOptions()
     core, args = p.arm.core, (p.scheme_used, p.n_sub_used, p.interval)
     T0 = initial_torques(p, "smooth")
@@ -45,7 +46,14 @@ def _lp_step(p, move):
     X = _core.rollout(core, _core.DiscreteMap(*args), p.X_initial, T, mp, 0.0)
     ev = Merit(p, opt)
     predicted = lp.predicted_final_state(x)
-    proj = project(p, opt, None, s, lp, x, (T0, X0, 0.0, 0.0), (p.K1, payload_scale(p)), ev)
+    if jacobian == "iterate":  # the chord with the LP's own Jacobian, about the iterate
+        chord = projection.project_step
+        projection.project_step = lambda *a, **k: chord(*a, **{**k, "linearise": lambda: lp})
+    try:
+        proj = project(p, opt, None, s, lp, x, (T0, X0, 0.0, 0.0), (p.K1, payload_scale(p)), ev)
+    finally:
+        if jacobian == "iterate":
+            projection.project_step = chord
     miss = lambda X_: float(np.abs((X_[-1] - predicted) / ev.scale).max())  # noqa: E731
     return mp, miss(X), proj, (miss(proj.X) if proj is not None else None), ev
 
@@ -64,12 +72,22 @@ def test_the_unprojected_step_misses_its_final_state_quadratically(steps):
     assert st[1e-3][1] > 0.1
 
 
-def test_projection_contracts_faster_for_shorter_steps(steps):
+def test_projection_needs_fewer_passes_for_shorter_steps(steps):
     _, st = steps
-    ratio = {move: r[3] / r[1] for move, r in st.items()}
-    # measured: 1.2e-5 and 6.1e-7 after six passes (0.15 and 0.09 a pass)
-    assert ratio[3e-3] < 1e-4 and ratio[1e-3] < 1e-5
-    assert ratio[1e-3] < 0.2 * ratio[3e-3]
+    # measured: 3e-4 converges in 3 passes, 1e-3 in 5; 3e-3 is at 8e-9 of its miss after 6
+    assert st[3e-4][2].converged and st[1e-3][2].converged
+    assert st[3e-4][2].passes < st[1e-3][2].passes
+    assert st[3e-3][3] / st[3e-3][1] < 1e-7
+
+
+def test_the_steps_own_jacobian_projects_what_the_iterates_does_not(steps):
+    p, st = steps
+    # measured at 1e-3: the iterate's Jacobian leaves 6.1e-7 of the miss after its 6 passes,
+    # the step's converges (to 1e-9) in 5; at 3e-3: 1.2e-5 against 8e-9
+    for move in (1e-3, 3e-3):
+        _, miss0, proj, miss, _ = _lp_step(p, move, jacobian="iterate")
+        assert not proj.converged
+        assert miss / miss0 > 100 * st[move][3] / st[move][1]
 
 
 def test_a_short_step_lands_on_the_lp_prediction_with_the_lp_payload(steps):

@@ -81,11 +81,19 @@ def project(problem: Problem, opt: SolverOptions, tr: Any, settings: Any, lp: _c
             X, values = rolled  # the step's own rollout, made already
         else:
             X, values = problem.rollout_values(T, mp, Ip)
-        last["values"] = values
-        return (T, X, mp, Ip), _core.assemble_lp(core, values, settings, values.transition() if tr is not None else None)
+        last["values"], last["trajectory"] = values, (T, X, mp, Ip)
+        return (T, X, mp, Ip), assemble(values)
+
+    def assemble(lin: Any) -> Any:
+        return _core.assemble_lp(core, lin, settings, lin.transition() if tr is not None else None)
+
+    def linearise() -> Any:
+        T, X, mp, Ip = last["trajectory"]
+        return assemble(problem.linearise(X, T, mp, Ip, opt.threads))
 
     proj = project_step(lp, x, columns(*iterate), variable_scale=scale, step_scale=step_scale,
-                        state_scale=evaluator.scale, evaluate=evaluate, max_passes=opt.projection_passes,
+                        state_scale=evaluator.scale, evaluate=evaluate, linearise=linearise,
+                        max_passes=opt.projection_passes,
                         n_states=ns * m if c_X >= 0 else 0)
     if proj is not None:
         proj.values = last["values"]
