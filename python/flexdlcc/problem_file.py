@@ -430,6 +430,8 @@ def _solver(c: _Checker, sd: Any) -> dict:
             out[k] = c.choice(v, key, ("projection", "lp", "none"))
         elif k == "projection_passes":
             out[k] = c.integer(v, key, 1, 100)
+        elif k == "line_search_halvings":
+            out[k] = c.integer(v, key, 0, 30)
         elif k == "refine_sub_steps":
             out[k] = c.integer(v, key, 0, MAX_SUB_STEP_REFINEMENTS)
         elif k == "step":

@@ -51,7 +51,8 @@ class IterationRecord:
     and the change of the trajectory max |X^{k+1} - X^k| and of the payload; wall time [s] of
     the iteration's linearisation, LP assembly (with the condensed recursion), nonlinear
     rollout(s) and second-order correction; proximal_weight: the proximal step's mu (0: an LP
-    step); phase: 'rigid'
+    step); step_fraction: the share of the subproblem's step taken (1/2, 1/4, ...: a shorter
+    step of the line search, SolverOptions.line_search_halvings); phase: 'rigid'
     for iterations on the rigid counterpart that made an initial guess, 'probe' for the short
     runs that chose between initial guesses, else 'main'."""
 
@@ -77,6 +78,7 @@ class IterationRecord:
     rollout_seconds: float = 0.0
     correction_seconds: float = 0.0
     proximal_weight: float = 0.0
+    step_fraction: float = 1.0
 
 
 @dataclass

@@ -1,5 +1,6 @@
 """The solver object: the stage plan, the trust region, the recovery policy, Status and events
 (flexdlcc.solver), through its public classes."""
+import dataclasses
 import json
 import math
 import types
@@ -199,6 +200,50 @@ def test_a_rejected_proximal_step_halves_even_when_rows_set_its_length():
     r.update(0.2, True, halving_weight=1e3)  # accepted but poor: doubling only
     assert math.isclose(r.mu, PROXIMAL_INCREASE ** 2 * 0.01)
     assert halving_weight(0.0, C) == 0.0 and halving_weight(G, 0.0) == 0.0
+
+
+def test_a_rejected_proximal_step_is_tried_shorter_on_its_line_and_keeps_the_weight():
+    """The line search: a proximal step the merit rejects is judged again at 1/2, 1/4, ... of
+    its length on the line x^k + t (x - x^k), against that share of the predicted gain; the
+    first one accepted is the trial, recorded with its fraction, and the proximal weight
+    stays as it was."""
+    from flexdlcc.solver import initial_torques
+    with pytest.raises(ValueError, match="line_search_halvings"):
+        SolverOptions(line_search_halvings=-1)
+    p = paper_two_link(set_points=10)
+    opt = SolverOptions(correction="none", step="proximal", line_search_halvings=3, max_iterations=2,
+                        progress=False)
+    g = GridSolver(p, opt)
+    judged = []
+    judge = g.judge
+
+    def only_a_quarter(d, x, fraction):   # the merit, made to accept a quarter step at most
+        trial = judge(d, x, fraction)
+        trial.accepted = fraction <= 0.25
+        judged.append((fraction, trial, d))
+        return trial
+
+    g.judge = only_a_quarter
+    result = g.solve(initial_torques(p, "smooth"), 0.0)
+    assert [f for f, _, _ in judged][:3] == [1.0, 0.5, 0.25]
+    (_, full, d), _, (_, quarter, _) = judged[:3]
+    T0 = initial_torques(p, "smooth")
+    assert np.allclose(quarter.T, T0 + 0.25 * (d.lp.torques(d.x) - T0), rtol=0, atol=1e-12)
+    assert math.isclose(quarter.gain_predicted, 0.25 * full.gain_predicted, rel_tol=1e-12)
+    first, second = result.history[:2]
+    assert first.step_fraction == 0.25 and first.accepted
+    assert second.proximal_weight == first.proximal_weight == opt.proximal_weight
+    assert second.move_limit_torque == first.move_limit_torque
+    # off: the rejected step is the trial, and the region shrinks (here by its move limits:
+    # the smooth start breaks the motor rows, see TrustRegion.update)
+    g = GridSolver(p, SolverOptions(correction="none", step="proximal", line_search_halvings=0, max_iterations=2,
+                                    progress=False))
+    judge = g.judge
+    g.judge = lambda d, x, fraction: dataclasses.replace(judge(d, x, fraction), accepted=False)
+    first, second = g.solve(initial_torques(p, "smooth"), 0.0).history[:2]
+    assert first.step_fraction == 1.0 and not first.accepted
+    assert (second.proximal_weight > first.proximal_weight
+            or second.move_limit_torque < first.move_limit_torque)
 
 
 def test_proximal_cost_is_the_subproblems_quadratic_term_of_the_step():

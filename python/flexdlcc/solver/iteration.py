@@ -98,23 +98,6 @@ class Direction:
     proximal_cost: float = 0.0  # 1/2 |step|^2 in the proximal metric at unit weight (mu = 1)
 
     @property
-    def torques(self) -> np.ndarray:
-        """The subproblem's torque nodes (K, n) [N m]."""
-        return self.lp.torques(self.x)
-
-    @property
-    def payload(self) -> tuple[float, float]:
-        """Its payload [kg] and inertia [kg m^2], clipped at 0."""
-        mp, Ip = self.lp.payload(self.x)
-        return max(0.0, mp), max(0.0, Ip)
-
-    @property
-    def final_slack(self) -> np.ndarray:
-        """zeta: the four scaled final-state slacks the subproblem needed."""
-        c = self.lp.col_zeta
-        return self.x[c:c + 4]
-
-    @property
     def elastic_violation(self) -> float:
         """The largest elastic slack (0 outside elastic mode)."""
         c = self.lp.col_elastic
@@ -125,7 +108,8 @@ class Direction:
 class Trial:
     """A tried step: the trajectory it leads to (X None: its rollout diverged), its merit and
     max final slack, the predicted and actual gain, the ratio, and whether it is accepted;
-    linear_enough: the step's own rollout matched the model (no correction was needed)."""
+    linear_enough: the step's own rollout matched the model (no correction was needed);
+    fraction: the share of the subproblem's step it takes (below 1: the line search's)."""
 
     T: np.ndarray
     X: np.ndarray | None
@@ -140,6 +124,7 @@ class Trial:
     linear_enough: bool
     rollout_seconds: float = 0.0
     correction_seconds: float = 0.0
+    fraction: float = 1.0
 
 
 class GridSolver:
@@ -239,11 +224,13 @@ class GridSolver:
                 relative = self.trust_region.relative_step(trial.T - self.iterate.T, trial.mp - self.iterate.mp,
                                                            trial.Ip - self.iterate.Ip)
                 self.record(k, direction, trial, t_start, (t_lin - t_it, t_asm - t_lin))
-                self.trust_region.update(trial.ratio, trial.accepted, at_limit=relative > AT_LIMIT,
-                                         linear_enough=trial.linear_enough,
-                                         iterate_breaks_rows=self.iterate_breaks_rows,
-                                         halving_weight=halving_weight(trial.gain_predicted, direction.proximal_cost)
-                                         if self.iterate_feasible() else 0.0)
+                if trial.fraction == 1.0:  # a shorter step of the line search keeps the region
+                    self.trust_region.update(trial.ratio, trial.accepted, at_limit=relative > AT_LIMIT,
+                                             linear_enough=trial.linear_enough,
+                                             iterate_breaks_rows=self.iterate_breaks_rows,
+                                             halving_weight=halving_weight(trial.gain_predicted,
+                                                                           direction.proximal_cost)
+                                             if self.iterate_feasible() else 0.0)
                 if not trial.accepted:
                     self.recovery.rejected()
                 elif self.accept(k, direction, trial, relative):
@@ -350,20 +337,43 @@ class GridSolver:
         return None
 
     def try_step(self, d: Direction) -> Trial:
-        """Roll the step out and judge it by the merit; a step whose rollout gains less than
-        expand_ratio of the predicted merit is corrected (SolverOptions.correction) and the
-        correction kept if it gains more."""
+        """The subproblem's step, judged (`judge`). A proximal step the merit rejects is
+        tried again at 1/2, 1/4, ... of its length on its own line x^k + t (x - x^k), up to
+        SolverOptions.line_search_halvings times (a backtracking line search): the first
+        shorter step the merit accepts is the trial (Trial.fraction), else the rejected step."""
+        trial = self.judge(d, d.x, 1.0)
+        if trial.accepted or not self.proximal:
+            return trial
+        it = self.iterate
+        x_k = iterate_columns(d.lp, it.T, it.X, it.mp, it.Ip)
+        seconds = [trial.rollout_seconds, trial.correction_seconds]
+        for halvings in range(1, self.opt.line_search_halvings + 1):
+            fraction = 0.5 ** halvings
+            shorter = self.judge(d, x_k + fraction * (d.x - x_k), fraction)
+            seconds = [seconds[0] + shorter.rollout_seconds, seconds[1] + shorter.correction_seconds]
+            if shorter.accepted:
+                trial = shorter
+                break
+        trial.rollout_seconds, trial.correction_seconds = seconds
+        return trial
+
+    def judge(self, d: Direction, x: np.ndarray, fraction: float) -> Trial:
+        """Roll out the subproblem's columns x (its solution, or the point at `fraction` of
+        the way to it) and judge them by the merit against fraction times the predicted gain
+        (the model is concave along the line, so its gain there is at least that); a step
+        whose rollout gains less than expand_ratio of it is corrected
+        (SolverOptions.correction) and the correction kept if it gains more."""
         p, opt, it = self.problem, self.opt, self.iterate
-        T_new = d.torques
-        mp_new, Ip_new = d.payload
-        zeta = d.final_slack
+        T_new = d.lp.torques(x)
+        mp_new, Ip_new = (max(0.0, v) for v in d.lp.payload(x))
+        zeta = x[d.lp.col_zeta:d.lp.col_zeta + 4]
         t_roll = time.perf_counter()
         try:
             T_new, X_new, values = step_rollout(p, T_new, mp_new, Ip_new)
             merit_new, slack_new = self.merit.merit(X_new, T_new, mp_new, Ip_new, values)
         except (RuntimeError, ValueError):  # the step left the model's domain
             X_new, values, merit_new, slack_new = None, None, -math.inf, math.inf
-        gain_pred = d.predicted - it.merit
+        gain_pred = fraction * (d.predicted - it.merit)
         gain = merit_new - it.merit
         # Merit changes below rho times 1e-8 are LP round-off: HiGHS meets rows to 1e-9, and
         # a torque row met to 1e-9 N m already costs rho 1e-9 / K1 of merit.
@@ -375,7 +385,7 @@ class GridSolver:
         if X_new is not None and opt.correction == "projection" and ratio < opt.expand_ratio:
             region = self.trust_region
             rolled = (X_new, values) if values is not None else None  # None: the path moved the torques
-            proj = project(p, opt, d.transition, self.settings, d.lp, d.x, (it.T, it.X, it.mp, it.Ip),
+            proj = project(p, opt, d.transition, self.settings, d.lp, x, (it.T, it.X, it.mp, it.Ip),
                            (region.dT0, region.dm0), self.merit, rolled)
             if proj is not None:
                 merit2, slack2 = self.merit.merit(proj.X, proj.T, proj.mp, proj.Ip, proj.values)
@@ -386,7 +396,7 @@ class GridSolver:
                     ratio = gain / gain_pred if gain_pred > tiny else 1.0
                     accepted = ratio > ACCEPT_RATIO or gain_pred <= tiny
         elif X_new is not None and ratio < POOR_RATIO and opt.correction == "lp":
-            soc = second_order_correction(p, self.lin, d.transition, self.settings, d.lp, d.x, X_new,
+            soc = second_order_correction(p, self.lin, d.transition, self.settings, d.lp, x, X_new,
                                           self.lp_solver, self.merit)
             if soc is not None and soc[3] - it.merit > max(0.1 * gain_pred, gain):
                 T_new, mp_new, Ip_new, merit_new, slack_new, X_new, zeta = soc
@@ -394,7 +404,7 @@ class GridSolver:
                 ratio = gain / gain_pred if gain_pred > tiny else 1.0
                 accepted = ratio > ACCEPT_RATIO
         return Trial(T_new, X_new, mp_new, Ip_new, merit_new, slack_new, zeta, gain_pred, float(ratio),
-                     bool(accepted), linear_enough, t_soc - t_roll, time.perf_counter() - t_soc)
+                     bool(accepted), linear_enough, t_soc - t_roll, time.perf_counter() - t_soc, fraction)
 
     def record(self, k: int, d: Direction, trial: Trial, t_start: float,
                times: tuple[float, float]) -> IterationRecord:
@@ -402,12 +412,13 @@ class GridSolver:
         it, region = self.iterate, self.trust_region
         state_change = float(np.abs(trial.X - it.X).max()) if trial.X is not None else math.inf
         rec = IterationRecord(self.first_iteration + k, trial.mp, trial.Ip, float(trial.zeta.max()), it.merit,
-                              trial.merit, d.predicted, trial.ratio, trial.accepted, float(region.dT.max()),
+                              trial.merit, it.merit + trial.gain_predicted, trial.ratio, trial.accepted,
+                              float(region.dT.max()),
                               float(region.dm), d.solution.seconds, d.solution.simplex_iterations, state_change,
                               abs(trial.mp - it.mp), time.perf_counter() - t_start, linearise_seconds=times[0],
                               assemble_seconds=times[1], rollout_seconds=trial.rollout_seconds,
                               correction_seconds=trial.correction_seconds,
-                              proximal_weight=region.mu if self.proximal else 0.0)
+                              proximal_weight=region.mu if self.proximal else 0.0, step_fraction=trial.fraction)
         self.history.append(rec)
         self._progress(rec)
         for callback in self.callbacks:

@@ -102,6 +102,16 @@ class SolverOptions:
       solution and those its solution breaks, solved again (`flexdlcc.lp.PiqpEngine`): the
       same solution from a few hundred of the 8476 rows on the paper case, whose QPs then
       took 1.6 s of a 25 s solve instead of 11.1 s of 38.5 s (docs/design.md, LP solver).
+      line_search_halvings: a proximal step the merit rejects is tried again at 1/2, 1/4, ...
+      of its length, on its own line, this many times at most (rollout, projection and merit
+      each; 0: off); a shorter step that is accepted leaves the proximal weight as it is.
+      The rejected steps of the paper case are steps whose projection fails where the fast
+      mode's phase bends the final state, not steps the weight made too long: doubling the
+      weight after each (as a rejection does) took the paper case 72 iterations with 2
+      halvings, keeping it 44. Solver table (auto / zero start, iterations) with 0, 2 and 3:
+      paper case 65 / 141, 44 / 89, 45 / 63; d_max 0.05 m 144 / 107, 48 / 73, 36 / 52; hubs
+      0.01 kg m^2 with d_max 0.05 m 682 / 581, 216 / 165, 203 / 168; given path 58 / 54,
+      17 / 14, 17 / 14; every payload the same to 2e-5 kg (docs/design.md).
     lp_tolerance_fraction: the LP aims at this fraction of the final-state tolerances, leaving
       the rest for the discretisation error that the verification measures.
     mesh: grid sizes to solve on first, coarse to fine (the problem's own set_points last);
@@ -208,6 +218,7 @@ class SolverOptions:
     proximal_time_scale: float | None = None
     screen_rows: bool = True
     projection_passes: int = 6
+    line_search_halvings: int = 3
     probe_iterations: int = 20
     expand_ratio: float = 0.75
     path_continuation: Sequence[float] = ()
@@ -244,6 +255,7 @@ class SolverOptions:
         if self.correction not in CORRECTIONS:
             raise ValueError(f"correction must be one of {', '.join(CORRECTIONS)}, got {self.correction!r}")
         self.projection_passes = V.integer(self.projection_passes, "projection_passes", 1, 100)
+        self.line_search_halvings = V.integer(self.line_search_halvings, "line_search_halvings", 0, 30)
         self.refine_sub_steps = V.integer(self.refine_sub_steps, "refine_sub_steps", 0, MAX_SUB_STEP_REFINEMENTS)
         if self.step not in STEPS:
             raise ValueError(f"step must be one of {', '.join(STEPS)}, got {self.step!r}")
