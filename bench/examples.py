@@ -9,8 +9,8 @@ EXPECTED names a known_issue is expected not to (the solver cannot yet); it is r
 known issue and fails only with --strict. Exit status 0 when every example solved has its
 expected outcome (status, verified, payload within `rel`), 1 otherwise.
 
-The solves take 6 to 7 minutes in all on a shared 2-core machine (three_link_two_modes alone
-about 4 minutes), so only paper_two_link runs in the test suite (tests/python/test_examples.py;
+The solves take about 14 minutes in all on a 2-core machine (three_link_two_modes alone
+about 13 minutes), so only paper_two_link runs in the test suite (tests/python/test_examples.py;
 FLEXDLCC_SLOW_EXAMPLES=1 runs the others there too).
 """
 from __future__ import annotations
@@ -30,12 +30,13 @@ EXAMPLES = ROOT / "examples"
 #: tolerance rel, and the wall time measured here [s] (reported, not checked). Measured with
 #: the defaults of the code at the time (shared 2-core machine, other jobs running).
 EXPECTED = {
-    # measured: 0.05947 kg, 495 iterations, 25 s (tip polygon at 4 sub-steps: 0.0597 kg, 364; the LP step: 464)
-    "paper_two_link": dict(status="converged", verified=True, payload=0.0595, rel=0.10, seconds=25),
-    # measured three times: 0.10164 kg, 294 iterations, 241 to 258 s
-    "three_link_two_modes": dict(status="converged", verified=True, payload=0.102, rel=0.10, seconds=250),
-    # measured: 0.963515 kg, 59 iterations, 5 s (11 to 12 s on a loaded machine; step_cost 1e-3 in the file)
-    "vertical_gravity": dict(status="converged", verified=True, payload=0.9635, rel=0.05, seconds=5),
+    # measured: 0.05946 kg, 201 iterations, 14 s (before the line search: 0.05947 kg, 495, 25 s)
+    "paper_two_link": dict(status="converged", verified=True, payload=0.0595, rel=0.10, seconds=14),
+    # measured twice: 0.26667 kg, 229 iterations, 793 and 816 s (with correction 'lp', as the
+    # file had: 0.10164 kg, 294 iterations, converged; at 21464c0 max_iterations at 0.10839 kg)
+    "three_link_two_modes": dict(status="converged", verified=True, payload=0.2667, rel=0.05, seconds=820),
+    # measured: 0.963515 kg, 46 iterations, 7 s (before the line search: 59, 5 s; step_cost 1e-3 in the file)
+    "vertical_gravity": dict(status="converged", verified=True, payload=0.9635, rel=0.05, seconds=7),
 }
 
 
