@@ -78,7 +78,9 @@ class SolverOptions:
       Measured on the paper case: at the 0.1928 kg trajectory where the ILP with 'lp' stops
       (converged), an LP step of 1e-3 N m that loses 664 in merit unprojected gains the
       predicted 1.0e-3 kg after five projections (docs/design.md). projection_passes: chord
-      passes at most (6: the passes that converge on the paper case take 3 to 6).
+      passes at most (6; with the step's own Jacobian and 20 passes allowed, 40 of the 46
+      projections that converged along the paper case took at most 6 passes, the others 7 to
+      11; 20 passes took it 65 / 133 iterations from the smooth / zero start, 6 took 65 / 141).
     step: the subproblem of an iteration: 'lp' (the paper's: an LP, whose step goes to a vertex
       of the move limits), 'proximal' (a QP, solved by PIQP: the LP's objective less 1/2 mu dm0
       times the squared step, torques in units of the initial move limits dT0, the payload in
