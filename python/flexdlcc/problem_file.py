@@ -59,7 +59,7 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from .solver import SolverOptions
-from .solver.options import MAX_SUB_STEP_REFINEMENTS
+from .solver.options import MAX_LINE_SEARCH_HALVINGS, MAX_SUB_STEP_REFINEMENTS
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -431,7 +431,7 @@ def _solver(c: _Checker, sd: Any) -> dict:
         elif k == "projection_passes":
             out[k] = c.integer(v, key, 1, 100)
         elif k == "line_search_halvings":
-            out[k] = c.integer(v, key, 0, 30)
+            out[k] = c.integer(v, key, 0, MAX_LINE_SEARCH_HALVINGS)
         elif k == "refine_sub_steps":
             out[k] = c.integer(v, key, 0, MAX_SUB_STEP_REFINEMENTS)
         elif k == "step":

@@ -23,6 +23,8 @@ CORRECTIONS = ("projection", "lp", "none")
 
 #: Most refinements of SolverOptions.refine_sub_steps (each doubles n_sub: 64 times the sub-steps).
 MAX_SUB_STEP_REFINEMENTS = 6
+#: Most halvings of SolverOptions.line_search_halvings (a step of 2^-30 of the QP's is none).
+MAX_LINE_SEARCH_HALVINGS = 30
 
 
 #: The subproblem of an iteration (SolverOptions.step).
@@ -257,7 +259,8 @@ class SolverOptions:
         if self.correction not in CORRECTIONS:
             raise ValueError(f"correction must be one of {', '.join(CORRECTIONS)}, got {self.correction!r}")
         self.projection_passes = V.integer(self.projection_passes, "projection_passes", 1, 100)
-        self.line_search_halvings = V.integer(self.line_search_halvings, "line_search_halvings", 0, 30)
+        self.line_search_halvings = V.integer(self.line_search_halvings, "line_search_halvings", 0,
+                                              MAX_LINE_SEARCH_HALVINGS)
         self.refine_sub_steps = V.integer(self.refine_sub_steps, "refine_sub_steps", 0, MAX_SUB_STEP_REFINEMENTS)
         if self.step not in STEPS:
             raise ValueError(f"step must be one of {', '.join(STEPS)}, got {self.step!r}")
