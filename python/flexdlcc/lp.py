@@ -195,6 +195,21 @@ class PiqpEngine:
         return QpSolution(status, x, y, objective, seconds, iterations)
 
 
+    def solve_sparse(self, P_upper: Any, c: np.ndarray, A: Any, lo: np.ndarray, hi: np.ndarray) -> QpSolution:
+        """min c . x + 1/2 x' P x over lo <= A x <= hi (rows with lo == hi are equalities,
+        an infinite bound is none), x free: a QP given by its matrices (P_upper: the upper
+        triangle of P, CSC; A: CSR), by the same settings chain as `solve`, unscreened."""
+        t0 = time.perf_counter()
+        n = A.shape[1]
+        eq = lo == hi
+        status, solver, iterations = self._solve_rows(P_upper, c, A, lo, hi, eq, np.ones(A.shape[0], dtype=bool),
+                                                      np.full(n, -np.inf), np.full(n, np.inf))
+        seconds = time.perf_counter() - t0
+        if status != "optimal":
+            return QpSolution(status, None, None, math.nan, seconds, iterations)
+        r = solver.result
+        return QpSolution(status, np.array(r.x), None, float(r.info.primal_obj), seconds, iterations)
+
     def feasibility(self, lp: _core.LpData, dropped: np.ndarray, col_lower: np.ndarray | None = None,
                     col_upper: np.ndarray | None = None, A: Any = None) -> str:
         """'optimal' (feasible), 'infeasible' or 'failed': the LP without the rows `dropped`

@@ -24,12 +24,27 @@ LP's) that, to first order, puts back
 - every row the LP held active at the value the LP gave it,
 - every row the rollout now breaks at its bound,
 
-while the states follow the linearised dynamics. It stops when all three hold to
-`PROJECTION_TOLERANCE`, and gives up (the step is then judged unprojected) when a correction
-is longer than the LP step itself: outside that radius the linearisation no longer describes
-the arm and another LP is the better use of the time.
+while the states follow the linearised dynamics. Held as equalities, those rows may ask more
+than the torques can give: on a tip polygon the rollout breaks an arc of sub-step rows, and
+holding the whole arc on the polygon is more rows than torques (paper arm, 0.01 kg m^2 hubs,
+d_max 0.05 m: 57 broken and 42 active rows for 60 torques; the correction came out 17 times
+the step, and the run took 168 iterations to its optimum in steps of 1/8 to 1/4 of the
+subproblem's). When the equality correction is longer than the step, or misses its own rows,
+the pass solves the inequality problem instead: the rows within PROJECTION_MARGIN of a bound (or past it) kept
+inside their bounds, a QP (PIQP), made exact on the rows it holds at a bound (one KKT solve).
+The same run then takes 17 iterations, and the paper case 24 / 36 from the smooth / zero
+start (45 / 63 with equalities only). The equality correction stays first: with the QP in
+every pass (its rows aimed 1e-9 inside their bounds), PIQP failed on the projections of the
+rigid counterpart's bang-bang steps (as many rows at a bound as torques, where the equality
+solve is exact) and the paper case took 529 iterations from the smooth start.
 
-Memory and time are O(m): the correction is one sparse KKT solve over the LP's own columns.
+The projection stops when the final state is on the LP's to `PROJECTION_TOLERANCE` and no row
+is broken, and gives up (the step is then judged unprojected) when a correction is longer than
+the LP step itself: outside that radius the linearisation no longer describes the arm and
+another LP is the better use of the time.
+
+Memory and time are O(m): the correction is one sparse KKT solve (or sparse QP) over the LP's own
+columns.
 """
 from __future__ import annotations
 
@@ -41,12 +56,22 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import _core
+from .lp import PiqpEngine
 
 __all__ = ["Projection", "project_step", "PROJECTION_TOLERANCE"]
 
 #: Scaled residual [row units, or slack units for the final state] at which a projected step
 #: counts as on its constraints. HiGHS holds rows to 1e-9; the merit ignores 1e-6 (slack_tol).
 PROJECTION_TOLERANCE = 1e-9
+#: A row whose value is within this of a bound (times 1 + |value|) enters the correction as an
+#: inequality: the rows a correction may reach; those it then breaks enter the next pass.
+PROJECTION_MARGIN = 0.01
+#: An equality correction whose own rows (scaled to unit size) it misses by more than this
+#: (times 1 + the largest target) asks the impossible of the torques: the rows are then solved
+#: as inequalities. At 1e-8 the regularised solve's miss on rows that nearly repeat one another
+#: tripped it: the given path took 37 iterations from its start instead of 17, the heavy hubs
+#: with d_max 0.05 m 104 instead of 62 (solver table, 'auto' start).
+CONSISTENT = 1e-4
 
 _GROUPS = list(_core.ROW_GROUPS)
 _DYNAMICS = _GROUPS.index("dynamics")
@@ -89,13 +114,12 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
     condensed one).
 
     Returns None when a correction is longer than the step or a rollout fails."""
-    A = lp.A.tocsr()
     final_state = lp.predicted_final_state(x)
     lo, hi = lp.row_lower, lp.row_upper
     group = lp.row_group
     dyn = np.flatnonzero(group == _DYNAMICS)
     target_rows = ~np.isin(group, list(_NOT_TARGETS)) & (lo != hi)
-    value = A @ x
+    value = lp.A @ x
     tol = PROJECTION_TOLERANCE * (1 + np.abs(value))
     active = target_rows & ((np.abs(value - lo) <= tol) | (np.abs(value - hi) <= tol))
 
@@ -108,6 +132,7 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
     counted = step_scale > 0
     step_length = float(np.linalg.norm((x - x_iterate)[counted] / step_scale[counted]))
 
+    engine = PiqpEngine()
     xc = x.copy()
     for k in range(max_passes + 1):
         try:
@@ -124,11 +149,7 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
         tol = PROJECTION_TOLERANCE * (1 + np.abs(c))
         broken = target_rows & ((c < lo - tol) | (c > hi + tol))
         final_error = (X[-1] - final_state) / state_scale
-        rows = np.flatnonzero(active | broken)
-        target = np.where(active, value, np.clip(c, lo, hi))[rows]
-        residual = c[rows] - target
-        if (np.abs(final_error).max() <= PROJECTION_TOLERANCE
-                and np.all(np.abs(residual) <= PROJECTION_TOLERANCE * (1 + np.abs(target)))):
+        if np.abs(final_error).max() <= PROJECTION_TOLERANCE and not broken.any():
             return Projection(T, mp, Ip, X, passes=k, converged=True)
         if k == max_passes:
             break
@@ -137,20 +158,64 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
             A_free = lp_step.A.tocsr()[:, cols]
             A_dyn = A_free[dyn]
             J_final = sp.diags(1.0 / state_scale) @ lp_step.final_state.tocsr()[:, cols]
-        # min 1/2 |dx|_W^2 s.t. the linearised dynamics (A_dyn dx = 0), the rows back on their
-        # targets (A_S dx = -residual) and the final state on the LP's (J_f dx = -error); rows
-        # scaled to unit size, a 1e-12 regularisation for rows that repeat one another.
-        A_S = A_free[rows]
-        row_scale = 1.0 / np.maximum(abs(A_S).max(axis=1).toarray().ravel(), 1e-300)
-        E = sp.vstack([A_dyn, sp.diags(row_scale) @ A_S, J_final]).tocsc()
-        n_v, n_e = len(cols), E.shape[0]
-        K = sp.bmat([[sp.diags(weight), E.T], [E, -1e-12 * sp.identity(n_e)]], format="csc")
-        sol = spla.spsolve(K, np.r_[np.zeros(n_v + len(dyn)), -residual * row_scale, -final_error])
-        if not np.all(np.isfinite(sol)):
-            return None
+        # min 1/2 |dx|_W^2 s.t. the linearised dynamics (A_dyn dx = 0), the final state on the
+        # LP's (J_f dx = -error) and the rows on their targets: first as equalities, the LP's
+        # active rows at their values and the broken ones at their bounds (one KKT solve);
+        # when that correction is longer than the step, the rows the correction may reach as
+        # inequalities (a QP). Rows scaled to unit size.
+        held = np.flatnonzero(active | broken)
+        target = np.where(active, value, np.clip(c, lo, hi))[held]
+        A_H = A_free[held]
+        scale_H = 1.0 / np.maximum(abs(A_H).max(axis=1).toarray().ravel(), 1e-300)
+        E = sp.vstack([A_dyn, sp.diags(scale_H) @ A_H, J_final]).tocsr()
+        b = np.r_[np.zeros(len(dyn)), (target - c[held]) * scale_H, -final_error]
         dx = np.zeros(len(x))
-        dx[cols] = sol[:n_v]
+        dx[cols] = _min_norm(weight, E, b)
+        if (not np.isfinite(dx).all() or np.abs(E @ dx[cols] - b).max() > CONSISTENT * (1 + np.abs(b).max())
+                or np.linalg.norm(dx[moved] / variable_scale[moved]) > step_length):
+            # Held as equalities the rows may ask more than the torques can give (on the paper
+            # arm with d_max 0.05 m and 0.01 kg m^2 hubs: 57 broken tip rows, an arc of sub-steps
+            # on the polygon, and 42 active ones for 60 torques; the correction came out 17x
+            # the step, or it misses its own rows): inside their bounds, the arc need not stay
+            # on the polygon.
+            margin = PROJECTION_MARGIN * (1 + np.abs(c))
+            reach = np.flatnonzero(target_rows & ((c < lo + margin) | (c > hi - margin)))
+            A_R = A_free[reach]
+            scale_R = 1.0 / np.maximum(abs(A_R).max(axis=1).toarray().ravel(), 1e-300)
+            E = sp.vstack([A_dyn, sp.diags(scale_R) @ A_R, J_final]).tocsr()
+            lower = np.r_[np.zeros(len(dyn)), (lo - c)[reach] * scale_R, -final_error]
+            upper = np.r_[np.zeros(len(dyn)), (hi - c)[reach] * scale_R, -final_error]
+            sol = engine.solve_sparse(sp.diags(weight, format="csc"), np.zeros(len(cols)), E, lower, upper)
+            if sol.status != "optimal" or not np.all(np.isfinite(sol.x)):
+                return None  # no correction meets the linearised rows
+            dx[cols] = _polished(sol.x, weight, E, lower, upper)
         if np.linalg.norm(dx[moved] / variable_scale[moved]) > step_length:
             return None  # outside the radius where the linearisation describes the arm
         xc = xc + dx
     return Projection(T, mp, Ip, X, passes=max_passes, converged=False)
+
+
+def _min_norm(weight: np.ndarray, E: Any, b: np.ndarray) -> np.ndarray:
+    """argmin 1/2 |v|_W^2 s.t. E v = b, by one sparse KKT solve (a 1e-12 regularisation for
+    rows that repeat one another)."""
+    n_v, n_e = len(weight), E.shape[0]
+    K = sp.bmat([[sp.diags(weight), E.T], [E, -1e-12 * sp.identity(n_e)]], format="csc")
+    return spla.spsolve(K, np.r_[np.zeros(n_v), b])[:n_v]
+
+
+def _polished(v: np.ndarray, weight: np.ndarray, E: Any, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """The interior-point solution v of min 1/2 |v|_W^2 over lower <= E v <= upper made exact:
+    the equality-constrained minimum with the rows v holds at a bound (to 1e-7) fixed there,
+    when it keeps every row inside its bounds (else v). The chord's passes otherwise stall at
+    the interior point's accuracy (1e-8 of the final-state miss, where they are asked for
+    1e-9)."""
+    value = E @ v
+    near = 1e-7 * (1 + np.abs(value))
+    at_lower, at_upper = value - lower <= near, upper - value <= near
+    held = np.flatnonzero(at_lower | at_upper)
+    exact = _min_norm(weight, E[held], np.where(at_lower, lower, upper)[held])
+    value = E @ exact
+    slack = 1e-9 * (1 + np.abs(value))
+    if np.all(np.isfinite(exact)) and np.all(value >= lower - slack) and np.all(value <= upper + slack):
+        return exact
+    return v

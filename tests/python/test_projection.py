@@ -9,8 +9,11 @@ payload_tol: the LP about it gains nothing worth having at any move limit.
 """
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
+import scipy.sparse as sp
 
 import flexdlcc
 from flexdlcc import Arm, Link, Motor, Problem, _core, cases
@@ -97,6 +100,40 @@ def test_a_short_step_lands_on_the_lp_prediction_with_the_lp_payload(steps):
     assert miss <= 1e-8
     assert proj.mp == pytest.approx(mp, abs=1e-15)  # the payload is the LP's decision
     assert ev.path_violation(proj.X, proj.T, proj.mp, 0.0) <= 1e-9
+
+
+def test_an_arc_of_broken_rows_is_projected_inside_its_bounds():
+    """A step that breaks an arc of rows (as a rollout breaks consecutive sub-step rows of the
+    tip polygon): two torques u, the final state u1 + u1^2 on the LP's prediction 0.1, and
+    eight rows u2 + a_i u1^2 <= 0 (a_i from 1 to 1.2), all active in the LP about u = 0 at
+    the step u = (0.1, 0). Held at their bounds as equalities the rows ask more than two
+    torques can give; inside them, the correction is the least that meets the worst row."""
+    a = np.linspace(1.0, 1.2, 8)
+    tip = list(_core.ROW_GROUPS).index("tip_deflection")
+
+    def rows(u, derivatives):  # the rows about u: linearised, or their values only
+        g = u[1] + a * u[0] ** 2
+        A = np.c_[2 * a * u[0], np.ones_like(a)] if derivatives else np.zeros((len(a), 2))
+        return SimpleNamespace(A=sp.csr_matrix(A), row_lower=np.full(len(a), -np.inf), row_upper=A @ u - g,
+                               final_state=sp.csr_matrix([[1 + 2 * u[0], 0.0]]),
+                               row_group=np.full(len(a), tip), col_X=-1)
+
+    lp = rows(np.zeros(2), True)
+    lp.predicted_final_state = lambda v: np.array([v[0]])
+    last = {}
+
+    def evaluate(v):
+        last["u"] = v.copy()
+        return (v, np.array([[0.0], [v[0] + v[0] ** 2]]), 0.0, 0.0), rows(v, False)
+
+    proj = projection.project_step(lp, np.array([0.1, 0.0]), np.zeros(2), variable_scale=np.ones(2),
+                                   step_scale=np.ones(2), state_scale=np.ones(1), evaluate=evaluate,
+                                   linearise=lambda: rows(last["u"], True), max_passes=6, n_states=0)
+    assert proj is not None and proj.converged
+    u1, u2 = proj.T
+    assert u1 + u1 ** 2 == pytest.approx(0.1, abs=1e-9)
+    assert np.all(u2 + a * u1 ** 2 <= 1e-9)
+    assert u2 == pytest.approx(-1.2 * u1 ** 2, abs=1e-7)  # on the worst row, no further
 
 
 def test_correction_option_is_validated():
