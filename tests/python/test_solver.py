@@ -458,6 +458,11 @@ def test_a_result_the_continuous_model_rejects_is_solved_on_finer_sub_steps():
     event = next(e for e in r.events if e.kind == "sub_steps_refined")
     assert event.data["n_sub"] == [6, 12] and event.data["kept"] == "refined"
     assert event.data["other"]["status"] == "not_verified" and "n_sub = 12" in r.message
+    # the reasons are those of the converged iterate, also when the run on n_sub = 6 returned
+    # an earlier iterate that verifies (from zero torque)
+    zero = flexdlcc.solve(p, initial_torque="zero", progress=False)
+    for e in (event, next(e for e in zero.events if e.kind == "sub_steps_refined")):
+        assert any("torque bound violated" in reason for reason in e.data["reasons"]), e.data
     phases = [h.phase for h in r.history]
     assert "n_sub 6" in phases and phases[-1] == "main" and len(r.history) > plain.iterations
     assert r.payload_mass == pytest.approx(plain.payload_mass, rel=1e-4)

@@ -170,7 +170,9 @@ def _refine_sub_steps(problem: Problem, options: SolverOptions, result: Result, 
         if result.status != Status.NOT_VERIFIED:
             break
         fine = problem.replace(n_sub=2 * n_sub)
-        reasons = list(result.verification.reasons)
+        # why the converged iterate does not verify (the result may be an earlier iterate that does)
+        reasons = next((list(e.data["reasons"]) for e in result.events if e.kind == "verification_failed"),
+                       list(result.verification.reasons))
         Progress.announce(options.progress, f"the result on n_sub = {n_sub} does not verify ({'; '.join(reasons)}); "
                           f"solving again on n_sub = {fine.n_sub_used}")
         for h in history:
