@@ -115,13 +115,16 @@ class PiqpEngine:
         self.settings_tried: list[dict] = []     # the settings of each attempt of the last PIQP run
 
     def _solve_rows(self, P_upper: Any, c: np.ndarray, A: Any, lo: np.ndarray, hi: np.ndarray, eq: np.ndarray,
-                    rows: np.ndarray, col_lower: np.ndarray, col_upper: np.ndarray) -> tuple[str, Any, int]:
-        """PIQP over the rows `rows` (a mask): (status, the solver, interior-point iterations)."""
+                    rows: np.ndarray, col_lower: np.ndarray, col_upper: np.ndarray,
+                    chain: tuple | None = None) -> tuple[str, Any, int]:
+        """PIQP over the rows `rows` (a mask): (status, the solver, interior-point iterations);
+        chain: the settings to try in turn (None: CHAIN, or from REDUCED on)."""
         piqp = self._piqp
         A_eq, G = A[eq & rows].tocsc(), A[~eq & rows].tocsc()
         ineq = ~eq & rows
         iterations, status, solver = 0, "failed", None
-        chain = self.REDUCED + self.ROBUST if self.reduced_accuracy else self.CHAIN
+        if chain is None:
+            chain = self.REDUCED + self.ROBUST if self.reduced_accuracy else self.CHAIN
         self.settings_tried = []
         for settings in chain:
             self.settings_tried.append(settings)
@@ -195,15 +198,18 @@ class PiqpEngine:
         return QpSolution(status, x, y, objective, seconds, iterations)
 
 
-    def solve_sparse(self, P_upper: Any, c: np.ndarray, A: Any, lo: np.ndarray, hi: np.ndarray) -> QpSolution:
+    def solve_sparse(self, P_upper: Any, c: np.ndarray, A: Any, lo: np.ndarray, hi: np.ndarray,
+                     max_iter: int) -> QpSolution:
         """min c . x + 1/2 x' P x over lo <= A x <= hi (rows with lo == hi are equalities,
         an infinite bound is none), x free: a QP given by its matrices (P_upper: the upper
-        triangle of P, CSC; A: CSR), by the same settings chain as `solve`, unscreened."""
+        triangle of P, CSC; A: CSR), unscreened, by the first tight setting with at most
+        max_iter interior-point iterations (a QP that does not solve so is reported failed)."""
         t0 = time.perf_counter()
         n = A.shape[1]
         eq = lo == hi
         status, solver, iterations = self._solve_rows(P_upper, c, A, lo, hi, eq, np.ones(A.shape[0], dtype=bool),
-                                                      np.full(n, -np.inf), np.full(n, np.inf))
+                                                      np.full(n, -np.inf), np.full(n, np.inf),
+                                                      chain=({**self.TIGHT[0], "max_iter": max_iter},))
         seconds = time.perf_counter() - t0
         if status != "optimal":
             return QpSolution(status, None, None, math.nan, seconds, iterations)

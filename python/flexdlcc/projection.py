@@ -66,6 +66,13 @@ PROJECTION_TOLERANCE = 1e-9
 #: A row whose value is within this of a bound (times 1 + |value|) enters the correction as an
 #: inequality: the rows a correction may reach; those it then breaks enter the next pass.
 PROJECTION_MARGIN = 0.01
+#: Interior-point iterations a correction's QP may take before the step is judged unprojected.
+#: The QPs that solved along the paper case, d_max 0.05 m and the heavy hubs with d_max 0.05 m
+#: (m = 30, zero start) took 9 to 45 iterations, most 10 to 20. At m = 1000 those that did not
+#: (a chord already diverging, thousands of rows broken) ran PIQP's whole settings chain, 1400
+#: iterations and 6 to 7 s each, for nothing: 7.6 s an iteration, 1.26 s with this cap, 0.90 s
+#: with the equality correction alone (the same iterates).
+PROJECTION_QP_ITERATIONS = 50
 #: An equality correction whose own rows (scaled to unit size) it misses by more than this
 #: (times 1 + the largest target) asks the impossible of the torques: the rows are then solved
 #: as inequalities. At 1e-8 the regularised solve's miss on rows that nearly repeat one another
@@ -185,7 +192,8 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
             E = sp.vstack([A_dyn, sp.diags(scale_R) @ A_R, J_final]).tocsr()
             lower = np.r_[np.zeros(len(dyn)), (lo - c)[reach] * scale_R, -final_error]
             upper = np.r_[np.zeros(len(dyn)), (hi - c)[reach] * scale_R, -final_error]
-            sol = engine.solve_sparse(sp.diags(weight, format="csc"), np.zeros(len(cols)), E, lower, upper)
+            sol = engine.solve_sparse(sp.diags(weight, format="csc"), np.zeros(len(cols)), E, lower, upper,
+                                      max_iter=PROJECTION_QP_ITERATIONS)
             if sol.status != "optimal" or not np.all(np.isfinite(sol.x)):
                 return None  # no correction meets the linearised rows
             dx[cols] = _polished(sol.x, weight, E, lower, upper)
