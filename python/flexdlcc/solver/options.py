@@ -92,9 +92,9 @@ class SolverOptions:
       else 'lp'. A flexible arm's optimum is no vertex of the LP (paper case: 43 active rows for
       61 torques and payload), so the LP step reaches it only by shrinking its move limits, and
       its vertex steps chatter the torques and ring the fast modes. Measured on the paper case
-      (threads=1, loaded machine): 92 iterations, 41 s to 0.25327 kg, against 744 and 189 s
-      with the LP step (749 and 485 s before the projection read its rows off rollout_values);
-      from zero torque 202 iterations. A rigid arm's bang-bang optimum is a vertex: its LP step
+      (bench/results/solver_table.md, threads=1, one solve at a time): 26 iterations, 11 s to
+      0.25327 kg, against 171 and 45 s with the LP step (37 and 224 from zero torque; when the
+      proximal step came: 92 against 744). A rigid arm's bang-bang optimum is a vertex: its LP step
       converges in 9 iterations on the paper's rigid counterpart, the proximal one in 66.
       proximal_weight: mu at the start (0.01). proximal_time_scale tau [s]: the squared step
       of the torques also counts their second differences between nodes, x (tau / Omega)^4 (a
