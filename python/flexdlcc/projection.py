@@ -30,8 +30,9 @@ holding the whole arc on the polygon is more rows than torques (paper arm, 0.01 
 d_max 0.05 m: 57 broken and 42 active rows for 60 torques; the correction came out 17 times
 the step, and the run took 168 iterations to its optimum in steps of 1/8 to 1/4 of the
 subproblem's). When the equality correction is longer than the step, or misses its own rows,
-the pass solves the inequality problem instead: the rows within PROJECTION_MARGIN of a bound (or past it) kept
-inside their bounds, a QP (PIQP), made exact on the rows it holds at a bound (one KKT solve).
+the pass solves the inequality problem instead: the rows within PROJECTION_MARGIN of a bound
+(or past it) kept inside their bounds, a QP (PIQP), made exact on the rows it holds at a bound
+(one KKT solve).
 The same run then takes 17 iterations, and the paper case 26 / 37 from the smooth / zero
 start (45 / 63 with equalities only). The equality correction stays first: with the QP in
 every pass (its rows aimed 1e-9 inside their bounds), PIQP failed on the projections of the
@@ -43,8 +44,8 @@ is broken, and gives up (the step is then judged unprojected) when a correction 
 the LP step itself: outside that radius the linearisation no longer describes the arm and
 another LP is the better use of the time.
 
-Memory and time are O(m): the correction is one sparse KKT solve (or sparse QP) over the LP's own
-columns.
+Memory and time are O(m): the correction is one sparse KKT solve (or sparse QP) over the LP's
+own columns.
 """
 from __future__ import annotations
 
@@ -165,16 +166,20 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
             A_free = lp_step.A.tocsr()[:, cols]
             A_dyn = A_free[dyn]
             J_final = sp.diags(1.0 / state_scale) @ lp_step.final_state.tocsr()[:, cols]
+
+            def stacked(rows: np.ndarray) -> tuple[Any, np.ndarray]:
+                # [dynamics; the rows, scaled to unit size; final state], and the rows' scales
+                A_rows = A_free[rows]
+                scale = 1.0 / np.maximum(abs(A_rows).max(axis=1).toarray().ravel(), 1e-300)
+                return sp.vstack([A_dyn, sp.diags(scale) @ A_rows, J_final]).tocsr(), scale
         # min 1/2 |dx|_W^2 s.t. the linearised dynamics (A_dyn dx = 0), the final state on the
         # LP's (J_f dx = -error) and the rows on their targets: first as equalities, the LP's
         # active rows at their values and the broken ones at their bounds (one KKT solve);
-        # when that correction is longer than the step, the rows the correction may reach as
-        # inequalities (a QP). Rows scaled to unit size.
+        # when that correction is longer than the step or misses its own rows, the rows the
+        # correction may reach as inequalities (a QP).
         held = np.flatnonzero(active | broken)
         target = np.where(active, value, np.clip(c, lo, hi))[held]
-        A_H = A_free[held]
-        scale_H = 1.0 / np.maximum(abs(A_H).max(axis=1).toarray().ravel(), 1e-300)
-        E = sp.vstack([A_dyn, sp.diags(scale_H) @ A_H, J_final]).tocsr()
+        E, scale_H = stacked(held)
         b = np.r_[np.zeros(len(dyn)), (target - c[held]) * scale_H, -final_error]
         dx = np.zeros(len(x))
         dx[cols] = _min_norm(weight, E, b)
@@ -187,9 +192,7 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
             # on the polygon.
             margin = PROJECTION_MARGIN * (1 + np.abs(c))
             reach = np.flatnonzero(target_rows & ((c < lo + margin) | (c > hi - margin)))
-            A_R = A_free[reach]
-            scale_R = 1.0 / np.maximum(abs(A_R).max(axis=1).toarray().ravel(), 1e-300)
-            E = sp.vstack([A_dyn, sp.diags(scale_R) @ A_R, J_final]).tocsr()
+            E, scale_R = stacked(reach)
             lower = np.r_[np.zeros(len(dyn)), (lo - c)[reach] * scale_R, -final_error]
             upper = np.r_[np.zeros(len(dyn)), (hi - c)[reach] * scale_R, -final_error]
             sol = engine.solve_sparse(sp.diags(weight, format="csc"), np.zeros(len(cols)), E, lower, upper,
