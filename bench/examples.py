@@ -9,8 +9,8 @@ EXPECTED names a known_issue is expected not to (the solver cannot yet); it is r
 known issue and fails only with --strict. Exit status 0 when every example solved has its
 expected outcome (status, verified, payload within `rel`), 1 otherwise.
 
-The solves take about 14 minutes in all on a 2-core machine (three_link_two_modes alone
-about 13 minutes), so only paper_two_link runs in the test suite (tests/python/test_examples.py;
+The solves take about 20 minutes in all on a 2-core machine (three_link_two_modes alone
+about 19 minutes), so only paper_two_link runs in the test suite (tests/python/test_examples.py;
 FLEXDLCC_SLOW_EXAMPLES=1 runs the others there too).
 """
 from __future__ import annotations

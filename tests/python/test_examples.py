@@ -1,7 +1,7 @@
 """Every shipped example solves to the outcome its header comment states: converged and
 verified, with the expected payload (bench/examples.py holds the expected outcomes and runs
 them all). Only the examples that solve within a minute run by default; the others take
-minutes (three_link_two_modes about 13) and run with
+minutes (three_link_two_modes about 19) and run with
 FLEXDLCC_SLOW_EXAMPLES=1 or in bench/examples.py."""
 import importlib.util
 import os
@@ -16,7 +16,7 @@ _spec = importlib.util.spec_from_file_location("bench_examples", ROOT / "bench" 
 bench = importlib.util.module_from_spec(_spec)
 _spec.loader.exec_module(bench)
 
-#: Examples that solve in well under a minute here (paper_two_link: 13 to 14 s,
+#: Examples that solve in well under a minute here (paper_two_link: 10 to 14 s,
 #: vertical_gravity: 4 to 7 s).
 FAST = {"paper_two_link", "vertical_gravity"}
 SLOW = os.environ.get("FLEXDLCC_SLOW_EXAMPLES") == "1"
