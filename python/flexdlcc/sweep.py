@@ -499,6 +499,15 @@ def solve_point(data: dict, point: Mapping[str, Any], key: str, out: str, solver
     return row
 
 
+def _remove_half_written(points: str) -> None:
+    """Remove the temporary folders in points/ of point attempts that died before their rename
+    (a killed process or worker: its finally never ran). Called before a run and after one has
+    finished every point, when no attempt of this sweep is still writing."""
+    for name in os.listdir(points):
+        if name.startswith(".tmp-"):
+            shutil.rmtree(os.path.join(points, name), ignore_errors=True)
+
+
 # ---- definition, summary -----------------------------------------------------------------------
 def _load_data(problem: Any) -> tuple:
     """(data, source) from a problem file path, its parsed data (dict) or a ProblemFile."""
@@ -867,9 +876,7 @@ def sweep(problem: Any, grid: Mapping[str, Sequence[Any]], out: str, *, solver: 
         _write_json(spath, definition)
     pdir = os.path.join(out, "points")
     os.makedirs(pdir, exist_ok=True)
-    for name in os.listdir(pdir):  # what a killed run left half-written
-        if name.startswith(".tmp-"):
-            shutil.rmtree(os.path.join(pdir, name), ignore_errors=True)
+    _remove_half_written(pdir)  # what a killed run left
 
     points = _points(axes)
     rows: dict = {}
@@ -907,6 +914,7 @@ def sweep(problem: Any, grid: Mapping[str, Sequence[Any]], out: str, *, solver: 
             _run_local(todo, workers, on_row, mp_context, start)
         start()
         stopped = False
+        _remove_half_written(pdir)  # what a worker killed mid-write left; its point ran again
     finally:
         start()
         bar[0].close(stopped)

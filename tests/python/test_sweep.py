@@ -148,7 +148,7 @@ def test_failures_are_rows_and_a_point_is_solved_once(tmp_path, monkeypatch):
 
 
 # ---- local pool ------------------------------------------------------------------------------
-def test_local_pool_equals_serial_and_a_rerun_recomputes_nothing_finished(tmp_path, serial):
+def test_local_pool_equals_serial_and_a_rerun_recomputes_nothing_finished(tmp_path, serial, monkeypatch):
     out = str(tmp_path / "map")
     res = sweep(DATA, GRID, out, workers=2, progress=False)
     assert res.computed == 18 and res.skipped == 0 and res.complete
@@ -178,6 +178,14 @@ def test_local_pool_equals_serial_and_a_rerun_recomputes_nothing_finished(tmp_pa
     with open(os.path.join(out, "points", gone[1], "result.json"), "w") as f:
         f.write("{half")
     kept = {k: v for k, v in before.items() if k not in gone}
+    # ... and what a worker killed mid-write during this run leaves (its point runs again)
+    module = sys.modules["flexdlcc.sweep"]  # the package's name `sweep` is the function
+    run_local = module._run_local
+
+    def killed_mid_write(todo, *args):
+        run_local(todo, *args)
+        os.makedirs(os.path.join(out, "points", f".tmp-{todo[0][0]}-9876543210"))
+    monkeypatch.setattr(module, "_run_local", killed_mid_write)
     res3 = sweep(DATA, GRID, out, workers=1, progress=False)
     assert res3.computed == 4 and res3.skipped == 14
     assert {k: v for k, v in _mtimes(out).items() if k not in gone} == kept
