@@ -105,6 +105,7 @@ class RefinedVerification:
     torque_violation_allowed: float
     verified: bool
     reasons: list = field(default_factory=list)
+    failed: list = field(default_factory=list)  # the checks behind the reasons (verify.CHECKS)
 
     @classmethod
     def from_dict(cls, d: dict | None) -> "RefinedVerification | None":
@@ -133,7 +134,9 @@ class Verification:
     the LP holds within eps_path), and path_deviation, the same at every sample (between the
     grid points a light arm's joints ring; reported, not judged). A
     final_tolerance of inf (None in JSON) marks a group that is not imposed (given path,
-    path_end 'report'). refined: the same torques on a model with more modes per link
+    path_end 'report'). reasons: why it fails, in words; failed: the checks that fail
+    (flexdlcc.verify.CHECKS: 'final_state', 'tip_deflection', 'torque_bound', 'path',
+    'simulation'). refined: the same torques on a model with more modes per link
     (RefinedVerification; None when off or the arm is rigid); it does not change `verified`."""
 
     rtol: float
@@ -147,6 +150,7 @@ class Verification:
     discretisation_gap: float
     verified: bool
     reasons: list = field(default_factory=list)
+    failed: list = field(default_factory=list)  # the checks behind the reasons (verify.CHECKS)
     path_error: float | None = None      # given path: max |q - q_path| at the grid points [rad]
     path_deviation: float | None = None  # given path: the same at every sample, between grid points too
     refined: RefinedVerification | None = None

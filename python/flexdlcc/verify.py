@@ -69,19 +69,31 @@ def check_torques(problem: Problem, torques: np.ndarray, name: str = "torques") 
     return T
 
 
-def _reasons(problem: Problem, errors: dict, tol: dict, peak: float, worst: float, allowed: float) -> list[str]:
-    """Why a re-simulation fails the problem's tolerances: final-state errors (per group, in
-    the group's units), the peak tip deflection [m] against d_max and the worst motor-bound
-    excess [N m] against the allowance. Empty: it passes."""
-    reasons = [f"final {g} error {errors[g]:.3g} {UNITS[g]} > tolerance {tol[g]:.3g} {UNITS[g]}"
-               for g in GROUPS if errors[g] > tol[g]]
+#: The checks a re-simulation can fail (Verification.failed): the final state, the tip
+#: deflection against d_max, the motor bounds, the given path, the simulation itself.
+CHECKS = ("final_state", "tip_deflection", "torque_bound", "path", "simulation")
+
+
+def _failures(problem: Problem, errors: dict, tol: dict, peak: float, worst: float,
+              allowed: float) -> list[tuple[str, str]]:
+    """Why a re-simulation fails the problem's tolerances, as (check, reason) pairs (check in
+    CHECKS): final-state errors (per group, in the group's units), the peak tip deflection [m]
+    against d_max and the worst motor-bound excess [N m] against the allowance. Empty: it passes."""
+    failures = [("final_state", f"final {g} error {errors[g]:.3g} {UNITS[g]} > tolerance {tol[g]:.3g} {UNITS[g]}")
+                for g in GROUPS if errors[g] > tol[g]]
     # The LP bounds the deflection at the grid and sub-step points; between them the continuous
     # model may pass d_max by the discretisation error: 0.1% is allowed, like 1e-3 of K1.
     if problem.d_max is not None and peak > problem.d_max * (1 + D_MAX_ALLOWANCE):
-        reasons.append(f"peak tip deflection {peak:.5g} m > d_max {problem.d_max:.5g} m (+{D_MAX_ALLOWANCE:.1%})")
+        failures.append(("tip_deflection", f"peak tip deflection {peak:.5g} m > d_max {problem.d_max:.5g} m "
+                                           f"(+{D_MAX_ALLOWANCE:.1%})"))
     if problem.torque_limits and worst > allowed:
-        reasons.append(f"torque bound violated by {worst:.3g} N m (allowed {allowed:.3g})")
-    return reasons
+        failures.append(("torque_bound", f"torque bound violated by {worst:.3g} N m (allowed {allowed:.3g})"))
+    return failures
+
+
+def _checks(failures: list[tuple[str, str]]) -> list[str]:
+    """The failed checks of (check, reason) pairs, each once, in CHECKS order."""
+    return [c for c in CHECKS if any(f[0] == c for f in failures)]
 
 
 def torque_excess(problem: Problem, torques: np.ndarray, qd: np.ndarray, S: int) -> float:
@@ -163,7 +175,8 @@ def verify_refined(problem: Problem, torques: np.ndarray, payload_mass: float, p
         return RefinedVerification(modes=modes, rtol=rtol, final_error={g: nan for g in GROUPS}, final_tolerance=tol,
                                    tip_deviation=nan, tip_speed=nan, joint_speed=nan, peak_tip_deflection=nan,
                                    d_max=problem.d_max, worst_torque_violation=nan, torque_violation_allowed=allowed,
-                                   verified=False, reasons=[f"the refined re-simulation failed: {exc}"])
+                                   verified=False, reasons=[f"the refined re-simulation failed: {exc}"],
+                                   failed=["simulation"])
     XT = sim.states[-1]
     e = np.abs(XT - Xf)
     # Each link's modal tip deflections sum to its tip deflection, the quantity the optimised
@@ -175,14 +188,14 @@ def verify_refined(problem: Problem, torques: np.ndarray, payload_mass: float, p
     errors = {k: float(v.max()) if v.size else 0.0 for k, v in parts.items()}
     peak = float(sim.tip_deflection.max())
     worst = torque_excess(problem, torques, sim.states[:, n1:n1 + n], S)
-    reasons = _reasons(problem, errors, tol, peak, worst, allowed)
+    failures = _failures(problem, errors, tol, peak, worst, allowed)
     tip_dev = float(np.linalg.norm(sim.tip_path[-1] - goal_tip))
     tip_speed = float(np.linalg.norm(arm.tip_jacobian(XT[:n1]) @ XT[n1:]))
     joint_speed = float(np.abs(XT[n1:n1 + n]).max())
     return RefinedVerification(modes=modes, rtol=rtol, final_error=errors, final_tolerance=tol, tip_deviation=tip_dev,
                                tip_speed=tip_speed, joint_speed=joint_speed, peak_tip_deflection=peak,
                                d_max=problem.d_max, worst_torque_violation=worst, torque_violation_allowed=allowed,
-                               verified=not reasons, reasons=reasons)
+                               verified=not failures, reasons=[f[1] for f in failures], failed=_checks(failures))
 
 
 def warn_refined(r: RefinedVerification | None) -> str | None:
@@ -240,12 +253,13 @@ def verify(problem: Problem, torques: np.ndarray, payload_mass: float, payload_i
                             peak_tip_deflection=nan, d_max=problem.d_max, residual_vibration=nan,
                             worst_torque_violation=nan, torque_violation_allowed=allowed, discretisation_gap=nan,
                             verified=False, reasons=[f"the continuous re-simulation failed: {exc}"],
+                            failed=["simulation"],
                             refined=refined(torques))
     S = samples_per_interval
     errors = group_errors(problem, sim.states[-1])
     peak = float(sim.tip_deflection.max())
     worst = torque_excess(problem, torques, sim.states[:, n1:n1 + n], S)
-    reasons = _reasons(problem, errors, tol, peak, worst, allowed)
+    failures = _failures(problem, errors, tol, peak, worst, allowed)
 
     gap = float(np.abs(sim.states[::S] - discrete_states).max())
     path_error = path_deviation = None
@@ -258,11 +272,12 @@ def verify(problem: Problem, torques: np.ndarray, payload_mass: float, payload_i
             q_d = joint_path(arm, problem.path, sim.t[idx], problem.q_start)
             path_deviation = float(np.abs(sim.states[idx, :n] - q_d).max())
         if path_error > problem.eps_path + gap:
-            reasons.append(f"path error {path_error:.3g} rad > eps_path {problem.eps_path:.3g} rad + "
-                           f"discretisation gap {gap:.2g}")
+            failures.append(("path", f"path error {path_error:.3g} rad > eps_path {problem.eps_path:.3g} rad + "
+                                     f"discretisation gap {gap:.2g}"))
     resid = residual_vibration(problem, sim.states[-1], payload_mass, payload_inertia)
     return Verification(rtol=rtol, final_error=errors, final_tolerance=tol, peak_tip_deflection=peak,
                         d_max=problem.d_max, residual_vibration=resid, worst_torque_violation=worst,
                         torque_violation_allowed=allowed, discretisation_gap=gap,
-                        verified=not reasons, reasons=reasons, path_error=path_error,
+                        verified=not failures, reasons=[f[1] for f in failures], failed=_checks(failures),
+                        path_error=path_error,
                         path_deviation=path_deviation, refined=refined(torques))

@@ -445,23 +445,27 @@ def test_a_mode_continuation_reaches_the_direct_solves_optimum():
 
 def test_a_result_the_continuous_model_rejects_is_solved_on_finer_sub_steps():
     """Hubs of 0.01 kg m^2: on the automatic n_sub = 6 the optimum breaks a motor bound in the
-    continuous re-simulation by 6.6e-4 N m (allowed 6.3e-4) however densely it is sampled; the
-    solve goes on from it on n_sub = 12, where the same optimum (to 1e-4) verifies. Without the
-    refinement it ends not_verified."""
+    continuous re-simulation by a hair (6.4e-4 N m from the default start, allowed 6.3e-4;
+    6.6e-4 from the old probes' optimum, at every sample density from 8 to 256 per interval); the solve goes
+    on from it on n_sub = 12, where the same optimum (to 1e-4) verifies. Without the
+    refinement it ends not_verified (returning an earlier iterate that verifies)."""
     p = paper_two_link(hub_inertia=0.01)
     assert p.n_sub_used == 6
     plain = flexdlcc.solve(p, refine_sub_steps=0, progress=False)
-    assert plain.status == "not_verified" and plain.verification.worst_torque_violation > 6.3e-4
+    assert plain.status == "not_verified"
+    failure = next(e for e in plain.events if e.kind == "verification_failed")
+    assert failure.data["failed"] == ["torque_bound"]
     r = flexdlcc.solve(p, progress=False)
     assert r.status == "converged" and r.verified, r.message
     assert r.problem["n_sub"] == 12 and r.verification.worst_torque_violation < 6.3e-4
     event = next(e for e in r.events if e.kind == "sub_steps_refined")
     assert event.data["n_sub"] == [6, 12] and event.data["kept"] == "refined"
+    assert event.data["refined"] == {"n_sub": [6, 12]}  # the bounds are held at every sub-step
     assert event.data["other"]["status"] == "not_verified" and "n_sub = 12" in r.message
     # the reasons are those of the converged iterate, also when the run on n_sub = 6 returned
-    # an earlier iterate that verifies (from zero torque)
-    zero = flexdlcc.solve(p, initial_torque="zero", progress=False)
-    for e in (event, next(e for e in zero.events if e.kind == "sub_steps_refined")):
+    # an earlier iterate that verifies (as from the default start and from the rigid one)
+    rigid = flexdlcc.solve(p, initial_torque="rigid", progress=False)
+    for e in (event, next(e for e in rigid.events if e.kind == "sub_steps_refined")):
         assert any("torque bound violated" in reason for reason in e.data["reasons"]), e.data
     phases = [h.phase for h in r.history]
     assert "n_sub 6" in phases and phases[-1] == "main" and len(r.history) > plain.iterations
@@ -469,3 +473,35 @@ def test_a_result_the_continuous_model_rejects_is_solved_on_finer_sub_steps():
     # an explicit n_sub is the user's: not refined
     fixed = flexdlcc.solve(p.replace(n_sub=6), progress=False)
     assert fixed.status == "not_verified" and not any(e.kind == "sub_steps_refined" for e in fixed.events)
+
+
+def test_a_tip_broken_between_its_points_is_solved_on_twice_the_points():
+    """A one-link arm with two modes and d_max 0.01 m, the tip rows held at one sub-step point
+    per interval: between the points the continuous tip passes d_max by 1.8 %. The result is
+    solved again from itself with the tip rows at two points (n_sub unchanged, 139), where it
+    verifies; doubling n_sub instead would have kept one point per interval."""
+    arm = flexdlcc.Arm([flexdlcc.Link(1.0, 1.0, 100.0, modes=2, hub_inertia=0.1)])
+    p = flexdlcc.Problem(arm, [flexdlcc.Motor(4.0, 1e12)], [0.0], [1.0], 1.0, 20, d_max=0.01)
+    r = flexdlcc.solve(p, tip_substep_points=1, progress=False)
+    assert r.status == "converged" and r.verified, r.message
+    assert r.verification.peak_tip_deflection <= 0.01 * 1.001 and r.problem["n_sub"] == p.n_sub_used
+    event = next(e for e in r.events if e.kind == "sub_steps_refined")
+    assert event.data["refined"] == {"tip_substep_points": [1, 2]} and event.data["kept"] == "refined"
+    assert event.data["other"]["status"] == "not_verified"
+    assert any(reason.startswith("peak tip deflection") for reason in event.data["reasons"]), event.data
+    assert "solved again on tip_substep_points = 2" in r.message
+
+
+def test_what_a_failed_check_refines():
+    """The refinement plan: a bound broken between sparser points than the sub-steps doubles
+    those points; the final state, or a bound already held at every sub-step, doubles n_sub."""
+    from flexdlcc.solver.driver import _refinement
+    p = paper_two_link(d_max=0.05)  # n_sub 136: 135 interior sub-steps
+    opt = SolverOptions()
+    assert _refinement(p, opt, ["tip_deflection"]) == {"tip_substep_points": (16, 32)}
+    assert _refinement(p, opt, ["torque_bound"]) == {"n_sub": (136, 272)}  # held at every sub-step
+    assert _refinement(p, SolverOptions(substep_points=0), ["torque_bound"]) == {"substep_points": (0, 1)}
+    assert _refinement(p, opt, ["final_state", "tip_deflection"]) == {"tip_substep_points": (16, 32),
+                                                                      "n_sub": (136, 272)}
+    assert _refinement(p, SolverOptions(tip_substep_points=135), ["tip_deflection"]) == {"n_sub": (136, 272)}
+    assert _refinement(p, opt, []) == {"n_sub": (136, 272)}

@@ -154,34 +154,63 @@ def _near_move_limits(problem: Problem, options: SolverOptions, mp0: float) -> t
             max(0.05 * mp0, 1e-3) if dm is None else dm)
 
 
+def _refinement(problem: Problem, options: SolverOptions, failed: list) -> dict:
+    """What to refine for a result whose re-simulation fails the checks `failed`
+    (verify.CHECKS): a motor bound or the tip deflection broken between the sub-step points
+    where the LP holds it, while those points are sparser than the sub-steps, doubles the
+    points (substep_points, tip_substep_points); anything else (the final state, a bound held
+    at every sub-step) doubles n_sub. {name: (old, new)} for n_sub and the options."""
+    S = problem.n_sub_used - 1  # interior sub-steps per interval
+
+    def sparse(points: int | None) -> bool:  # rows held at fewer points than the sub-steps
+        return points is not None and points < S
+
+    change: dict = {}
+    if "tip_deflection" in failed and problem.d_max is not None and sparse(options.tip_substep_points):
+        change["tip_substep_points"] = (options.tip_substep_points, max(1, 2 * options.tip_substep_points))
+    if "torque_bound" in failed and sparse(options.substep_points):
+        change["substep_points"] = (options.substep_points, max(1, 2 * options.substep_points))
+    held_at = (("tip_deflection", "tip_substep_points"), ("torque_bound", "substep_points"))
+    by_points = {check for check, name in held_at if name in change}
+    if set(failed) - by_points or not failed:  # the points per interval stay on the finer map
+        change["n_sub"] = (problem.n_sub_used, 2 * problem.n_sub_used)
+    return change
+
+
 def _refine_sub_steps(problem: Problem, options: SolverOptions, result: Result, history: list,
                       iterates: Iterates) -> Result:
     """SolverOptions.refine_sub_steps: a result that converged on the discrete problem but that
     the continuous model does not verify is the optimum of a discrete problem too coarse for
-    the constraints active at it. With n_sub chosen automatically, solve again from it on twice
-    the sub-steps, and keep the better result (`_ranking`: verified first); up to
+    the constraints active at it. With n_sub chosen automatically, solve again from it on the
+    refined discretisation (`_refinement`: twice the sub-steps, or twice the points where the
+    broken rows are held), and keep the better result (`_ranking`: verified first); up to
     refine_sub_steps times while the result stays unverified. The history holds every run (the
     earlier ones as phase 'n_sub N')."""
     if problem.n_sub is not None or not options.verify:
         return result
     rank = _ranking(problem, options)
-    n_sub = problem.n_sub_used
+    current, opt = problem, options
     for _ in range(options.refine_sub_steps):
         if result.status != Status.NOT_VERIFIED:
             break
-        fine = problem.replace(n_sub=2 * n_sub)
         # why the converged iterate does not verify (the result may be an earlier iterate that does)
-        reasons = next((list(e.data["reasons"]) for e in result.events if e.kind == "verification_failed"),
-                       list(result.verification.reasons))
-        Progress.announce(options.progress, f"the result on n_sub = {n_sub} does not verify ({'; '.join(reasons)}); "
-                          f"solving again on n_sub = {fine.n_sub_used}")
+        failure = next((e.data for e in result.events if e.kind == "verification_failed"),
+                       {"reasons": result.verification.reasons, "failed": result.verification.failed})
+        reasons = list(failure["reasons"])
+        change = _refinement(current, opt, list(failure.get("failed", ["final_state"])))
+        n_sub = current.n_sub_used
+        fine = current.replace(n_sub=change["n_sub"][1]) if "n_sub" in change else current
+        opt = replace(opt, **{k: v[1] for k, v in change.items() if k != "n_sub"})
+        said = [", ".join(f"{k} = {v[i]}" for k, v in change.items()) for i in (0, 1)]
+        Progress.announce(options.progress, f"the result on {said[0]} does not verify ({'; '.join(reasons)}); "
+                          f"solving again on {said[1]}")
         for h in history:
             if h.phase == "main":
                 h.phase = f"n_sub {n_sub}"
         iterates.feasible = []  # the fallbacks of the finer run are its own iterates
-        dT, dm = _near_move_limits(fine, options, result.payload_mass)
-        with Progress.stage(f"n_sub {fine.n_sub_used}"):
-            refined = _run(fine, options, result.torques, result.payload_mass, dT, dm, len(history), True,
+        dT, dm = _near_move_limits(fine, opt, result.payload_mass)
+        with Progress.stage(said[1]):
+            refined = _run(fine, opt, result.torques, result.payload_mass, dT, dm, len(history), True,
                            result.payload_inertia, iterates)
         history.extend(refined.history)
         if refined.status == Status.INTERRUPTED:
@@ -189,10 +218,11 @@ def _refine_sub_steps(problem: Problem, options: SolverOptions, result: Result, 
         kept = "refined" if rank(refined) > rank(result) else "first"
         best, other = (refined, result) if kept == "refined" else (result, refined)
         best.events = list(best.events) + [Event("sub_steps_refined", data={
-            "n_sub": [n_sub, fine.n_sub_used], "reasons": reasons, "kept": kept,
+            "n_sub": [n_sub, fine.n_sub_used], "refined": {k: list(v) for k, v in change.items()},
+            "reasons": reasons, "kept": kept,
             "other": {"status": other.status, "payload_mass": other.payload_mass, "verified": other.verified}})]
         best.message = render_message(best.events)
-        result, n_sub = best, fine.n_sub_used
+        result, current = best, fine
         if kept == "first":
             break
     return result

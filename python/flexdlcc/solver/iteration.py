@@ -522,7 +522,8 @@ def finish_run(problem: Problem, opt: SolverOptions, status: Status, events: lis
         verification = verify(problem, T, mp, Ip, X, rtol=opt.verify_rtol, refined_modes=0)
         if status == Status.CONVERGED and not verification.verified:
             status = Status.NOT_VERIFIED
-            events.append(Event("verification_failed", data={"reasons": list(verification.reasons)}))
+            events.append(Event("verification_failed", data={"reasons": list(verification.reasons),
+                                                               "failed": list(verification.failed)}))
         if not verification.verified:
             tried = 0
             for mp_c, Ip_c, T_c, X_c, it_c in sorted(fallbacks, key=lambda c: -(c[0] + c[1])):

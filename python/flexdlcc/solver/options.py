@@ -155,13 +155,18 @@ class SolverOptions:
     expand_ratio: step ratio above which a step at the move limit doubles them.
     verify: re-simulate the result with the continuous model (rtol verify_rtol).
     refine_sub_steps: with n_sub chosen automatically, a result that converged on the discrete
-      problem but that the continuous model does not verify is solved again from there on
-      twice the sub-steps, up to this many times (0: never), keeping the best result
-      (verified first). n_sub is chosen for the fastest mode's phase error, but at the optimum
-      the motor bounds are active and take the discrete map's joint speeds at their word:
-      hubs 0.01 kg m^2 on n_sub = 6 broke a bound by 6.6e-4 N m (allowed 6.3e-4) at every
-      sample density (8 to 256 per interval); solved on from there on n_sub = 12 it converges
-      and verifies after 9 more iterations, 0.615959 -> 0.615919 kg.
+      problem but that the continuous model does not verify is solved again from there on a
+      finer discretisation of what failed, up to this many times (0: never), keeping the best
+      result (verified first): twice the points per interval of a motor bound or the tip
+      polygon broken between the sub-step points where the LP holds it (substep_points,
+      tip_substep_points, while fewer than the sub-steps), else twice the sub-steps. n_sub is
+      chosen for the fastest mode's phase error, but at the optimum the motor bounds are
+      active and take the discrete map's joint speeds at their word: hubs 0.01 kg m^2 on
+      n_sub = 6 broke a bound by 6.6e-4 N m (allowed 6.3e-4) at every sample density (8 to 256
+      per interval); solved on from there on n_sub = 12 it converges and verifies after 9 more
+      iterations, 0.615959 -> 0.615919 kg. A tip broken between its points is not mended by
+      more sub-steps (the points per interval stay the same): one link with two modes, d_max
+      0.01 m, tip rows at 1 point: 1.8 % past d_max; on 2 points verified after 3 more iterations.
     elastic: after an LP that is infeasible beyond its move limits, go on in elastic mode (the
       path constraints penalised at rho, like the merit) instead of stopping; the result is
       'lp_infeasible' unless the ILP gets back to a feasible trajectory.

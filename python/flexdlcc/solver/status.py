@@ -49,6 +49,11 @@ def _kg(mass: float) -> str:
     return f"{mass if mass > 1e-9 else 0.0:.4g}"
 
 
+def _settings(e: "Event", which: int) -> str:
+    """A sub_steps_refined event's discretisation before (which 0) or after (1) the refinement."""
+    return ", ".join(f"{k} = {v[which]}" for k, v in e.data.get("refined", {"n_sub": e.data["n_sub"]}).items())
+
+
 def _said(d: dict) -> str:
     """'status, payload kg, verified' of an outcome dict (status, payload_mass, verified)."""
     return f"{d['status']}, {d['payload_mass']:.6g} kg, {'verified' if d['verified'] else 'not verified'}"
@@ -113,8 +118,8 @@ _RENDER: dict[str, tuple[str, Any]] = {
     "start_diverged": ("; ", lambda e: (f"the automatic initial guess diverged ({e.data['error']}), so the solve "
                                         "started from zero torque")),
     "sub_steps_refined": ("(", lambda e: (
-        f"n_sub = {e.data['n_sub'][0]} gave a result the continuous model does not verify ("
-        + "; ".join(e.data["reasons"]) + f"), so it was solved again on n_sub = {e.data['n_sub'][1]}"
+        _settings(e, 0) + " gave a result the continuous model does not verify ("
+        + "; ".join(e.data["reasons"]) + "), so it was solved again on " + _settings(e, 1)
         + ("" if e.data["kept"] == "refined" else f", which ended {_said(e.data['other'])}; the first result is kept"))),
     "retry_without_penalty_stages": ("(", lambda e: (
         f"solved again without the penalty stages: with them the solve ended {_said(e.data['other'])}"
