@@ -729,8 +729,8 @@ def write_markdown(path: str, meta: dict, rows: list[dict]) -> None:
       f"{meta['hessian_label']}, MUMPS, tol 1e-8, constr_viol_tol 1e-9, max wall time {meta['max_wall']:.0f} s per case; "
       "initial guess: flexdlcc's 'smooth' guess (quintic rest-to-rest joint motion, zero deflection, "
       "its rigid-pose inverse-dynamics torques at the interval midpoints, `initial_torques(problem, 'smooth')`), "
-      "payload 0. flexdlcc's own default starts from the best of short probes from zero, smooth and "
-      "rigid-counterpart torques.\n")
+      "payload 0. flexdlcc's own default start: that 'smooth' guess on arms with light hubs, zero torque "
+      "on heavy hubs (then the rigid counterpart's solution if that does not end verified).\n")
     A(f"**Model check.** The CasADi state derivative is a port of `bench/numpy_reference.NumpyArm` "
       f"(same `arm.link_constants`), solve by symbolic Cholesky (`ca.chol` + two triangular `ca.solve`). "
       f"Against the C++ `arm.state_derivative` at {mc['flexible']['samples']} random states "

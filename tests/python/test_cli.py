@@ -59,8 +59,9 @@ def test_ctrl_c_saves_best_iterate_flagged_interrupted(tmp_path):
     import time
     problem = os.path.join(os.path.dirname(__file__), "..", "..", "examples", "paper_two_link.toml")
     out = tmp_path / "res"
+    # the probes of 'best' keep it running past 30 iterations (its default start converges in 17)
     proc = subprocess.Popen([sys.executable, "-m", "flexdlcc", "solve", problem, "--max-iterations", "1000",
-                             "--out", str(out), "--no-plots", "--verbose"],
+                             "--initial-torque", "best", "--out", str(out), "--no-plots", "--verbose"],
                             stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
                             # SIGINT must not be inherited as ignored (a background job without job control)
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))

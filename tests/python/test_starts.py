@@ -113,3 +113,31 @@ def test_cli_starts(tmp_path):
     assert [d["start"] for d in s["starts"]] == ["zero", "random:1"] and s["verified"]
     bad = run("--starts", "zero,nope", "--quiet")
     assert bad.returncode == 2 and "starts[1]" in bad.stderr
+
+
+def test_auto_on_heavy_hubs_starts_from_zero_and_falls_back_to_the_rigid_solution():
+    """initial_torque 'auto' on heavy hubs: zero torque. On the stiff one-link arm with a 0.3
+    kg m^2 hub that run ends locally infeasible (0.624 kg, the torques bang-bang but for one
+    interval); the solve goes on from the rigid counterpart's solution, where it converges
+    and verifies as the rigid start alone does. A zero start that verifies is kept as it is."""
+    arm = flexdlcc.Arm([flexdlcc.Link(1.0, 1.0, 3000.0, modes=1, hub_inertia=0.3)], tip_mass=0.1)
+    p = flexdlcc.Problem(arm, [flexdlcc.Motor(4.0, 20.0)], start=[0.0], goal=[1.0], t_final=1.0, set_points=10,
+                         final_tolerance=flexdlcc.FinalTolerance(1e-3, 2e-2, 1e-3, 3e-2))
+    zero = flexdlcc.solve(p, initial_torque="zero", progress=False)
+    rigid = flexdlcc.solve(p, initial_torque="rigid", progress=False)
+    auto = flexdlcc.solve(p, progress=False)
+    assert zero.status == "lp_infeasible" and not zero.verified
+    assert rigid.converged and rigid.verified
+    assert auto.converged and auto.verified, auto.message
+    assert auto.payload_mass == pytest.approx(rigid.payload_mass, rel=1e-9)
+    event = next(e for e in auto.events if e.kind == "retry_from_rigid")
+    assert event.data["kept"] == "retry" and event.data["other"]["status"] == "lp_infeasible"
+    assert "solved again from the rigid counterpart's solution" in auto.message
+    assert auto.iterations == zero.iterations + rigid.iterations
+    assert [h.iteration for h in auto.history] == list(range(1, auto.iterations + 1))
+    assert {h.phase for h in auto.history[zero.iterations:]} == {"rigid start: rigid", "rigid start: main"}
+    heavy = cases.paper_two_link(d_max=0.05, hub_inertia=0.01)
+    r = flexdlcc.solve(heavy, progress=False)
+    assert r.converged and r.verified and not any(e.kind == "retry_from_rigid" for e in r.events)
+    zero = flexdlcc.solve(heavy, initial_torque="zero", progress=False)
+    assert r.payload_mass == pytest.approx(zero.payload_mass, rel=1e-12)

@@ -142,6 +142,11 @@ def _solve(problem: Problem, options: SolverOptions) -> Result:
             and result.status in ("max_iterations", "trust_region_collapsed", "not_verified", "lp_infeasible")
             and not result.verified):
         result = _retry_without_penalty_stages(problem, options, result)
+    auto = isinstance(options.initial_torque, str) and options.initial_torque == "auto"
+    if (auto and _auto_start(problem) == "zero" and problem.torque_limits
+            and problem.arm.n_coordinates > problem.arm.n_links
+            and result.status not in (Status.CONVERGED, Status.NOT_VERIFIED, Status.INTERRUPTED)):
+        result = _retry_from_rigid(problem, options, result)
     return result
 
 
@@ -309,22 +314,46 @@ def _penalty_stage_cap(problem: Problem, options: SolverOptions, history: list, 
 def _retry_without_penalty_stages(problem: Problem, options: SolverOptions, first: Result) -> Result:
     """The default penalty stages can climb to a payload whose end state the later stages
     cannot pull back (paper arm, d_max = 0.05 m: 0.57 kg, 0.042 rad short of the goal after
-    1648 iterations). Solve again without them and keep the better of the two results:
-    verified first, then converged, then the higher merit. The history holds both runs."""
+    1648 iterations). Solve again without them and keep the better of the two results."""
+    return _solve_again(problem, options, first, replace(options, penalty_continuation=()),
+                        "retry_without_penalty_stages", "without the penalty stages",
+                        ("retry without penalty stages: ", "retry: "))
+
+
+def _retry_from_rigid(problem: Problem, options: SolverOptions, first: Result) -> Result:
+    """A heavy-hub arm solved from zero torque (initial_torque 'auto') whose run did not end at an
+    optimum of the discrete problem (lp_infeasible, trust_region_collapsed, max_iterations,
+    lp_failed; a not_verified optimum is the refinement's, `_refine_sub_steps`): solve again from
+    the rigid counterpart's solution (`initial_torque` 'rigid') and keep the better. From zero
+    torque the linearisation can stall where the torques are bang-bang but for one interval: the
+    stiff one-link arm with a 0.3 kg m^2 hub ends locally infeasible there at 0.624 kg after 10
+    iterations, and converges, verified, at 0.231955 kg in 10 more from the rigid solution."""
+    return _solve_again(problem, options, first, replace(options, initial_torque="rigid"),
+                        "retry_from_rigid", "from the rigid counterpart's solution",
+                        ("retry from the rigid solution: ", "rigid start: "))
+
+
+def _solve_again(problem: Problem, options: SolverOptions, first: Result, again: SolverOptions, kind: str,
+                 how: str, names: tuple[str, str]) -> Result:
+    """A second whole solve with the options `again` after `first`; the better of the two by
+    `_ranking` (verified first, then converged, then the higher merit), with an event `kind`
+    (data: kept 'retry' or 'first', the other's outcome). The history holds both runs, the
+    second's iterations numbered on, its runs named with names[0] on the display and its
+    phases prefixed by names[1]."""
     said = lambda r: f"{r.status}, {r.payload_mass:.6g} kg, {'verified' if r.verified else 'not verified'}"  # noqa: E731
     offset = len(first.history)
     Progress.announce(options.progress, f"the solve ended after {offset} iterations ({said(first)}); solving again "
-                       f"without the penalty stages (iterations numbered on from {offset + 1})")
-    with Progress.retry("retry without penalty stages: ", offset):
-        retry = _solve(problem, replace(options, penalty_continuation=()))
+                       f"{how} (iterations numbered on from {offset + 1})")
+    with Progress.retry(names[0], offset):
+        retry = _solve(problem, again)
     for h in retry.history:
         h.iteration += offset
-        h.phase = "retry: " + h.phase
+        h.phase = names[1] + h.phase
     if retry.returned_iteration is not None:
         retry.returned_iteration += offset
     rank = _ranking(problem, options)
     best, other = (retry, first) if rank(retry) > rank(first) else (first, retry)
-    best.events.append(Event("retry_without_penalty_stages", data={
+    best.events.append(Event(kind, data={
         "kept": "retry" if best is retry else "first",
         "other": {"status": other.status, "payload_mass": other.payload_mass, "verified": other.verified}}))
     best.message = render_message(best.events)
@@ -337,14 +366,23 @@ def _retry_without_penalty_stages(problem: Problem, options: SolverOptions, firs
     return best
 
 
+def _auto_start(problem: Problem) -> str:
+    """initial_torque 'auto': 'path' on a given path; on a flexible arm with light hubs
+    (`light_hubs`) 'smooth'; else (heavy hubs, rigid arm) 'zero', and on a flexible arm with
+    motor bounds a run from there that ends short of an optimum is solved again from the
+    rigid counterpart (`_retry_from_rigid`)."""
+    if problem.q_path is not None:
+        return "path"
+    flexible = problem.arm.n_coordinates > problem.arm.n_links
+    return "smooth" if flexible and light_hubs(problem) else "zero"
+
+
 def _initial_guess(prob: Problem, options: SolverOptions, history: list,
                    iterates: Iterates | None = None) -> tuple[np.ndarray, float]:
     """Torques (K, n) and payload to start the ILP from (SolverOptions.initial_torque)."""
     how = options.initial_torque
     if isinstance(how, str) and how == "auto":
-        flexible = prob.arm.n_coordinates > prob.arm.n_links
-        how = "path" if prob.q_path is not None else (
-            ("smooth" if light_hubs(prob) else "best") if flexible else "zero")
+        how = _auto_start(prob)
     if not (isinstance(how, str) and how in ("rigid", "best")):
         return initial_torques(prob, how, options.initial_payload), options.initial_payload
     dT, dm = options.torque_move_limit, options.payload_move_limit

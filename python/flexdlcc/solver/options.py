@@ -49,7 +49,10 @@ class SolverOptions:
     slack_scale: units of the four slacks (joint position [rad], joint velocity [rad/s],
       deflection [m], deflection rate [m/s]).
     initial_torque: 'auto' (given path: 'path'; free path, flexible arm with light hubs (see
-      penalty_continuation): 'smooth', other flexible arms: 'best'; rigid arm: 'zero'),
+      penalty_continuation): 'smooth'; other arms: 'zero', and on a flexible one a run that
+      ends short of an optimum (lp_infeasible, trust_region_collapsed, max_iterations,
+      lp_failed) is solved again from 'rigid', the better kept (event retry_from_rigid;
+      docs/design.md, Initial guess)),
       'zero', 'smooth' (inverse dynamics of a quintic rest-to-rest joint motion),
       'path' (inverse dynamics of the prescribed path), 'rigid' (solve the rigid counterpart of
       the arm, same task, from zero torque, and start from its torques and 95% of its payload),

@@ -124,6 +124,11 @@ _RENDER: dict[str, tuple[str, Any]] = {
     "retry_without_penalty_stages": ("(", lambda e: (
         f"solved again without the penalty stages: with them the solve ended {_said(e.data['other'])}"
         if e.data["kept"] == "retry" else f"a second solve without the penalty stages ended {_said(e.data['other'])}")),
+    "retry_from_rigid": ("(", lambda e: (
+        "solved again from the rigid counterpart's solution: from zero torque the solve ended "
+        + _said(e.data["other"])
+        if e.data["kept"] == "retry" else
+        f"a second solve from the rigid counterpart's solution ended {_said(e.data['other'])}")),
     "best_of_starts": ("(", lambda e: (
         f"best of {e.data['starts']} starts, from {e.data['start']}; "
         + "; ".join(f"{d['start']}: {_said(d)}" for d in e.data["others"]))),
