@@ -30,9 +30,10 @@ EXAMPLES = ROOT / "examples"
 #: tolerance rel, and the wall time measured here [s] (reported, not checked). Measured with
 #: the defaults of the code at the time (shared 2-core machine, other jobs running).
 EXPECTED = {
-    # measured: 0.05946 kg, 62 iterations, 10 s (before the inequality projection: 201, 14 s;
-    # before the line search: 0.05947 kg, 495, 25 s)
-    "paper_two_link": dict(status="converged", verified=True, payload=0.0595, rel=0.10, seconds=10),
+    # measured: 0.05946 kg, 17 iterations, 3 s beside two other solves (from the probes of
+    # 'best': 62, 10 s; before the inequality projection: 201, 14 s; before the line search:
+    # 0.05947 kg, 495, 25 s)
+    "paper_two_link": dict(status="converged", verified=True, payload=0.0595, rel=0.10, seconds=3),
     # measured twice: not verified at 0.2459 kg, 149 iterations, 1149 and 1162 s, the tip
     # 0.05025 m at its peak between the 16 points per interval where the LP holds d_max 0.05 m;
     # with 32 points 0.050063 m (+0.13 %), 0.24691 kg, and n_sub 824 did not help. Before the
@@ -40,9 +41,10 @@ EXPECTED = {
     # iterations, 793 and 816 s.
     "three_link_two_modes": dict(status="not_verified", verified=False, payload=0.2459, rel=0.05, seconds=1160,
                                  known_issue="the tip passes d_max between the points where the LP holds it"),
-    # measured: 0.963515 kg, 47 iterations, 10 s beside another solve (before the inequality
-    # projection: 46, 7 s; before the line search: 59, 5 s; step_cost 1e-3 in the file)
-    "vertical_gravity": dict(status="converged", verified=True, payload=0.9635, rel=0.05, seconds=7),
+    # measured: 0.963515 kg, 14 iterations, 5 s beside two other solves (from the probes of
+    # 'best': 47, 10 s; before the inequality projection: 46, 7 s; before the line search: 59,
+    # 5 s; step_cost 1e-3 in the file)
+    "vertical_gravity": dict(status="converged", verified=True, payload=0.9635, rel=0.05, seconds=5),
 }
 
 
