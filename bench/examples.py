@@ -9,8 +9,8 @@ EXPECTED names a known_issue is expected not to (the solver cannot yet); it is r
 known issue and fails only with --strict. Exit status 0 when every example solved has its
 expected outcome (status, verified, payload within `rel`), 1 otherwise.
 
-The solves take about 20 minutes in all on a 2-core machine (three_link_two_modes alone
-about 19 minutes), so only paper_two_link runs in the test suite (tests/python/test_examples.py;
+The solves take about 26 minutes in all on a 2-core machine (three_link_two_modes alone
+about 26 minutes), so only paper_two_link runs in the test suite (tests/python/test_examples.py;
 FLEXDLCC_SLOW_EXAMPLES=1 runs the others there too).
 """
 from __future__ import annotations
@@ -34,13 +34,12 @@ EXPECTED = {
     # 'best': 62, 10 s; before the inequality projection: 201, 14 s; before the line search:
     # 0.05947 kg, 495, 25 s)
     "paper_two_link": dict(status="converged", verified=True, payload=0.0595, rel=0.10, seconds=3),
-    # measured twice: not verified at 0.2459 kg, 149 iterations, 1149 and 1162 s, the tip
-    # 0.05025 m at its peak between the 16 points per interval where the LP holds d_max 0.05 m;
-    # with 32 points 0.050063 m (+0.13 %), 0.24691 kg, and n_sub 824 did not help. Before the
-    # projection's inequality rows (8c9f1cc) it converged, verified, at 0.26667 kg in 229
-    # iterations, 793 and 816 s.
-    "three_link_two_modes": dict(status="not_verified", verified=False, payload=0.2459, rel=0.05, seconds=1160,
-                                 known_issue="the tip passes d_max between the points where the LP holds it"),
+    # measured twice: 0.24473 kg, 386 iterations, 1690 and 1554 s beside other solves: on its
+    # 16 tip points per interval it ends not verified at 0.24585 kg after 116 (the tip 0.050249 m
+    # between them), and the refinement solves on from there on 32 points, 270 more. With the projection's rows
+    # as equalities (before 8c9f1cc) it converged, verified, at 0.26667 kg in 229, 793 and 816 s;
+    # from before the refinement of the tip points, not verified at 0.2459 kg after 149, 1150 s.
+    "three_link_two_modes": dict(status="converged", verified=True, payload=0.2447, rel=0.05, seconds=1550),
     # measured: 0.963515 kg, 14 iterations, 5 s beside two other solves (from the probes of
     # 'best': 47, 10 s; before the inequality projection: 46, 7 s; before the line search: 59,
     # 5 s; step_cost 1e-3 in the file)
@@ -87,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("names", nargs="*", help="examples to run (file stems); default: all")
     ap.add_argument("--no-write", action="store_true", help="do not write bench/results/examples.md")
     ap.add_argument("--strict", action="store_true", help="a known issue (not converged) fails too")
-    ap.add_argument("--timeout", type=float, default=1800.0, help="per example [s]")
+    ap.add_argument("--timeout", type=float, default=3600.0, help="per example [s]")
     args = ap.parse_args(argv)
     files = sorted(EXAMPLES.glob("*.toml"))
     missing = [f.stem for f in files if f.stem not in EXPECTED]

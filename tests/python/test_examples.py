@@ -1,7 +1,7 @@
 """Every shipped example solves to the outcome its header comment states: converged and
 verified, with the expected payload (bench/examples.py holds the expected outcomes and runs
 them all). Only the examples that solve within a minute run by default; the others take
-minutes (three_link_two_modes about 19) and run with
+minutes (three_link_two_modes about 26) and run with
 FLEXDLCC_SLOW_EXAMPLES=1 or in bench/examples.py."""
 import importlib.util
 import os
