@@ -482,7 +482,7 @@ def test_a_tip_broken_between_its_points_is_solved_on_twice_the_points():
     verifies; doubling n_sub instead would have kept one point per interval."""
     arm = flexdlcc.Arm([flexdlcc.Link(1.0, 1.0, 100.0, modes=2, hub_inertia=0.1)])
     p = flexdlcc.Problem(arm, [flexdlcc.Motor(4.0, 1e12)], [0.0], [1.0], 1.0, 20, d_max=0.01)
-    r = flexdlcc.solve(p, tip_substep_points=1, progress=False)
+    r = flexdlcc.solve(p, tip_substep_points=1, initial_torque="rigid", progress=False)  # 28 iterations; zero: 134
     assert r.status == "converged" and r.verified, r.message
     assert r.verification.peak_tip_deflection <= 0.01 * 1.001 and r.problem["n_sub"] == p.n_sub_used
     event = next(e for e in r.events if e.kind == "sub_steps_refined")
