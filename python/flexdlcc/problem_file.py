@@ -460,6 +460,10 @@ def _solver(c: _Checker, sd: Any) -> dict:
             if not isinstance(v, list):
                 c.fail(key, v, "expected an array of factors >= 1 on the final-state tolerances (loosest first)")
             out[k] = [c.real(x, f"{key}[{i}]", 1.0) for i, x in enumerate(v)]
+        elif k == "tip_continuation":
+            if not isinstance(v, list):
+                c.fail(key, v, "expected an array of factors >= 1 on d_max (inf: no tip bound; loosest first)")
+            out[k] = [c.real(x, f"{key}[{i}]", 1.0, allow_inf=True) for i, x in enumerate(v)]
         elif k == "mode_continuation":
             if not isinstance(v, list):
                 c.fail(key, v, "expected an array of mode counts per link below the arm's (fewest first)")

@@ -147,6 +147,7 @@ def test_every_solver_key_is_validated(key):
     ("expand_ratio", 0.5, -0.5, ["solver.expand_ratio", "> 0"]),
     ("tolerance_continuation", [100.0, 10.0], [10.0, 0.5], ["solver.tolerance_continuation[1]", ">= 1"]),
     ("path_continuation", [0.1, 0.01], [0.1, -0.01], ["solver.path_continuation[1]", "> 0"]),
+    ("tip_continuation", [math.inf, 1.4], [2.0, 0.5], ["solver.tip_continuation[1]", ">= 1"]),
     ("penalty_continuation", [0.1, 1.0], [0.0], ["solver.penalty_continuation[0]", "> 0"]),
     ("verify_rtol", 1e-8, 2.0, ["solver.verify_rtol"]),
     ("lp_tolerance_fraction", 1.0, 1.5, ["solver.lp_tolerance_fraction", "<= 1"]),
@@ -158,7 +159,8 @@ def test_solver_keys_ranges(key, good, bad, words):
     data["solver"] = {key: good}
     pf = parse_problem(data, "p.toml")
     opt = SolverOptions(**pf.solver)
-    assert getattr(opt, key) == (tuple(good) if key in ("penalty_continuation", "mode_continuation") else good)
+    assert getattr(opt, key) == (tuple(good) if key in ("penalty_continuation", "mode_continuation", "tip_continuation")
+                                 else good)
     data["solver"] = {key: bad}
     with pytest.raises(ProblemFileError) as exc:
         parse_problem(data, "p.toml")

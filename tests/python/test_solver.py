@@ -50,6 +50,28 @@ def test_baseline_plan_has_penalty_and_tolerance_stages_before_the_problem():
     assert plan_stages(rigid_problem(4.0, 3.0, 20), SolverOptions(correction="lp")) == [Stage(20, final=True)]
 
 
+def test_plan_of_a_tip_bound_loosens_it_first_on_light_hubs():
+    """A tip bound on the light-hubbed paper arm: solved without it, then at 1.4 d_max, then
+    the problem; a heavy-hubbed arm, a given path or no d_max get no tip stages; the option
+    sets them (inf: no bound) or removes them, and refuses factors below 1."""
+    p = paper_two_link(d_max=0.05)
+    stages = plan_stages(p, SolverOptions())
+    assert [s.d_max for s in stages] == [math.inf, pytest.approx(0.07), None] and stages[-1].final
+    assert stages[0].problem(p).d_max is None and stages[1].problem(p).d_max == pytest.approx(0.07)
+    assert stages[0].label(0, 3, p) == "stage 1/3 (no tip bound)"
+    assert stages[1].label(1, 3, p) == "stage 2/3 (d_max 0.07 m)"
+    assert not stages[0].grid_only
+    assert plan_stages(paper_two_link(d_max=0.05, hub_inertia=0.01), SolverOptions()) == [Stage(30, final=True)]
+    assert plan_stages(paper_two_link_path(d_max=0.05), SolverOptions()) == [Stage(30, final=True)]
+    assert plan_stages(paper_two_link(), SolverOptions()) == [Stage(30, final=True)]
+    assert plan_stages(p, SolverOptions(tip_continuation=())) == [Stage(30, final=True)]
+    assert [s.d_max for s in plan_stages(p, SolverOptions(tip_continuation=[2.0, 1.0]))] == [pytest.approx(0.1), None]
+    for bad, match in (([0.5], "tip_continuation entries must be >= 1"), (2.0, "must be a list"),
+                       ([math.nan], r"tip_continuation\[0\]")):
+        with pytest.raises(ValueError, match=match):
+            SolverOptions(tip_continuation=bad)
+
+
 def test_plan_on_a_fine_grid_goes_through_the_coarse_ones():
     """m = 3000 on the paper arm: the automatic mesh solves on 30 and 300 set points first;
     an explicit mesh replaces it, and mesh=[] removes it."""

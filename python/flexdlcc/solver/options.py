@@ -134,6 +134,10 @@ class SolverOptions:
       path with path_end 'report'): factors on the final-state tolerances solved for first,
       loosest first (each stage runs up to max_iterations); None: (100, 10) with correction
       'lp' or 'none', none with 'projection'.
+    tip_continuation: a problem with a tip bound d_max: factors on d_max (> 1; inf: no tip
+      bound) solved for first, loosest first, each stage from the previous one's solution;
+      None: (inf, 1.4) on a flexible arm with light hubs and a free path
+      (stages.AUTO_TIP_CONTINUATION, its measurement), none on others.
     penalty_continuation: smaller penalties rho solved for before everything else, smallest
       first (each a stage of up to max_iterations); None: with correction 'lp' or 'none',
       (0.1, 1.0) on a flexible arm whose final deflections are imposed, with light hubs (a hub
@@ -236,6 +240,7 @@ class SolverOptions:
     path_continuation: Sequence[float] = ()
     penalty_continuation: Sequence[float] | None = None
     tolerance_continuation: Sequence[float] | None = None
+    tip_continuation: Sequence[float] | None = None
     mode_continuation: Sequence[int] = ()
     lp_tolerance_fraction: float = 0.5
     mesh: Sequence[int] | None = None
@@ -286,6 +291,15 @@ class SolverOptions:
         self.threads = V.integer(self.threads, "threads", 0, 256)
         if not (isinstance(self.max_lp_seconds, (int, float)) and self.max_lp_seconds > 0):
             raise ValueError(f"max_lp_seconds must be > 0 [s] (inf: no limit), got {self.max_lp_seconds!r}")
+        if self.tip_continuation is not None:
+            if isinstance(self.tip_continuation, (str, int, float)) or not isinstance(self.tip_continuation, Sequence):
+                raise ValueError("tip_continuation must be a list of factors > 1 on d_max (inf: no tip bound), "
+                                 f"loosest first, got {self.tip_continuation!r}")
+            self.tip_continuation = tuple(V.positive_or_inf(f, f"tip_continuation[{i}]")
+                                          for i, f in enumerate(self.tip_continuation))
+            if any(f < 1 for f in self.tip_continuation):
+                raise ValueError(f"tip_continuation entries must be >= 1 (factors on d_max; inf: no tip bound), "
+                                 f"got {list(self.tip_continuation)}")
         if self.penalty_continuation is not None:
             self.penalty_continuation = tuple(V.positive(r, "penalty_continuation entry")
                                               for r in self.penalty_continuation)

@@ -15,7 +15,7 @@ from .options import SolverOptions
 from .scales import light_hubs
 
 __all__ = ["Stage", "plan_stages", "auto_mesh", "estimated_lp_seconds", "lp_columns", "ProblemTooLargeError",
-           "refuse_hopeless_lps", "AUTO_MESH_ABOVE", "AUTO_MESH_COARSE"]
+           "refuse_hopeless_lps", "AUTO_MESH_ABOVE", "AUTO_MESH_COARSE", "AUTO_TIP_CONTINUATION", "tip_continuation"]
 
 class ProblemTooLargeError(ValueError):
     """The problem's LPs are estimated to take longer than SolverOptions.max_lp_seconds."""
@@ -106,22 +106,23 @@ def auto_mesh(problem: Problem) -> list[int]:
 @dataclass(frozen=True)
 class Stage:
     """One ILP run of a solve: on set_points intervals, with (None: the problem's own) the
-    penalty rho, the path tolerance eps_path [rad], the final-state tolerances or at most
-    `modes` modes per flexible link; final: the problem itself (the last stage, whose result
-    is verified and returned)."""
+    penalty rho, the path tolerance eps_path [rad], the final-state tolerances, at most
+    `modes` modes per flexible link or the tip bound d_max [m] (inf: none); final: the
+    problem itself (the last stage, whose result is verified and returned)."""
 
     set_points: int
     rho: float | None = None
     eps_path: float | None = None
     final_tolerance: FinalTolerance | None = None
     modes: int | None = None
+    d_max: float | None = None
     final: bool = False
 
     @property
     def grid_only(self) -> bool:
         """A coarse-grid stage of the mesh: it changes nothing but the grid."""
         return (not self.final and self.rho is None and self.eps_path is None and self.final_tolerance is None
-                and self.modes is None)
+                and self.modes is None and self.d_max is None)
 
     def problem(self, problem: Problem, payload_max: float | None = None) -> Problem:
         """The stage's problem: the user's, on the stage's grid with its tolerances (and the
@@ -137,6 +138,8 @@ class Stage:
             changes["final_tolerance"] = self.final_tolerance
         if self.modes is not None:
             changes["arm"] = problem.arm.with_modes(lambda n: min(n, self.modes))
+        if self.d_max is not None:
+            changes["d_max"] = self.d_max if math.isfinite(self.d_max) else None
         return problem.replace(**changes)
 
     def label(self, index: int, count: int, problem: Problem) -> str:
@@ -154,9 +157,33 @@ class Stage:
             notes.append(f"final tolerances x{max(f):g}" if f else "loose final tolerances")
         if self.modes is not None:
             notes.append(f"{self.modes} mode{'s' if self.modes > 1 else ''} per link")
+        if self.d_max is not None:
+            notes.append(f"d_max {self.d_max:g} m" if math.isfinite(self.d_max) else "no tip bound")
         if self.set_points != problem.set_points:
             notes.append(f"{self.set_points} set points")
         return f"stage {index + 1}/{count}" + (f" ({', '.join(notes)})" if notes else "")
+
+
+#: SolverOptions.tip_continuation None on a flexible arm with light hubs, a free path and a
+#: tip bound: solved first without the tip bound, then with d_max x 1.4. Measured on the paper
+#: case with d_max 0.05 m (smooth / zero start): 0.061874 / 0.061861 kg, verified, in 192 / 196
+#: iterations, against 0.061354 / 0.061352 kg in 35 / 46 with the bound from the first
+#: iteration (a lower optimum); the best verified payload known there is 0.061981 kg, IPOPT's
+#: 0.0618361 (bench/results/peer_dmax.md). By hand from the unconstrained optimum: through
+#: 0.1 m 0.061763, through 0.07 m 0.061806, through both 0.061781, straight to 0.05 m 0.061363.
+#: d_max 0.02 / 0.01 m end locally infeasible either way (211 / 346 iterations against 41 / 10).
+AUTO_TIP_CONTINUATION = (math.inf, 1.4)
+
+
+def tip_continuation(problem: Problem, options: SolverOptions) -> tuple:
+    """The factors on d_max of the tip-bound stages, loosest first (SolverOptions.tip_continuation;
+    None: AUTO_TIP_CONTINUATION on a flexible arm with light hubs and a free path, none on
+    others); only factors above 1, and none without a d_max."""
+    factors = options.tip_continuation
+    if factors is None:
+        flexible = problem.arm.n_coordinates > problem.arm.n_links
+        factors = AUTO_TIP_CONTINUATION if flexible and problem.q_path is None and light_hubs(problem) else ()
+    return tuple(f for f in factors if f > 1) if problem.d_max is not None else ()
 
 
 def plan_stages(problem: Problem, options: SolverOptions) -> list[Stage]:
@@ -175,6 +202,8 @@ def plan_stages(problem: Problem, options: SolverOptions) -> list[Stage]:
        and 'none' corrections, none with the projection): the nonlinearity of the final
        vibration state limits the ILP's steps, and a loose end condition lets it find the
        payload first;
+    4b. a tip bound d_max: d_max x each factor of SolverOptions.tip_continuation above 1
+       (inf: no tip bound), loosest first (`tip_continuation`);
     (all on the first grid) then 5. each coarse grid of SolverOptions.mesh (None: `auto_mesh`,
     unless initial_torque is an array) and last the problem itself."""
     # An initial_torque array is a guess on the problem's own grid: no automatic coarse grid
@@ -203,5 +232,6 @@ def plan_stages(problem: Problem, options: SolverOptions) -> list[Stage]:
     for f in (factors if end_vibration else ()):
         if f > 1:
             stages.append(Stage(grids[0], final_tolerance=FinalTolerance(*(f * base))))
+    stages += [Stage(grids[0], d_max=f * problem.d_max) for f in tip_continuation(problem, options)]
     stages += [Stage(m) for m in grids[:-1]] + [Stage(problem.set_points, final=True)]
     return stages
