@@ -134,8 +134,9 @@ class SolverOptions:
       path with path_end 'report'): factors on the final-state tolerances solved for first,
       loosest first (each stage runs up to max_iterations); None: (100, 10) with correction
       'lp' or 'none', none with 'projection'.
-    tip_continuation: a problem with a tip bound d_max: factors on d_max (> 1; inf: no tip
-      bound) solved for first, loosest first, each stage from the previous one's solution;
+    tip_continuation: a problem with a tip bound d_max: factors on d_max (>= 1, each above 1 a
+      stage; inf: no tip bound) solved for first, loosest first, each stage from the previous
+      one's solution;
       None: (inf, 1.4) on a flexible arm with light hubs and a free path
       (stages.AUTO_TIP_CONTINUATION, its measurement), none on others.
     penalty_continuation: smaller penalties rho solved for before everything else, smallest
@@ -293,7 +294,7 @@ class SolverOptions:
             raise ValueError(f"max_lp_seconds must be > 0 [s] (inf: no limit), got {self.max_lp_seconds!r}")
         if self.tip_continuation is not None:
             if isinstance(self.tip_continuation, (str, int, float)) or not isinstance(self.tip_continuation, Sequence):
-                raise ValueError("tip_continuation must be a list of factors > 1 on d_max (inf: no tip bound), "
+                raise ValueError("tip_continuation must be a list of factors >= 1 on d_max (inf: no tip bound), "
                                  f"loosest first, got {self.tip_continuation!r}")
             self.tip_continuation = tuple(V.positive_or_inf(f, f"tip_continuation[{i}]")
                                           for i, f in enumerate(self.tip_continuation))
