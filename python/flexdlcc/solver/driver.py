@@ -1,7 +1,7 @@
 """solve(): a whole solve as its stages (`plan_stages`), each an ILP run (`GridSolver`) from
 the previous one's torques and payload; the initial guesses that need runs of their own (the
-rigid counterpart, the probes of 'best'); several starts; the retry without the penalty
-stages; the best iterate after Ctrl-C."""
+rigid counterpart, the probes of 'best'); several starts; the retries (without the penalty
+stages, from the rigid solution); the best iterate after Ctrl-C."""
 from __future__ import annotations
 
 import math

@@ -195,9 +195,8 @@ class SolverOptions:
       refused before anything is solved, naming the estimate (inf: accept it); threads: C++
       linearisation threads (0: all cores). callback(record) after each iteration.
     progress: the progress display on stderr, one per ILP run (each stage of the solve, the
-      rigid counterpart and the probes of an initial guess, the retry without the penalty
-      stages), named by its stage, with payload [kg], merit, max slack, trust region and the
-      iteration budget (an ETA): None (default): a tqdm bar when stderr is a terminal or in
+      rigid counterpart and the probes of an initial guess, the retries), named by its stage,
+      with payload [kg], merit, max slack, trust region and the iteration budget (an ETA): None (default): a tqdm bar when stderr is a terminal or in
       Jupyter, else (redirected, CI) plain lines when a run starts and ends and every
       PROGRESS_INTERVAL (15) s in between; True: the bar even where stderr is no terminal;
       False: nothing. The detail goes to the logger 'flexdlcc' whatever the display (the
