@@ -212,6 +212,11 @@ class Arm:
                    d.get("gravity", (0.0, 0.0)))
 
     @property
+    def flexible(self) -> bool:
+        """Some link has clamped-free modes (n_coordinates > n_links)."""
+        return self.n_coordinates > self.n_links
+
+    @property
     def max_modes(self) -> int:
         """The most clamped-free modes of any link (0: a rigid arm)."""
         return max(l.modes for l in self._links)

@@ -144,7 +144,7 @@ def _solve(problem: Problem, options: SolverOptions) -> Result:
         result = _retry_without_penalty_stages(problem, options, result)
     auto = isinstance(options.initial_torque, str) and options.initial_torque == "auto"
     if (auto and _auto_start(problem) == "zero" and problem.torque_limits
-            and problem.arm.n_coordinates > problem.arm.n_links
+            and problem.arm.flexible
             and result.status not in (Status.CONVERGED, Status.NOT_VERIFIED, Status.INTERRUPTED)):
         result = _retry_from_rigid(problem, options, result)
     return result
@@ -373,8 +373,7 @@ def _auto_start(problem: Problem) -> str:
     rigid counterpart (`_retry_from_rigid`)."""
     if problem.q_path is not None:
         return "path"
-    flexible = problem.arm.n_coordinates > problem.arm.n_links
-    return "smooth" if flexible and light_hubs(problem) else "zero"
+    return "smooth" if problem.arm.flexible and light_hubs(problem) else "zero"
 
 
 def _initial_guess(prob: Problem, options: SolverOptions, history: list,

@@ -94,8 +94,7 @@ def auto_mesh(problem: Problem) -> list[int]:
     iterations), the one without 0.623781 kg (403). Rigid arms and problems with a fixed n_sub
     (whose coarse step would be longer) get none."""
     m = problem.set_points
-    flexible = problem.arm.n_coordinates > problem.arm.n_links
-    if not flexible or problem.n_sub is not None or m <= AUTO_MESH_ABOVE:
+    if not problem.arm.flexible or problem.n_sub is not None or m <= AUTO_MESH_ABOVE:
         return []
     grids = [AUTO_MESH_COARSE]
     while 10 * grids[-1] < m / 2:
@@ -181,8 +180,7 @@ def tip_continuation(problem: Problem, options: SolverOptions) -> tuple:
     others); only factors above 1, and none without a d_max."""
     factors = options.tip_continuation
     if factors is None:
-        flexible = problem.arm.n_coordinates > problem.arm.n_links
-        factors = AUTO_TIP_CONTINUATION if flexible and problem.q_path is None and light_hubs(problem) else ()
+        factors = AUTO_TIP_CONTINUATION if problem.arm.flexible and problem.q_path is None and light_hubs(problem) else ()
     return tuple(f for f in factors if f > 1) if problem.d_max is not None else ()
 
 
@@ -211,10 +209,9 @@ def plan_stages(problem: Problem, options: SolverOptions) -> list[Stage]:
     guess_given = not isinstance(options.initial_torque, str)
     mesh = (([] if guess_given else auto_mesh(problem)) if options.mesh is None else options.mesh)
     grids = [V.integer(int(m), "mesh entry", 2) for m in mesh] + [problem.set_points]
-    flexible = problem.arm.n_coordinates > problem.arm.n_links
     # The continuation stages serve the hypersensitive end state of a flexible arm; along a
     # given path with path_end 'report' the LP imposes none of it.
-    end_vibration = flexible and math.isfinite(problem.imposed_final_tolerance[2])
+    end_vibration = problem.arm.flexible and math.isfinite(problem.imposed_final_tolerance[2])
     penalties = options.penalty_continuation
     if penalties is None:
         light = end_vibration and light_hubs(problem) and options.correction != "projection"

@@ -106,7 +106,7 @@ def takes_proximal_step(problem: Problem, opt: SolverOptions) -> bool:
     optimum is a vertex; the 'lp' and 'none' corrections are the baselines)."""
     if opt.step != "auto":
         return opt.step == "proximal"
-    return opt.correction == "projection" and problem.arm.n_coordinates > problem.arm.n_links
+    return opt.correction == "projection" and problem.arm.flexible
 
 
 def proximal_terms(lp: _core.LpData, T: np.ndarray, mp: float, Ip: float, weights: tuple, smoothing: float) -> tuple:
