@@ -165,20 +165,14 @@ def _refinement(problem: Problem, options: SolverOptions, failed: list) -> dict:
     where the LP holds it, while those points are sparser than the sub-steps, doubles the
     points (substep_points, tip_substep_points); anything else (the final state, a bound held
     at every sub-step) doubles n_sub. {name: (old, new)} for n_sub and the options."""
-    S = problem.n_sub_used - 1  # interior sub-steps per interval
-
-    def sparse(points: int | None) -> bool:  # rows held at fewer points than the sub-steps
-        return points is not None and points < S
-
+    held_at = {"tip_deflection": "tip_substep_points", "torque_bound": "substep_points"}
     change: dict = {}
-    if "tip_deflection" in failed and problem.d_max is not None and sparse(options.tip_substep_points):
-        change["tip_substep_points"] = (options.tip_substep_points, max(1, 2 * options.tip_substep_points))
-    if "torque_bound" in failed and sparse(options.substep_points):
-        change["substep_points"] = (options.substep_points, max(1, 2 * options.substep_points))
-    held_at = (("tip_deflection", "tip_substep_points"), ("torque_bound", "substep_points"))
-    by_points = {check for check, name in held_at if name in change}
-    if set(failed) - by_points or not failed:  # the points per interval stay on the finer map
-        change["n_sub"] = (problem.n_sub_used, 2 * problem.n_sub_used)
+    for check in failed:
+        points = getattr(options, held_at[check]) if check in held_at else None
+        if points is not None and points < problem.n_sub_used - 1:  # sparser than the interior sub-steps
+            change[held_at[check]] = (points, max(1, 2 * points))
+    if not failed or any(held_at.get(check) not in change for check in failed):
+        change["n_sub"] = (problem.n_sub_used, 2 * problem.n_sub_used)  # the points per interval stay
     return change
 
 
@@ -202,7 +196,7 @@ def _refine_sub_steps(problem: Problem, options: SolverOptions, result: Result, 
         failure = next((e.data for e in result.events if e.kind == "verification_failed"),
                        {"reasons": result.verification.reasons, "failed": result.verification.failed})
         reasons = list(failure["reasons"])
-        change = _refinement(current, opt, list(failure.get("failed", ["final_state"])))
+        change = _refinement(current, opt, list(failure["failed"]))
         n_sub = current.n_sub_used
         fine = current.replace(n_sub=change["n_sub"][1]) if "n_sub" in change else current
         opt = replace(opt, **{k: v[1] for k, v in change.items() if k != "n_sub"})
