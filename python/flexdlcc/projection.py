@@ -140,6 +140,9 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
     counted = step_scale > 0
     step_length = float(np.linalg.norm((x - x_iterate)[counted] / step_scale[counted]))
 
+    def longer_than_step(dx: np.ndarray) -> bool:  # outside the radius where the linearisation holds
+        return bool(np.linalg.norm(dx[moved] / variable_scale[moved]) > step_length)
+
     engine = PiqpEngine()
     xc = x.copy()
     for k in range(max_passes + 1):
@@ -184,7 +187,7 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
         dx = np.zeros(len(x))
         dx[cols] = _min_norm(weight, E, b)
         if (not np.isfinite(dx).all() or np.abs(E @ dx[cols] - b).max() > CONSISTENT * (1 + np.abs(b).max())
-                or np.linalg.norm(dx[moved] / variable_scale[moved]) > step_length):
+                or longer_than_step(dx)):
             # Held as equalities the rows may ask more than the torques can give (on the paper
             # arm with d_max 0.05 m and 0.01 kg m^2 hubs: 57 broken tip rows, an arc of sub-steps
             # on the polygon, and 42 active ones for 60 torques; the correction came out 17x
@@ -200,7 +203,7 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
             if sol.status != "optimal" or not np.all(np.isfinite(sol.x)):
                 return None  # no correction meets the linearised rows
             dx[cols] = _polished(sol.x, weight, E, lower, upper)
-        if np.linalg.norm(dx[moved] / variable_scale[moved]) > step_length:
+        if longer_than_step(dx):
             return None  # outside the radius where the linearisation describes the arm
         xc = xc + dx
     return Projection(T, mp, Ip, X, passes=max_passes, converged=False)
