@@ -163,6 +163,8 @@ class PiqpEngine:
         rows = every
         if self.screen_rows and self._working is not None and self._working.shape[0] == n_row:
             rows = self._working | eq
+        elif self.screen_rows and reference is not None:
+            rows = self._near_active(A @ reference[free], lo, hi, eq) | eq
         iterations = 0
         for round_ in range(MAX_SCREEN_ROUNDS + 1):
             status, solver, its = self._solve_rows(P_upper, c_free, A, lo, hi, eq, rows, lp.col_lower[free],
@@ -191,12 +193,16 @@ class PiqpEngine:
         y[eq & rows] = r.y
         y[~eq & rows] = np.asarray(r.z_u) - np.asarray(r.z_l)
         if self.screen_rows:
-            value = A @ x[free]
-            near = SCREEN_MARGIN * (1.0 + np.abs(value))
-            self._working = ~eq & ((value - lo <= near) | (hi - value <= near))
+            self._working = self._near_active(A @ x[free], lo, hi, eq)
         objective = float(c @ x) + (0.0 if P is None else 0.5 * float(x @ (_symmetric(P) @ x)))
         return QpSolution(status, x, y, objective, seconds, iterations)
 
+    @staticmethod
+    def _near_active(value: np.ndarray, lo: np.ndarray, hi: np.ndarray, eq: np.ndarray) -> np.ndarray:
+        """The inequality rows whose value is within SCREEN_MARGIN (1 + |value|) of a bound, or
+        past it."""
+        near = SCREEN_MARGIN * (1.0 + np.abs(value))
+        return ~eq & ((value - lo <= near) | (hi - value <= near))
 
     def solve_sparse(self, P_upper: Any, c: np.ndarray, A: Any, lo: np.ndarray, hi: np.ndarray,
                      max_iter: int) -> QpSolution:
@@ -395,15 +401,18 @@ class LpSolver:
                 highspy.HighsModelStatus.kUnboundedOrInfeasible: "infeasible"}.get(st, h.modelStatusToString(st))
         return LpSolution(text, None, float("nan"), dt, int(info.simplex_iteration_count))
 
-    def solve(self, lp: _core.LpData, P: Any = None, q: np.ndarray | None = None) -> LpSolution:
+    def solve(self, lp: _core.LpData, P: Any = None, q: np.ndarray | None = None,
+              reference: np.ndarray | None = None) -> LpSolution:
         """Solve the assembled LP (`flexdlcc._core.LpData`, from assemble_lp); with P (and q), the QP
         min cost . x + q . x + 1/2 x' P x over the same rows by PIQP, whose objective is reported
         as the LP's cost . x (the linear model the ILP's merit ratio compares against). A QP that
-        PIQP fails on (neither solved nor infeasible) is solved as the LP."""
+        PIQP fails on (neither solved nor infeasible) is solved as the LP. reference: the columns
+        of the iterate the step starts from, whose near-active rows a screened first QP carries
+        (`PiqpEngine.solve`)."""
         if P is not None:
             if self._qp is None:
                 self._qp = self._piqp_lp() if self._method == "piqp" else PiqpEngine(screen_rows=self._screen_rows)
-            r = self._qp.solve(lp, P, q)
+            r = self._qp.solve(lp, P, q, reference)
             if r.status != "failed":
                 objective = float(lp.cost @ r.x) if r.x is not None else math.nan
                 return LpSolution(r.status, r.x, objective, r.seconds, r.iterations)

@@ -154,6 +154,38 @@ def test_screened_rows_give_the_whole_qps_solution():
     assert rows[0] == int(lp.n_row) and max(rows[1:]) < 0.5 * int(lp.n_row)
 
 
+def test_a_first_screened_qp_starts_from_the_rows_near_active_at_the_iterate():
+    """Without a last solution to screen by, PiqpEngine(screen_rows=True) given the iterate's
+    columns (`reference`) carries the rows near-active there, adds those its solution breaks,
+    and returns the whole QP's solution. From the smooth start (inside every motor bound) no
+    motor row is near-active, and a step weighted lightly enough to reach the bounds breaks
+    some: at least two rounds, and the optimum of the whole QP."""
+    from flexdlcc.lp import PiqpEngine
+    from flexdlcc.solver.subproblem import iterate_columns
+    p = _short_paper_move()
+    lp, T0 = _lp_at_smooth_start(p)
+    P, q = proximal_terms(lp, T0, 0.0, 0.0, (1e-3 / p.K1 ** 2, 1e-3, 0.0), 0.0)
+    whole = PiqpEngine().solve(lp, P, q)
+    screened = PiqpEngine(screen_rows=True)
+    rounds = []
+    solve_rows = screened._solve_rows
+
+    def counted(*args, **kwargs):
+        rounds.append(int(args[6].sum()))  # the rows this round carries
+        return solve_rows(*args, **kwargs)
+
+    screened._solve_rows = counted
+    X0 = p.rollout(T0, 0.0, 0.0)
+    x_k = iterate_columns(lp, T0, X0, 0.0, 0.0)
+    first = screened.solve(lp, P, q, reference=x_k)
+    assert whole.status == first.status == "optimal"
+    equalities = int(np.sum(lp.row_lower == lp.row_upper))
+    assert len(rounds) >= 2 and rounds[0] < int(lp.n_row) and rounds[0] >= equalities
+    assert first.objective == pytest.approx(whole.objective, rel=1e-8, abs=1e-10)
+    value = lp.A @ first.x
+    assert np.all(value >= np.asarray(lp.row_lower) - 1e-8) and np.all(value <= np.asarray(lp.row_upper) + 1e-8)
+
+
 def test_piqp_leaves_fixed_columns_out_and_solves_the_same_problem():
     """The payload inertia column is fixed (I_p not optimised); PiqpEngine moves fixed columns
     into the row bounds. Fixed at a nonzero inertia, the LP solved by PIQP and by HiGHS has the
@@ -200,7 +232,7 @@ def test_a_qp_the_engine_fails_on_is_solved_as_the_lp_and_timed_with_it():
     lin = p.linearise(p.rollout(T, 0.0, 0.0), T, 0.0, 0.0)
     lp = _core.assemble_lp(p.arm.core, lin, s, None)
     solver = LpSolver("auto")
-    solver._qp = SimpleNamespace(solve=lambda lp, P, q: QpSolution("failed", None, None, float("nan"), 5.0, 100))
+    solver._qp = SimpleNamespace(solve=lambda lp, P, q, reference=None: QpSolution("failed", None, None, float("nan"), 5.0, 100))
     P, q = proximal_terms(lp, T, 0.0, 0.0, (np.ones(2), 1.0, 1.0), 0.0)
     sol = solver.solve(lp, P, q)
     plain = LpSolver("auto").solve(lp)

@@ -312,7 +312,7 @@ class GridSolver:
             P = None
             if self.proximal:
                 P, q = proximal_terms(lp, it.T, it.mp, it.Ip, region.proximal_weights(), self.smoothing)
-                sol = self.lp_solver.solve(lp, P, q)
+                sol = self.lp_solver.solve(lp, P, q, reference=iterate_columns(lp, it.T, it.X, it.mp, it.Ip))
             else:
                 sol = self.lp_solver.solve(lp)
         except RuntimeError as exc:  # HiGHS refused the LP (e.g. coefficients of 1e75)
