@@ -86,8 +86,11 @@ class PiqpEngine:
     the tight ones and rows met to 1e-9 (28 s). It stays a fallback: every paper-case QP at
     m = 30 solves tight, and solved at REDUCED_EPS_REL that case took 658 iterations instead
     of 114 (a dual residual of 1e-5 on the payload column is a step error there). Once a QP
-    has needed it, the next one starts at the reduced settings (the same problem's QPs are
-    alike; `reduced_accuracy`), which saves the two tight attempts."""
+    has needed a setting past the tight ones, the next QP starts at that setting, the chain
+    before it tried last (the same problem's QPs are alike; `first_setting`): this saves the
+    two tight attempts, and at m = 10000, where the QPs solve at the second reduced setting,
+    the first one's 100 iterations (QP 2 of the smooth start: 247 interior-point
+    iterations, 11.6 s, before)."""
 
     TIGHT = (
         {"preconditioner_scale_cost": True, "kkt_solver": "sparse_ldlt_ineq_cond", "max_iter": 100},
@@ -111,20 +114,25 @@ class PiqpEngine:
         self.screen_rows = screen_rows
         self._working: np.ndarray | None = None  # the rows carried into the next solve (screen_rows)
         self.rows_solved = 0                     # rows of the last solve's final round (screen_rows)
-        self.reduced_accuracy = False            # a solve has needed REDUCED: start there
+        self.first_setting = 0                   # CHAIN's setting to start at (past TIGHT: the last one that solved)
         self.settings_tried: list[dict] = []     # the settings of each attempt of the last PIQP run
+
+    @property
+    def reduced_accuracy(self) -> bool:
+        """The QPs start at the reduced settings (a QP has needed them)."""
+        return self.CHAIN[self.first_setting] in self.REDUCED
 
     def _solve_rows(self, P_upper: Any, c: np.ndarray, A: Any, lo: np.ndarray, hi: np.ndarray, eq: np.ndarray,
                     rows: np.ndarray, col_lower: np.ndarray, col_upper: np.ndarray,
                     chain: tuple | None = None) -> tuple[str, Any, int]:
         """PIQP over the rows `rows` (a mask): (status, the solver, interior-point iterations);
-        chain: the settings to try in turn (None: CHAIN, or from REDUCED on)."""
+        chain: the settings to try in turn (None: CHAIN from first_setting on, then those before)."""
         piqp = self._piqp
         A_eq, G = A[eq & rows].tocsc(), A[~eq & rows].tocsc()
         ineq = ~eq & rows
         iterations, status, solver = 0, "failed", None
         if chain is None:
-            chain = self.REDUCED + self.ROBUST if self.reduced_accuracy else self.CHAIN
+            chain = self.CHAIN[self.first_setting:] + self.CHAIN[:self.first_setting]
         self.settings_tried = []
         for settings in chain:
             self.settings_tried.append(settings)
@@ -139,18 +147,21 @@ class PiqpEngine:
             iterations += int(solver.result.info.iter)
             if st == piqp.PIQP_SOLVED:
                 status = "optimal"
-                self.reduced_accuracy |= settings in self.REDUCED
+                if settings in self.CHAIN:  # (a tight solve: the chain from its start again)
+                    self.first_setting = 0 if settings in self.TIGHT else self.CHAIN.index(settings)
                 break
             if st == piqp.PIQP_PRIMAL_INFEASIBLE:
                 status = "infeasible"
                 break
         return status, solver, iterations
 
-    def solve(self, lp: _core.LpData, P: Any = None, q: np.ndarray | None = None) -> QpSolution:
+    def solve(self, lp: _core.LpData, P: Any = None, q: np.ndarray | None = None,
+              reference: np.ndarray | None = None) -> QpSolution:
         """The LP (or with P, q the QP). With screen_rows, the inequality rows are screened
-        lazily: the solve carries the equality rows and the rows near-active at the last
-        solution (within SCREEN_MARGIN (1 + |row value|)); rows the solution then breaks are
-        added and it is solved again, up to MAX_SCREEN_ROUNDS times, then over every row. A
+        lazily: the solve carries the equality rows and the rows near-active (within
+        SCREEN_MARGIN (1 + |row value|)) at the last solution, or for the first solve at
+        `reference` (columns: the iterate the step starts from); rows the solution then breaks
+        are added and it is solved again, up to MAX_SCREEN_ROUNDS times, then over every row. A
         solution that meets every row is that of the whole problem (the rows left out are
         inactive at it: their multipliers are zero), and a screened problem that is
         infeasible proves the whole one infeasible (it is a relaxation)."""

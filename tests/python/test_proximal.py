@@ -246,7 +246,7 @@ def test_a_qp_out_of_reach_of_the_tight_tolerance_is_solved_reduced_and_the_next
     at the reduced settings. Here the tight settings get one interior-point iteration, which
     solves nothing: the QP is solved reduced, to within the reduced tolerance of the tight
     solution (an engine with the tight settings intact), and the second solve runs the
-    reduced settings only."""
+    reduced settings only, from the one that solved the first."""
     from flexdlcc.lp import PiqpEngine, REDUCED_EPS_REL
     p = _short_paper_move()
     lp, T0 = _lp_at_smooth_start(p)
@@ -266,5 +266,6 @@ def test_a_qp_out_of_reach_of_the_tight_tolerance_is_solved_reduced_and_the_next
     value = lp.A @ first.x
     assert np.all(value >= lp.row_lower - 1e-8) and np.all(value <= lp.row_upper + 1e-8)
     second = engine.solve(lp, P, q)
-    assert second.status == "optimal" and engine.settings_tried[0] == PiqpEngine.REDUCED[0]
+    # the second QP starts at the (reduced) setting that solved the first
+    assert second.status == "optimal" and engine.settings_tried[0] == tried[-1] and tried[-1] in PiqpEngine.REDUCED
     assert second.objective == pytest.approx(first.objective, rel=1e-9)
