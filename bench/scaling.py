@@ -117,6 +117,32 @@ def child_iterations(spec: dict) -> dict:
             "wall": wall, "payload": r.payload_mass, "peak_mb": _peak_mb()}
 
 
+def per_stage(p, history) -> list[list]:
+    """[label, iterations, seconds, payload kg at the stage's last iteration] per stage of the
+    solve in the order run: the stage's set points (and 'final' for the problem itself), or
+    'rigid' / 'probe' for the initial guesses' runs."""
+    from flexdlcc.solver import SolverOptions
+    from flexdlcc.solver.stages import plan_stages
+    stages = plan_stages(p, SolverOptions())
+    out: list[list] = []
+    prev = 0.0
+    for h in history:
+        if h.phase == "main":
+            label = f"{p.set_points} (final)"
+        elif h.phase.startswith("stage "):
+            st = stages[int(h.phase.split()[1].split("/")[0]) - 1]
+            label = f"{st.set_points}" + (f" d_max {st.d_max:g}" if st.d_max is not None else "")
+        else:
+            label = h.phase
+        if not out or out[-1][0] != label:
+            out.append([label, 0, 0.0, 0.0])
+        out[-1][1] += 1
+        out[-1][2] += max(h.seconds - prev, 0.0) if h.seconds >= prev else h.seconds
+        out[-1][3] = h.payload_mass
+        prev = h.seconds
+    return out
+
+
 def child_solve(spec: dict) -> dict:
     import flexdlcc
     p = problem(spec["case"], spec["m"], spec.get("d_max"))
@@ -125,7 +151,8 @@ def child_solve(spec: dict) -> dict:
     r = flexdlcc.solve(p, progress=False, callback=cb)
     wall = time.perf_counter() - t0
     return {"n_sub": p.n_sub_used, "status": str(r.status), "payload": r.payload_mass, "verified": bool(r.verified),
-            "iterations": len(r.history), "wall": wall, "budget_hit": cb.hit, "peak_mb": _peak_mb()}
+            "iterations": len(r.history), "wall": wall, "budget_hit": cb.hit, "peak_mb": _peak_mb(),
+            "stages": per_stage(p, r.history)}
 
 
 def child_ipopt(spec: dict) -> dict:
@@ -195,16 +222,17 @@ def iteration_table(rows: list[dict]) -> list[str]:
 
 
 def solve_table(rows: list[dict]) -> list[str]:
-    md = ["| case | m | d_max | status | payload kg | verified | iterations | wall s | peak MB |",
-          "|---|---|---|---|---|---|---|---|---|"]
+    md = ["| case | m | d_max | status | payload kg | verified | iterations | wall s | peak MB | per stage: set points "
+          "(iterations, s, payload kg) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         head = f"| {r['case']} | {r['m']} | {_d(r.get('d_max'))} |"
         if "error" in r:
-            md.append(f"{head} {r['error']} | | | | | |")
+            md.append(f"{head} {r['error']} | | | | | | |")
             continue
         status = r["status"] + (f" (budget {r['budget']:.0f} s)" if r["budget_hit"] else "")
+        stages = "; ".join(f"{lab}: {n}, {sec:.1f} s, {mp:.4f}" for lab, n, sec, mp in r.get("stages", []))
         md.append(f"{head} {status} | {r['payload']:.6f} | {'yes' if r['verified'] else 'no'} | {r['iterations']} | "
-                  f"{r['wall']:.1f} | {r['peak_mb']:.0f} |")
+                  f"{r['wall']:.1f} | {r['peak_mb']:.0f} | {stages} |")
     return md
 
 
