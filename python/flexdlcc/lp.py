@@ -8,6 +8,7 @@ import math
 import sys
 import time
 from dataclasses import dataclass, replace
+from types import SimpleNamespace
 from typing import Any
 
 import highspy
@@ -72,11 +73,19 @@ class PiqpEngine:
     assemble_lp; cold: 0.08 s at m = 30 and 1.4 s at m = 10000, against 1.2 s and > 120 s by
     HiGHS's interior point): cost preconditioning with the LDL^T on the condensed inequalities at
     eps 1e-9 / 1e-10 (at 1e-8 the row residuals, chained over 1000 intervals, cost 1e-6 of
-    the objective); when that does not solve it, from scratch without cost scaling; then the
-    same two at REDUCED_EPS_REL; then PIQP's defaults with more iterations; last without its
+    the objective); when that does not solve it, from scratch without cost scaling; then
+    Clarabel at the same tolerances (`CLARABEL`); then the two PIQP settings at
+    REDUCED_EPS_REL; then PIQP's defaults with more iterations; last without its
     equilibration (a QP of the paper case that the three before left at their iteration
     limits solved so in 137 iterations, 0.24 s). No single setting solved all hard LPs. Fixed
     columns are left out (`_without_fixed_columns`).
+
+    Clarabel: on the paper case at m = 300 (n_sub 14), from the 30-point solution, 34 of
+    the first 100 proximal QPs failed every PIQP setting (each 1400 iterations, 2 to 4 s,
+    then the LP), 100 s of the 133 s of QP; Clarabel solved those that were dumped in 13 to 37
+    iterations (0.06 to 0.76 s). At m = 10000 it stops short on the screened QPs (21 to 23
+    iterations, 3 s) where the second reduced PIQP setting solves them (19 to 34
+    iterations, 1.1 to 1.7 s), so it comes before the reduced settings, not instead of them.
 
     Reduced accuracy: the proximal QPs of the paper case at m = 10000 stall with a dual
     residual of 1e-6 to 1e-4 (absolute; 1e-9 relative to the slack costs rho = 1e3), so the
@@ -86,11 +95,14 @@ class PiqpEngine:
     the tight ones and rows met to 1e-9 (28 s). It stays a fallback: every paper-case QP at
     m = 30 solves tight, and solved at REDUCED_EPS_REL that case took 658 iterations instead
     of 114 (a dual residual of 1e-5 on the payload column is a step error there). Once a QP
-    has needed a setting past the tight ones, the next QP starts at that setting, the chain
-    before it tried last (the same problem's QPs are alike; `first_setting`): this saves the
-    two tight attempts, and at m = 10000, where the QPs solve at the second reduced setting,
-    the first one's 100 iterations (QP 2 of the smooth start: 247 interior-point
-    iterations, 11.6 s, before)."""
+    has needed Clarabel or a reduced setting, the next QP starts at that one, the chain before
+    it tried last (the same problem's QPs are alike; `first_setting`): this saves the tight
+    attempts, at m = 10000 also the first reduced setting's 100 iterations (QP 2 of the
+    smooth start took 247 interior-point iterations, 11.6 s, without), and at m = 300 the
+    200 tight iterations that fail before Clarabel (the 100 iterations above: 21.8 s of QP
+    with, 35.6 s without). Not so after a robust setting: without the condensed-inequality
+    KKT solver every later QP took several times as long (the same 100 iterations: 151 s of
+    QP against 76 s)."""
 
     TIGHT = (
         {"preconditioner_scale_cost": True, "kkt_solver": "sparse_ldlt_ineq_cond", "max_iter": 100},
@@ -98,11 +110,15 @@ class PiqpEngine:
     )
     # residuals and duality gap alike
     REDUCED = tuple({**s, "eps_rel": REDUCED_EPS_REL, "eps_duality_gap_rel": REDUCED_EPS_REL} for s in TIGHT)
+    # Clarabel (another interior-point method: homogeneous embedding, its own equilibration)
+    # at the tight tolerances; only its 'Solved' counts (its infeasibility verdicts on these
+    # QPs were unreliable, notes on the LP engines), else the chain goes on.
+    CLARABEL = ({"engine": "clarabel", "max_iter": 200},)
     ROBUST = (
         {"max_iter": 500},
         {"max_iter": 500, "preconditioner_iter": 0},
     )
-    CHAIN = TIGHT + REDUCED + ROBUST
+    CHAIN = TIGHT + CLARABEL + REDUCED + ROBUST
 
     def __init__(self, eps_abs: float = 1e-9, eps_rel: float = 1e-10, screen_rows: bool = False) -> None:
         try:
@@ -114,12 +130,12 @@ class PiqpEngine:
         self.screen_rows = screen_rows
         self._working: np.ndarray | None = None  # the rows carried into the next solve (screen_rows)
         self.rows_solved = 0                     # rows of the last solve's final round (screen_rows)
-        self.first_setting = 0                   # CHAIN's setting to start at (past TIGHT: the last one that solved)
+        self.first_setting = 0                   # CHAIN's setting to start at (Clarabel or REDUCED)
         self.settings_tried: list[dict] = []     # the settings of each attempt of the last PIQP run
 
     @property
     def reduced_accuracy(self) -> bool:
-        """The QPs start at the reduced settings (a QP has needed them)."""
+        """The QPs start at a reduced setting (a QP has needed it)."""
         return self.CHAIN[self.first_setting] in self.REDUCED
 
     def _solve_rows(self, P_upper: Any, c: np.ndarray, A: Any, lo: np.ndarray, hi: np.ndarray, eq: np.ndarray,
@@ -136,6 +152,15 @@ class PiqpEngine:
         self.settings_tried = []
         for settings in chain:
             self.settings_tried.append(settings)
+            if settings.get("engine") == "clarabel":
+                solver, its = _clarabel(P_upper, c, A_eq, lo[eq & rows], G, lo[ineq], hi[ineq], col_lower, col_upper,
+                                        self.eps_abs, self.eps_rel, settings["max_iter"])
+                iterations += its
+                if solver is not None:
+                    status = "optimal"
+                    self.first_setting = self.CHAIN.index(settings)
+                    break
+                continue
             solver = piqp.SparseSolver()
             for k, v in (("eps_abs", self.eps_abs), ("eps_rel", self.eps_rel),
                          ("eps_duality_gap_abs", self.eps_abs), ("eps_duality_gap_rel", self.eps_rel)):
@@ -147,8 +172,8 @@ class PiqpEngine:
             iterations += int(solver.result.info.iter)
             if st == piqp.PIQP_SOLVED:
                 status = "optimal"
-                if settings in self.CHAIN:  # (a tight solve: the chain from its start again)
-                    self.first_setting = 0 if settings in self.TIGHT else self.CHAIN.index(settings)
+                # (after a tight or robust solve the chain starts at its beginning again)
+                self.first_setting = self.CHAIN.index(settings) if settings in self.REDUCED else 0
                 break
             if st == piqp.PIQP_PRIMAL_INFEASIBLE:
                 status = "infeasible"
@@ -246,6 +271,43 @@ class PiqpEngine:
         status, _, _ = self._solve_rows(P, np.zeros(int(free.sum())), A, lo, hi, lp.row_lower == lp.row_upper,
                                         ~dropped, col_lower[free], col_upper[free])
         return status
+
+
+def _clarabel(P_upper: Any, c: np.ndarray, A_eq: Any, b: np.ndarray, G: Any, g_lo: np.ndarray, g_hi: np.ndarray,
+              x_lo: np.ndarray, x_hi: np.ndarray, eps_abs: float, eps_rel: float,
+              max_iter: int) -> tuple[Any, int]:
+    """min c . x + 1/2 x' P x s.t. A_eq x = b, g_lo <= G x <= g_hi, x_lo <= x <= x_hi by
+    Clarabel: (the solution in PIQP's result layout (result.x, .y, .z_l, .z_u: the rows'
+    multipliers, signed as PIQP's), or None when Clarabel did not report it solved;
+    interior-point iterations)."""
+    import clarabel
+    import scipy.sparse as sp
+    n = P_upper.shape[0]
+    hi_rows, lo_rows = np.isfinite(g_hi), np.isfinite(g_lo)
+    I = sp.identity(n, format="csr")
+    ub, lb = np.isfinite(x_hi), np.isfinite(x_lo)
+    G = sp.csr_matrix(G)
+    # A x + s = rhs, s in {0} x R+: the equalities, then G x <= g_hi, -G x <= -g_lo, the bounds
+    A = sp.vstack([sp.csr_matrix(A_eq), G[hi_rows], -G[lo_rows], I[ub], -I[lb]], format="csc")
+    rhs = np.r_[b, g_hi[hi_rows], -g_lo[lo_rows], x_hi[ub], -x_lo[lb]]
+    n_eq, n_hi, n_lo = len(b), int(hi_rows.sum()), int(lo_rows.sum())
+    cones = [clarabel.ZeroConeT(n_eq), clarabel.NonnegativeConeT(len(rhs) - n_eq)]
+    settings = clarabel.DefaultSettings()
+    settings.verbose = False
+    settings.max_iter = max_iter
+    settings.tol_feas = settings.tol_gap_abs = eps_abs
+    settings.tol_gap_rel = eps_rel
+    sol = clarabel.DefaultSolver(sp.csc_matrix(P_upper), np.asarray(c, dtype=float), A, rhs, cones,
+                                 settings).solve()
+    if sol.status != clarabel.SolverStatus.Solved:
+        return None, int(sol.iterations)
+    z = np.asarray(sol.z)
+    z_u, z_l = np.zeros(len(g_hi)), np.zeros(len(g_lo))
+    z_u[hi_rows] = z[n_eq:n_eq + n_hi]
+    z_l[lo_rows] = z[n_eq + n_hi:n_eq + n_hi + n_lo]
+    result = SimpleNamespace(x=np.asarray(sol.x), y=z[:n_eq], z_u=z_u, z_l=z_l,
+                             info=SimpleNamespace(iter=int(sol.iterations), primal_obj=float(sol.obj_val)))
+    return SimpleNamespace(result=result), int(sol.iterations)
 
 
 def _symmetric(P: Any) -> Any:

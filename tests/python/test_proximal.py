@@ -269,3 +269,33 @@ def test_a_qp_out_of_reach_of_the_tight_tolerance_is_solved_reduced_and_the_next
     # the second QP starts at the (reduced) setting that solved the first
     assert second.status == "optimal" and engine.settings_tried[0] == tried[-1] and tried[-1] in PiqpEngine.REDUCED
     assert second.objective == pytest.approx(first.objective, rel=1e-9)
+
+
+def test_a_qp_piqp_cannot_solve_is_solved_by_clarabel_and_the_next_starts_there(monkeypatch):
+    """After the tight PIQP settings, PiqpEngine tries Clarabel at the same tolerances (the
+    proximal QPs of the paper case at m = 300 that failed every PIQP setting). With the tight
+    settings given one iteration, Clarabel solves the QP: the tight solution's objective, every
+    row met, and multipliers for which cost + q + P x + A'y vanishes on the columns off their
+    bounds (PIQP's sign convention); the next QP starts at Clarabel."""
+    from flexdlcc.lp import PiqpEngine, _symmetric
+    p = _short_paper_move()
+    lp, T0 = _lp_at_smooth_start(p)
+    P, q = proximal_terms(lp, T0, 0.0, 0.0, (1e-2 / p.K1 ** 2, 1e-2, 0.0), 0.0)
+    tight = PiqpEngine().solve(lp, P, q)
+    monkeypatch.setattr(PiqpEngine, "TIGHT", tuple({**s, "max_iter": 1} for s in PiqpEngine.TIGHT))
+    monkeypatch.setattr(PiqpEngine, "CHAIN", PiqpEngine.TIGHT + PiqpEngine.CLARABEL + PiqpEngine.REDUCED
+                        + PiqpEngine.ROBUST)
+    engine = PiqpEngine()
+    first = engine.solve(lp, P, q)
+    assert first.status == tight.status == "optimal"
+    assert [s.get("engine") for s in engine.settings_tried] == [None, None, "clarabel"]
+    # (the objective reported is the LP's cost . x, whose gradient is not zero at the QP's
+    # optimum: it moves with x at the engines' tolerances; measured 1.1e-8 relative apart)
+    assert first.objective == pytest.approx(tight.objective, rel=1e-7)
+    value = lp.A @ first.x
+    assert np.all(value >= lp.row_lower - 1e-8) and np.all(value <= lp.row_upper + 1e-8)
+    gradient = lp.cost + q + _symmetric(P) @ first.x + lp.A.T @ first.y
+    inside = (first.x > lp.col_lower + 1e-6) & (first.x < lp.col_upper - 1e-6)
+    assert np.abs(gradient[inside]).max() <= 1e-6 * (1 + np.abs(lp.cost).max())
+    second = engine.solve(lp, P, q)
+    assert second.status == "optimal" and engine.settings_tried[0].get("engine") == "clarabel"
