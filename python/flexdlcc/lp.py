@@ -102,7 +102,14 @@ class PiqpEngine:
     200 tight iterations that fail before Clarabel (the 100 iterations above: 21.8 s of QP
     with, 35.6 s without). Not so after a robust setting: without the condensed-inequality
     KKT solver every later QP took several times as long (the same 100 iterations: 151 s of
-    QP against 76 s)."""
+    QP against 76 s). Nor after the second tight setting: its solutions are less exact than
+    the first's (on a short paper move its objective was 8e-10 above those of the first
+    setting and of Clarabel, which agreed to 2e-12), and started there, the m = 300 run above
+    reached 0.5705 kg instead of 0.6113 kg. Within one QP, though, a screening round (the same
+    QP with more rows) starts at the setting that solved the round before: at m = 10000 the
+    first tight setting failed every round that the second solved in 22 to 26 iterations (the
+    first three iterations from the smooth start: QP 21.3, 18.8, 42.9 s instead of 40.9,
+    28.5, 40.1 s, the same steps)."""
 
     TIGHT = (
         {"preconditioner_scale_cost": True, "kkt_solver": "sparse_ldlt_ineq_cond", "max_iter": 100},
@@ -131,6 +138,7 @@ class PiqpEngine:
         self._working: np.ndarray | None = None  # the rows carried into the next solve (screen_rows)
         self.rows_solved = 0                     # rows of the last solve's final round (screen_rows)
         self.first_setting = 0                   # CHAIN's setting to start at (Clarabel or REDUCED)
+        self.solved_by = 0                       # CHAIN's setting that solved the last QP
         self.settings_tried: list[dict] = []     # the settings of each attempt of the last PIQP run
 
     @property
@@ -140,15 +148,17 @@ class PiqpEngine:
 
     def _solve_rows(self, P_upper: Any, c: np.ndarray, A: Any, lo: np.ndarray, hi: np.ndarray, eq: np.ndarray,
                     rows: np.ndarray, col_lower: np.ndarray, col_upper: np.ndarray,
-                    chain: tuple | None = None) -> tuple[str, Any, int]:
+                    chain: tuple | None = None, start: int | None = None) -> tuple[str, Any, int]:
         """PIQP over the rows `rows` (a mask): (status, the solver, interior-point iterations);
-        chain: the settings to try in turn (None: CHAIN from first_setting on, then those before)."""
+        chain: the settings to try in turn (None: CHAIN from `start`, default first_setting, on,
+        then those before); `solved_by` is then the CHAIN index of the setting that solved it."""
         piqp = self._piqp
         A_eq, G = A[eq & rows].tocsc(), A[~eq & rows].tocsc()
         ineq = ~eq & rows
         iterations, status, solver = 0, "failed", None
         if chain is None:
-            chain = self.CHAIN[self.first_setting:] + self.CHAIN[:self.first_setting]
+            start = self.first_setting if start is None else start
+            chain = self.CHAIN[start:] + self.CHAIN[:start]
         self.settings_tried = []
         for settings in chain:
             self.settings_tried.append(settings)
@@ -158,7 +168,7 @@ class PiqpEngine:
                 iterations += its
                 if solver is not None:
                     status = "optimal"
-                    self.first_setting = self.CHAIN.index(settings)
+                    self.solved_by = self.first_setting = self.CHAIN.index(settings)
                     break
                 continue
             solver = piqp.SparseSolver()
@@ -172,7 +182,9 @@ class PiqpEngine:
             iterations += int(solver.result.info.iter)
             if st == piqp.PIQP_SOLVED:
                 status = "optimal"
-                # (after a tight or robust solve the chain starts at its beginning again)
+                # (after a tight or robust solve the next QP starts at the beginning again)
+                if settings in self.CHAIN:
+                    self.solved_by = self.CHAIN.index(settings)
                 self.first_setting = self.CHAIN.index(settings) if settings in self.REDUCED else 0
                 break
             if st == piqp.PIQP_PRIMAL_INFEASIBLE:
@@ -201,11 +213,13 @@ class PiqpEngine:
             rows = self._working | eq
         elif self.screen_rows and reference is not None:
             rows = self._near_active(A @ reference[free], lo, hi, eq) | eq
-        iterations = 0
+        iterations, start = 0, None
         for round_ in range(MAX_SCREEN_ROUNDS + 1):
             status, solver, its = self._solve_rows(P_upper, c_free, A, lo, hi, eq, rows, lp.col_lower[free],
-                                                   lp.col_upper[free])
+                                                   lp.col_upper[free], start=start)
             iterations += its
+            # a round is the same QP with more rows: the next starts at the setting that solved it
+            start = self.solved_by if status == "optimal" else None
             if status == "failed" and not rows.all():
                 rows = every  # a screened QP PIQP cannot solve: the whole one
                 continue

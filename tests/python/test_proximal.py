@@ -186,6 +186,40 @@ def test_a_first_screened_qp_starts_from_the_rows_near_active_at_the_iterate():
     assert np.all(value >= np.asarray(lp.row_lower) - 1e-8) and np.all(value <= np.asarray(lp.row_upper) + 1e-8)
 
 
+
+def test_a_screening_round_starts_at_the_setting_that_solved_the_round_before(monkeypatch):
+    """A screening round is the same QP with more rows: it starts at the setting that solved
+    the round before (at m = 10000 the first tight setting ran its 100 iterations again in
+    every round the second then solved in about 20). With the first tight setting given one
+    iteration, the first round runs both tight settings and every later round the second
+    only; the next QP starts at the beginning of the chain again."""
+    from flexdlcc.lp import PiqpEngine
+    from flexdlcc.solver.subproblem import iterate_columns
+    p = _short_paper_move()
+    lp, T0 = _lp_at_smooth_start(p)
+    P, q = proximal_terms(lp, T0, 0.0, 0.0, (1e-3 / p.K1 ** 2, 1e-3, 0.0), 0.0)
+    whole = PiqpEngine().solve(lp, P, q)
+    one_iteration = {**PiqpEngine.TIGHT[0], "max_iter": 1}
+    monkeypatch.setattr(PiqpEngine, "TIGHT", (one_iteration, PiqpEngine.TIGHT[1]))
+    monkeypatch.setattr(PiqpEngine, "CHAIN", PiqpEngine.TIGHT + PiqpEngine.CLARABEL + PiqpEngine.REDUCED
+                        + PiqpEngine.ROBUST)
+    screened = PiqpEngine(screen_rows=True)
+    tried = []
+    solve_rows = screened._solve_rows
+
+    def recorded(*args, **kwargs):
+        result = solve_rows(*args, **kwargs)
+        tried.append(list(screened.settings_tried))
+        return result
+
+    screened._solve_rows = recorded
+    x_k = iterate_columns(lp, T0, p.rollout(T0, 0.0, 0.0), 0.0, 0.0)
+    first = screened.solve(lp, P, q, reference=x_k)
+    assert first.status == "optimal" and len(tried) >= 2
+    assert tried[0] == list(PiqpEngine.TIGHT) and all(t == [PiqpEngine.TIGHT[1]] for t in tried[1:])
+    assert first.objective == pytest.approx(whole.objective, rel=1e-7)
+    assert screened.first_setting == 0
+
 def test_piqp_leaves_fixed_columns_out_and_solves_the_same_problem():
     """The payload inertia column is fixed (I_p not optimised); PiqpEngine moves fixed columns
     into the row bounds. Fixed at a nonzero inertia, the LP solved by PIQP and by HiGHS has the
