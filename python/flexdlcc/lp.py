@@ -219,7 +219,9 @@ class PiqpEngine:
                                                    lp.col_upper[free], start=start)
             iterations += its
             # a round is the same QP with more rows: the next starts at the setting that solved it
-            start = self.solved_by if status == "optimal" else None
+            # (not at a robust one, for the reason first_setting does not)
+            start = (self.solved_by if status == "optimal" and self.CHAIN[self.solved_by] not in self.ROBUST
+                     else None)
             if status == "failed" and not rows.all():
                 rows = every  # a screened QP PIQP cannot solve: the whole one
                 continue
@@ -227,7 +229,10 @@ class PiqpEngine:
                 break
             value = A @ np.asarray(solver.result.x)  # the free columns' rows (bounds shifted by the fixed ones)
             tol = 10 * self.eps_abs * (1.0 + np.abs(value))
-            broken = (value < lo - tol) | (value > hi + tol)
+            # rows the round left out that its solution breaks (the rows it carried are met to
+            # the setting's tolerance, which at REDUCED_EPS_REL can exceed tol: counted, they
+            # repeated the same round up to MAX_SCREEN_ROUNDS times, then the whole QP)
+            broken = ~rows & ((value < lo - tol) | (value > hi + tol))
             if not broken.any():
                 break
             rows = (rows | broken) if round_ < MAX_SCREEN_ROUNDS - 1 else every

@@ -220,6 +220,39 @@ def test_a_screening_round_starts_at_the_setting_that_solved_the_round_before(mo
     assert first.objective == pytest.approx(whole.objective, rel=1e-7)
     assert screened.first_setting == 0
 
+
+def test_screening_ends_when_the_rows_left_out_hold_though_a_carried_row_is_missed_by_tolerance():
+    """Only rows a round left out can ask for another round: the rows it carried are met to the
+    setting's own tolerance, which at REDUCED_EPS_REL exceeds the screening's (at m = 3000 with
+    d_max 0.05 m such a QP was solved again with the same rows four times, then whole). Here
+    the engine's solve returns the whole QP's solution, and the QP has one upper bound that
+    solution holds lowered by 1e-6: a row the screened solve carries, missed by 1e-6, every
+    row left out met. One round, that solution."""
+    from flexdlcc.lp import PiqpEngine
+    p = _short_paper_move()
+    lp, T0 = _lp_at_smooth_start(p)
+    P, q = proximal_terms(lp, T0, 0.0, 0.0, (1e-3 / p.K1 ** 2, 1e-3, 0.0), 0.0)
+    whole = PiqpEngine().solve(lp, P, q)
+    engine = PiqpEngine(screen_rows=True)
+    engine.solve(lp, P, q)  # a last solution: the next solve carries the rows near-active at it
+    value, lo, hi = lp.A @ whole.x, np.asarray(lp.row_lower), np.asarray(lp.row_upper)
+    held = np.flatnonzero((lo != hi) & np.isfinite(hi) & (hi - value <= 1e-9 * (1 + np.abs(value))))
+    assert held.size
+    missed = lp.with_bounds(row_upper=np.where(np.arange(lp.n_row) == held[0], hi - 1e-6, hi))
+    free = np.asarray(lp.col_lower) != np.asarray(lp.col_upper)
+    calls = []
+
+    def whole_solution(P_upper, c, A, lo, hi, eq, rows, col_lower, col_upper, chain=None, start=None):
+        calls.append(int(rows.sum()))
+        zeros = np.zeros(int((~eq & rows).sum()))
+        result = SimpleNamespace(x=whole.x[free], y=np.zeros(int((eq & rows).sum())), z_u=zeros, z_l=zeros)
+        return "optimal", SimpleNamespace(result=result), 1
+
+    engine._solve_rows = whole_solution
+    second = engine.solve(missed, P, q)
+    assert second.status == "optimal" and len(calls) == 1 and calls[0] < int(lp.n_row)
+    assert np.array_equal(second.x, whole.x)
+
 def test_piqp_leaves_fixed_columns_out_and_solves_the_same_problem():
     """The payload inertia column is fixed (I_p not optimised); PiqpEngine moves fixed columns
     into the row bounds. Fixed at a nonzero inertia, the LP solved by PIQP and by HiGHS has the
