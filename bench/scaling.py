@@ -6,7 +6,7 @@
 
 Writes bench/results/scaling.md (tables), bench/results/scaling.json (raw numbers) and
 bench/scaling.png (log-log plot), then assembles bench/RESULTS.md (bench/make_results.py).
-The full run took 21 min on 2 cores; --quick runs m <= 1000 with 30 s budgets.
+The full run took 36 min on 2 cores; --quick runs m <= 1000 with 30 s budgets.
 
 Every measurement runs in its own process: its peak resident memory (ru_maxrss: interpreter,
 numpy, C++ and the LP/QP engines) is that measurement's alone, and a process that outlives
@@ -199,12 +199,13 @@ def _g(x, fmt=".3g") -> str:
     return "-" if x is None or (isinstance(x, float) and not math.isfinite(x)) else format(x, fmt)
 
 
-def growth(rows: list[dict], key: str = "per_iteration") -> float | None:
-    """The exponent k of key ~ m^k from the smallest m >= 1000 to the largest m measured."""
+def growth(rows: list[dict], key: str = "per_iteration") -> tuple[float, int] | None:
+    """The exponent k of key ~ m^k from the smallest m >= 1000 to the largest m measured, and
+    that largest m."""
     ok = sorted((r for r in rows if "error" not in r and r["m"] >= 1000), key=lambda r: r["m"])
     if len(ok) < 2 or ok[0][key] <= 0:
         return None
-    return math.log(ok[-1][key] / ok[0][key]) / math.log(ok[-1]["m"] / ok[0]["m"])
+    return math.log(ok[-1][key] / ok[0][key]) / math.log(ok[-1]["m"] / ok[0]["m"]), ok[-1]["m"]
 
 
 def iteration_table(rows: list[dict]) -> list[str]:
@@ -298,10 +299,15 @@ def targets(its: list[dict], solves: list[dict], rigid: list[tuple[dict, dict | 
                        f"<= 2 GiB: {'met' if ok else 'missed'} ({what}).")
     for d_max in (None, 0.05):
         rows = [r for r in its if r["case"] == "paper" and r.get("d_max") == d_max]
-        k = growth(rows)
-        if k is not None:
-            out.append(f"- Per-iteration growth from m = 1000 to {max(r['m'] for r in rows)}, d_max {_d(d_max)}, "
-                       f"<= m^1.1: {'met' if k <= 1.1 else 'missed'} (m^{k:.2f}).")
+        g = growth(rows)
+        largest = [r for r in rows if r["m"] == max(r["m"] for r in rows)] if rows else []
+        if largest and "error" in largest[0]:  # the target's end point did not finish
+            partial = f"; m^{g[0]:.2f} from 1000 to {g[1]}" if g is not None else ""
+            out.append(f"- Per-iteration growth from m = 1000 to {largest[0]['m']}, d_max {_d(d_max)}, <= m^1.1: "
+                       f"missed (m = {largest[0]['m']}: {largest[0]['error']}{partial}).")
+        elif g is not None:
+            out.append(f"- Per-iteration growth from m = 1000 to {g[1]}, d_max {_d(d_max)}, "
+                       f"<= m^1.1: {'met' if g[0] <= 1.1 else 'missed'} (m^{g[0]:.2f}).")
         big = [r for r in rows if "error" not in r and r["m"] >= 1000]
         if big:
             worst = max(r["non_qp_share"] for r in big)
@@ -381,9 +387,9 @@ def report(data: dict) -> None:
           "one iteration repeated on finer grids.", ""]
     md += iteration_table(its)
     for d in (None, 0.05):
-        k = growth([r for r in its if r["case"] == "paper" and r.get("d_max") == d])
-        if k is not None:
-            md.append(f"\nd_max {_d(d)}: from m = 1000 on an iteration grows as m^{k:.2f}.")
+        g = growth([r for r in its if r["case"] == "paper" and r.get("d_max") == d])
+        if g is not None:
+            md.append(f"\nd_max {_d(d)}: from m = 1000 to {g[1]} an iteration grows as m^{g[0]:.2f}.")
     md += ["", f"### Complete solves (defaults; budget {budget:g} s: past it the solve is interrupted and returns "
            "its last accepted iterate, verified)", "",
            "With the default coarse-to-fine mesh (`auto_mesh`: 30, then 300 set points above m = 500, then 3000 "
