@@ -137,7 +137,7 @@ def per_stage(p, history) -> list[list]:
         if not out or out[-1][0] != label:
             out.append([label, 0, 0.0, 0.0])
         out[-1][1] += 1
-        out[-1][2] += max(h.seconds - prev, 0.0) if h.seconds >= prev else h.seconds
+        out[-1][2] += h.seconds - prev if h.seconds >= prev else h.seconds  # (seconds restart with a run)
         out[-1][3] = h.payload_mass
         prev = h.seconds
     return out

@@ -137,9 +137,15 @@ class PiqpEngine:
         self.screen_rows = screen_rows
         self._working: np.ndarray | None = None  # the rows carried into the next solve (screen_rows)
         self.rows_solved = 0                     # rows of the last solve's final round (screen_rows)
-        self.first_setting = 0                   # CHAIN's setting to start at (Clarabel or REDUCED)
         self.solved_by = 0                       # CHAIN's setting that solved the last QP
         self.settings_tried: list[dict] = []     # the settings of each attempt of the last PIQP run
+
+    @property
+    def first_setting(self) -> int:
+        """CHAIN's setting the next QP starts at: the last QP's, when that was Clarabel or a
+        reduced setting; else the beginning (after a tight or robust solve)."""
+        last = self.CHAIN[self.solved_by]
+        return self.solved_by if last in self.CLARABEL or last in self.REDUCED else 0
 
     @property
     def reduced_accuracy(self) -> bool:
@@ -156,7 +162,8 @@ class PiqpEngine:
         A_eq, G = A[eq & rows].tocsc(), A[~eq & rows].tocsc()
         ineq = ~eq & rows
         iterations, status, solver = 0, "failed", None
-        if chain is None:
+        own_chain = chain is None
+        if own_chain:
             start = self.first_setting if start is None else start
             chain = self.CHAIN[start:] + self.CHAIN[:start]
         self.settings_tried = []
@@ -168,7 +175,6 @@ class PiqpEngine:
                 iterations += its
                 if solver is not None:
                     status = "optimal"
-                    self.solved_by = self.first_setting = self.CHAIN.index(settings)
                     break
                 continue
             solver = piqp.SparseSolver()
@@ -182,14 +188,12 @@ class PiqpEngine:
             iterations += int(solver.result.info.iter)
             if st == piqp.PIQP_SOLVED:
                 status = "optimal"
-                # (after a tight or robust solve the next QP starts at the beginning again)
-                if settings in self.CHAIN:
-                    self.solved_by = self.CHAIN.index(settings)
-                self.first_setting = self.CHAIN.index(settings) if settings in self.REDUCED else 0
                 break
             if st == piqp.PIQP_PRIMAL_INFEASIBLE:
                 status = "infeasible"
                 break
+        if status == "optimal" and own_chain:
+            self.solved_by = self.CHAIN.index(settings)
         return status, solver, iterations
 
     def solve(self, lp: _core.LpData, P: Any = None, q: np.ndarray | None = None,
