@@ -170,11 +170,23 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
             A_dyn = A_free[dyn]
             J_final = sp.diags(1.0 / state_scale) @ lp_step.final_state.tocsr()[:, cols]
 
+            held_last: dict = {}
+
             def stacked(rows: np.ndarray) -> tuple[Any, np.ndarray]:
                 # [dynamics; the rows, scaled to unit size; final state], and the rows' scales
                 A_rows = A_free[rows]
                 scale = 1.0 / np.maximum(abs(A_rows).max(axis=1).toarray().ravel(), 1e-300)
                 return sp.vstack([A_dyn, sp.diags(scale) @ A_rows, J_final]).tocsr(), scale
+
+            def held_system(rows: np.ndarray) -> tuple[Any, np.ndarray, _MinNorm]:
+                # the chord's Jacobian is fixed, so passes that hold the same rows solve with
+                # the same KKT matrix: its factorisation is kept (rigid counterpart at
+                # m = 3000: 24 of its 54 solves)
+                key = rows.tobytes()
+                if held_last.get("key") != key:
+                    E, scale = stacked(rows)
+                    held_last.update(key=key, system=(E, scale, _MinNorm(weight, E)))
+                return held_last["system"]
         # min 1/2 |dx|_W^2 s.t. the linearised dynamics (A_dyn dx = 0), the final state on the
         # LP's (J_f dx = -error) and the rows on their targets: first as equalities, the LP's
         # active rows at their values and the broken ones at their bounds (one KKT solve);
@@ -182,10 +194,10 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
         # correction may reach as inequalities (a QP).
         held = np.flatnonzero(active | broken)
         target = np.where(active, value, np.clip(c, lo, hi))[held]
-        E, scale_H = stacked(held)
+        E, scale_H, min_norm = held_system(held)
         b = np.r_[np.zeros(len(dyn)), (target - c[held]) * scale_H, -final_error]
         dx = np.zeros(len(x))
-        dx[cols] = _min_norm(weight, E, b)
+        dx[cols] = min_norm(b)
         if (not np.isfinite(dx).all() or np.abs(E @ dx[cols] - b).max() > CONSISTENT * (1 + np.abs(b).max())
                 or longer_than_step(dx)):
             # Held as equalities the rows may ask more than the torques can give (on the paper
@@ -209,12 +221,23 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
     return Projection(T, mp, Ip, X, passes=max_passes, converged=False)
 
 
-def _min_norm(weight: np.ndarray, E: Any, b: np.ndarray) -> np.ndarray:
-    """argmin 1/2 |v|_W^2 s.t. E v = b, by one sparse KKT solve (a 1e-12 regularisation for
-    rows that repeat one another)."""
-    n_v, n_e = len(weight), E.shape[0]
-    K = sp.bmat([[sp.diags(weight), E.T], [E, -1e-12 * sp.identity(n_e)]], format="csc")
-    return spla.spsolve(K, np.r_[np.zeros(n_v), b])[:n_v]
+class _MinNorm:
+    """v(b) = argmin 1/2 |v|_W^2 s.t. E v = b for one weight W (a diagonal) and matrix E and any
+    b: the sparse KKT matrix, with a 1e-12 regularisation for rows that repeat one another,
+    factorised once (SuperLU, COLAMD). A singular one gives NaN (the callers test for it)."""
+
+    def __init__(self, weight: np.ndarray, E: Any) -> None:
+        self.n_v, n_e = len(weight), E.shape[0]
+        K = sp.bmat([[sp.diags(weight), E.T], [E, -1e-12 * sp.identity(n_e)]], format="csc")
+        try:
+            self._lu = spla.splu(K)
+        except RuntimeError:  # exactly singular
+            self._lu = None
+
+    def __call__(self, b: np.ndarray) -> np.ndarray:
+        if self._lu is None:
+            return np.full(self.n_v, np.nan)
+        return self._lu.solve(np.r_[np.zeros(self.n_v), b])[:self.n_v]
 
 
 def _polished(v: np.ndarray, weight: np.ndarray, E: Any, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
@@ -227,7 +250,7 @@ def _polished(v: np.ndarray, weight: np.ndarray, E: Any, lower: np.ndarray, uppe
     near = 1e-7 * (1 + np.abs(value))
     at_lower, at_upper = value - lower <= near, upper - value <= near
     held = np.flatnonzero(at_lower | at_upper)
-    exact = _min_norm(weight, E[held], np.where(at_lower, lower, upper)[held])
+    exact = _MinNorm(weight, E[held])(np.where(at_lower, lower, upper)[held])
     value = E @ exact
     slack = 1e-9 * (1 + np.abs(value))
     if np.all(np.isfinite(exact)) and np.all(value >= lower - slack) and np.all(value <= upper + slack):

@@ -193,3 +193,22 @@ def test_rows_about_the_rollout_values_are_the_rows_about_a_linearisation(form):
     rows = np.asarray(lps[0].row_group) != list(_core.ROW_GROUPS).index("dynamics")
     assert lps[0].n_row == lps[1].n_row and rows.sum() > 1000
     np.testing.assert_allclose(slack(lps[1])[rows], slack(lps[0])[rows], rtol=0, atol=1e-12)
+
+
+def test_min_norm_is_the_weighted_least_norm_solution_for_every_right_hand_side():
+    # one factorisation serves every pass that holds the same rows: each b must give
+    # W^-1 E' (E W^-1 E')^-1 b, the closed form of min 1/2 |v|_W^2 s.t. E v = b
+    rng = np.random.default_rng(3)
+    weight = rng.uniform(0.5, 2.0, 12)
+    E = sp.random(5, 12, density=0.6, random_state=4, format="csr") + sp.eye(5, 12, format="csr")
+    solve = projection._MinNorm(weight, E)
+    Ed = E.toarray()
+    for _ in range(3):
+        b = rng.normal(size=5)
+        closed = (Ed.T / weight[:, None]) @ np.linalg.solve((Ed / weight) @ Ed.T, b)
+        np.testing.assert_allclose(solve(b), closed, rtol=1e-9, atol=1e-12)
+    # a column with no weight and in no row leaves the KKT matrix singular: NaN, not a crash
+    weight[0] = 0.0
+    E_free = E.tolil()
+    E_free[:, 0] = 0.0
+    assert np.isnan(projection._MinNorm(weight, E_free.tocsr())(np.ones(5))).all()
