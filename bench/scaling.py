@@ -13,7 +13,7 @@ numpy, C++ and the LP/QP engines) is that measurement's alone, and a process tha
 its hard limit (budget + HARD_MARGIN) is killed and reported as such.
 
 1. Per iteration: the paper case (`flexdlcc.cases.paper_two_link().with_set_points(m)`) with
-   d_max none and 0.05 m, and the 3-link x 2-mode arm at m = 1000: the first ITERATIONS
+   d_max none and 0.05 m, and the two 3-link x 2-mode arms at m = 1000: the first ITERATIONS
    iterations on the grid itself from the smooth start (mesh [], one C++ thread,
    verification off). Medians over those iterations of their time and of its parts as the
    iteration records time them (QP: the subproblem's engine, a failed QP's LP fallback
@@ -25,6 +25,9 @@ its hard limit (budget + HARD_MARGIN) is killed and reported as such.
 3. The rigid counterpart (`flexdlcc.solver.rigid_counterpart`), complete solves, against
    CasADi + IPOPT on the same discrete problem (bench/peer_casadi.py, exact Hessian, MUMPS),
    where CasADi is installed.
+4. The 3-link x 2-mode arm against the paper arm at m = 1000: sub-steps per interval and in
+   all, and the eigenvalues of the rigid counterpart's mass matrix at the start; and the
+   3-link arm's rigid counterpart at m = 100 solved by flexdlcc and by IPOPT.
 """
 from __future__ import annotations
 
@@ -53,7 +56,9 @@ QUICK_M = [30, 100, 300, 1000]
 def problem(case: str, m: int, d_max: float | None = None):
     """'paper': the paper case; 'rigid': its rigid counterpart; 'arm3x2': three equal links of
     two modes each (the paper's link scaled to a 2.1 m reach, paper motors, 0.1 kg tip mass),
-    every joint moving 0.3 rad in 1 s, rest to rest."""
+    every joint moving 0.3 rad in 1 s, rest to rest; 'rigid_arm3x2': its rigid counterpart;
+    'example3x2': examples/three_link_two_modes.toml (another three links of two modes each,
+    hub inertias, stronger motors, 2 s) without its tip bound."""
     import numpy as np
     import flexdlcc
     if case in ("paper", "rigid"):
@@ -61,6 +66,12 @@ def problem(case: str, m: int, d_max: float | None = None):
         if d_max is not None:
             p = p.replace(d_max=d_max)
         return flexdlcc.solver.rigid_counterpart(p) if case == "rigid" else p
+    if case == "example3x2":
+        from flexdlcc.problem_file import load_problem_file
+        p = load_problem_file(str(ROOT / "examples" / "three_link_two_modes.toml")).problem
+        return p.with_set_points(m).replace(d_max=d_max)
+    if case == "rigid_arm3x2":
+        return flexdlcc.solver.rigid_counterpart(problem("arm3x2", m, d_max))
     if case == "arm3x2":
         from flexdlcc.cases import PAPER_E, PAPER_I, PAPER_MU, PAPER_NO_LOAD_SPEED, PAPER_STALL_TORQUE
         n = 3
@@ -70,7 +81,7 @@ def problem(case: str, m: int, d_max: float | None = None):
         q0 = np.r_[0.0, np.full(n - 1, 0.3)]
         return flexdlcc.Problem(arm, motors, start=q0, goal=q0 + 0.3, t_final=1.0, set_points=m, d_max=d_max,
                                 name="3-link x 2 modes")
-    raise ValueError(f"case must be 'paper', 'rigid' or 'arm3x2', got {case!r}")
+    raise ValueError(f"case must be 'paper', 'rigid', 'arm3x2', 'rigid_arm3x2' or 'example3x2', got {case!r}")
 
 
 def _peak_mb() -> float:
@@ -112,6 +123,7 @@ def child_iterations(spec: dict) -> dict:
     med = lambda xs: float(np.median(xs)) if xs else math.nan  # noqa: E731
     return {"n_sub": p.n_sub_used, "n_state": p.arm.n_state, "iterations": len(r.history),
             "accepted": sum(h.accepted for h in r.history), "per_iteration": med(totals),
+            "qp_iterations": med([h.lp_iterations for h in r.history]),
             **{k: med(v) for k, v in parts.items()}, "other": med(other),
             "non_qp_share": 1.0 - sum(parts["qp"]) / sum(totals) if totals else math.nan,
             "wall": wall, "payload": r.payload_mass, "peak_mb": _peak_mb()}
@@ -165,7 +177,21 @@ def child_ipopt(spec: dict) -> dict:
             "violation": ip["max_constraint_violation"], "peak_mb": _peak_mb()}
 
 
-CHILDREN = {"iterations": child_iterations, "solve": child_solve, "ipopt": child_ipopt}
+def child_arm(spec: dict) -> dict:
+    """What sets an arm's cost and difficulty at m set points: its sub-steps (the fastest
+    mode's), and the eigenvalues of its rigid counterpart's mass matrix at the start [kg m^2]
+    (a small one: a torque direction in which a small torque change moves the joints far)."""
+    import numpy as np
+    import flexdlcc
+    p = problem(spec["case"], spec["m"])
+    arm = flexdlcc.solver.rigid_counterpart(p).arm
+    z = np.r_[p.start, np.zeros(arm.n_state // 2 - len(p.start))]
+    eig = np.linalg.eigvalsh(arm.mass_matrix(z))
+    return {"n_sub": p.n_sub_used, "sub_steps": p.n_sub_used * p.set_points, "joints": p.arm.n_links,
+            "mass_eigenvalues": eig.tolist(), "condition": float(eig[-1] / eig[0])}
+
+
+CHILDREN = {"iterations": child_iterations, "solve": child_solve, "ipopt": child_ipopt, "arm": child_arm}
 
 
 # --------------------------------------------------------------------------- parent side
@@ -209,15 +235,17 @@ def growth(rows: list[dict], key: str = "per_iteration") -> tuple[float, int] | 
 
 
 def iteration_table(rows: list[dict]) -> list[str]:
-    md = ["| case | m | d_max | n_sub | its (accepted) | s / iteration | QP | projection | linearise | rollout "
-          "| assemble | other | non-QP share | peak MB |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    md = ["| case | m | d_max | n_sub | its (accepted) | s / iteration | QP | QP IPM its | projection | linearise "
+          "| rollout | assemble | other | non-QP share | peak MB |",
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         head = f"| {r['case']} | {r['m']} | {_d(r.get('d_max'))} |"
         if "error" in r:
-            md.append(f"{head} - | {r['error']} | | | | | | | | | |")
+            md.append(f"{head} - | {r['error']} | | | | | | | | | | |")
             continue
         md.append(f"{head} {r['n_sub']} | {r['iterations']} ({r['accepted']}) | {_g(r['per_iteration'])} | "
-                  f"{_g(r['qp'])} | {_g(r['projection'])} | {_g(r['linearise'])} | {_g(r['rollout'])} | "
+                  f"{_g(r['qp'])} | {_g(r.get('qp_iterations'), '.0f')} | {_g(r['projection'])} | "
+                  f"{_g(r['linearise'])} | {_g(r['rollout'])} | "
                   f"{_g(r['assemble'])} | {_g(r['other'])} | {r['non_qp_share']:.0%} | {r['peak_mb']:.0f} |")
     return md
 
@@ -250,6 +278,30 @@ def rigid_table(pairs: list[tuple[dict, dict | None]]) -> list[str]:
         is_ = "-" if "error" in ip else f"{ip['wall']:.2f} ({ip['build']:.2f} + {ip['wall'] - ip['build']:.2f})"
         ratio = "-" if "error" in ip or "error" in f else f"{ip['wall'] / f['wall']:.2f}"
         md.append(f"| {f['m']} | {fl} | {fs} | {il} | {is_} | {ratio} |")
+    return md
+
+
+def arm_table(data: dict) -> list[str]:
+    """The arms' sub-steps and mass matrices, and the 3-link arm's rigid counterpart at m = 100
+    solved by flexdlcc and by IPOPT."""
+    md = ["| case | n_sub | sub-steps | joints | mass matrix eigenvalues at the start, kg m^2 | condition |",
+          "|---|---|---|---|---|---|"]
+    for r in data["arms"]:
+        if "error" in r:
+            md.append(f"| {r['case']} | {r['error']} | | | | |")
+            continue
+        eig = ", ".join(f"{e:.3g}" for e in r["mass_eigenvalues"])
+        md.append(f"| {r['case']} | {r['n_sub']} | {r['sub_steps']} | {r['joints']} | {eig} | {r['condition']:.3g} |")
+    f, ip = data["rigid_arm3x2"]
+    md += ["", "The rigid counterpart of arm3x2 (the target's arm) at m = 100, complete solves (budget as above; "
+           "IPOPT as in the rigid table):", "",
+           "| solver | payload kg | status | iterations | s |", "|---|---|---|---|---|"]
+    md.append(f"| flexdlcc | {f['error']} | | | |" if "error" in f else
+              f"| flexdlcc | {f['payload']:.6f} | {f['status']}, verified {f['verified']} | {f['iterations']} | "
+              f"{f['wall']:.1f} |")
+    if ip is not None:
+        md.append(f"| IPOPT | {ip['error']} | | | |" if "error" in ip else
+                  f"| IPOPT | {ip['payload']:.6f} | {ip['status']} | {ip['iterations']} | {ip['wall']:.1f} |")
     return md
 
 
@@ -313,13 +365,15 @@ def targets(its: list[dict], solves: list[dict], rigid: list[tuple[dict, dict | 
             worst = max(r["non_qp_share"] for r in big)
             out.append(f"- Outside the QP <= 10 % of an iteration at m >= 1000, d_max {_d(d_max)}: "
                        f"{'met' if worst <= 0.10 else 'missed'} (up to {worst:.0%}).")
-    arm = [r for r in solves if r["case"] == "arm3x2"]
-    if arm:
-        r = arm[0]
-        out.append("- 3-link x 2-mode arm at m = 1000 completes: "
-                   + (f"missed ({r['error']})" if "error" in r else
-                      f"{'met' if not r['budget_hit'] else 'missed'} ({r['status']}, {r['iterations']} iterations, "
-                      f"{r['wall']:.0f} s)"))
+    for case, what in (("arm3x2", "3-link x 2-mode arm"),
+                       ("example3x2", "(not the target's arm) the example's 3-link x 2-mode arm")):
+        arm = [r for r in solves if r["case"] == case]
+        if arm:
+            r = arm[0]
+            out.append(f"- {what} at m = 1000 completes: "
+                       + (f"missed ({r['error']})" if "error" in r else
+                          f"{'met' if not r['budget_hit'] else 'missed'} ({r['status']}, {r['iterations']} "
+                          f"iterations, {r['wall']:.0f} s)"))
     for f, ip in rigid:
         if f["m"] == 3000 and ip is not None and "error" not in ip and "error" not in f:
             ratio = ip["wall"] / f["wall"]
@@ -350,12 +404,14 @@ def main() -> None:
     t0 = time.perf_counter()
     its = [measure("iterations", ITERATION_BUDGET, case="paper", m=m, d_max=d, iterations=ITERATIONS)
            for d in (None, 0.05) for m in ms]
-    # the 3-link x 2-mode arm: a complete solve only if its iterations finish
-    arm = measure("iterations", ITERATION_BUDGET, case="arm3x2", m=1000, iterations=ITERATIONS)
-    its.append(arm)
+    # the 3-link x 2-mode arms: a complete solve only if its iterations finish
+    arms3 = [measure("iterations", ITERATION_BUDGET, case=c, m=1000, iterations=ITERATIONS)
+             for c in ("arm3x2", "example3x2")]
+    its += arms3
     solves = [measure("solve", budget, case="paper", m=m, d_max=d) for d in (None, 0.05) for m in ms]
-    solves.append(measure("solve", budget, case="arm3x2", m=1000) if "error" not in arm else
-                  dict(case="arm3x2", m=1000, budget=budget, error="not run: its first iterations did not finish"))
+    solves += [measure("solve", budget, case=r["case"], m=1000) if "error" not in r else
+               dict(case=r["case"], m=1000, budget=budget, error="not run: its first iterations did not finish")
+               for r in arms3]
     import importlib.util
     have_casadi = importlib.util.find_spec("casadi") is not None
     rigid = []
@@ -363,9 +419,15 @@ def main() -> None:
         f = measure("solve", budget, case="rigid", m=m)
         ip = measure("ipopt", 300.0, case="rigid", m=m) if have_casadi else None
         rigid.append((f, ip))
+    # why the 3-link arm costs what it does: its sub-steps and mass matrix against the paper
+    # arm's, and its rigid counterpart solved by both at m = 100
+    arms = [measure("arm", 60.0, case=c, m=1000) for c in ("paper", "arm3x2", "example3x2")]
+    rigid_arm = (measure("solve", budget, case="rigid_arm3x2", m=100),
+                 measure("ipopt", 300.0, case="rigid_arm3x2", m=100) if have_casadi else None)
     command = "bench/scaling.py" + (" --quick" if a.quick else f" --budget {budget:g}")
     data = {"generated": started, "command": command, "minutes": (time.perf_counter() - t0) / 60,
-            "budget": budget, "iterations": its, "solves": solves, "rigid": [list(p) for p in rigid]}
+            "budget": budget, "iterations": its, "solves": solves, "rigid": [list(p) for p in rigid],
+            "arms": arms, "rigid_arm3x2": list(rigid_arm)}
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "scaling.json").write_text(json.dumps(data, indent=1) + "\n")
     report(data)
@@ -380,7 +442,8 @@ def report(data: dict) -> None:
           f"{platform.machine()}). Each measurement ran in its own process; *peak MB* is its resident high-water mark "
           "(the interpreter and its libraries are about 100 MB of it).", "",
           f"### Per iteration (the first {ITERATIONS} iterations on the grid itself, smooth start, one C++ thread)", "",
-          "Medians per column, so the parts need not add up to the total; *non-QP share*: 1 - the QP time over the "
+          "Medians per column, so the parts need not add up to the total; *QP IPM its*: the interior-point "
+          "iterations of an iteration's QP, over every setting and screening round it took; *non-QP share*: 1 - the QP time over the "
           "iterations' time, both summed; *linearise* is about 0 where most of the iterations rejected their step "
           "(a rejected step keeps the linearisation). Each m is another discrete problem and its first iterations take another "
           "path (other active rows, other QPs), so a growth exponent over m is that of these iterations, not of "
@@ -398,6 +461,8 @@ def report(data: dict) -> None:
     md += solve_table(solves)
     md += ["", "### Rigid counterpart against CasADi + IPOPT (same discrete problem; IPOPT: exact Hessian, MUMPS)", ""]
     md += rigid_table(rigid)
+    if "arms" in data:
+        md += ["", "### The 3-link x 2-mode arms against the paper arm (m = 1000)", ""] + arm_table(data)
     md += ["", "### Targets", ""] + targets(its, solves, rigid)
     (RESULTS / "scaling.md").write_text("\n".join(md) + "\n")
     plot(its, HERE / "scaling.png")
