@@ -6,7 +6,7 @@
 
 Writes bench/results/scaling.md (tables), bench/results/scaling.json (raw numbers) and
 bench/scaling.png (log-log plot), then assembles bench/RESULTS.md (bench/make_results.py).
-The full run took 36 min on 2 cores; --quick runs m <= 1000 with 30 s budgets.
+The full run took 38 min on 2 cores; --quick runs m <= 1000 with 30 s budgets.
 
 Every measurement runs in its own process: its peak resident memory (ru_maxrss: interpreter,
 numpy, C++ and the LP/QP engines) is that measurement's alone, and a process that outlives
@@ -25,9 +25,9 @@ its hard limit (budget + HARD_MARGIN) is killed and reported as such.
 3. The rigid counterpart (`flexdlcc.solver.rigid_counterpart`), complete solves, against
    CasADi + IPOPT on the same discrete problem (bench/peer_casadi.py, exact Hessian, MUMPS),
    where CasADi is installed.
-4. The 3-link x 2-mode arm against the paper arm at m = 1000: sub-steps per interval and in
-   all, and the eigenvalues of the rigid counterpart's mass matrix at the start; and the
-   3-link arm's rigid counterpart at m = 100 solved by flexdlcc and by IPOPT.
+4. The two 3-link x 2-mode arms against the paper arm at m = 1000: sub-steps per interval and
+   in all, and the eigenvalues of the rigid counterpart's mass matrix at the start; and the
+   rigid counterpart of the target's arm (arm3x2) at m = 100 solved by flexdlcc and by IPOPT.
 """
 from __future__ import annotations
 

@@ -181,7 +181,7 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
             def held_system(rows: np.ndarray) -> tuple[Any, np.ndarray, _MinNorm]:
                 # the chord's Jacobian is fixed, so passes that hold the same rows solve with
                 # the same KKT matrix: its factorisation is kept (rigid counterpart at
-                # m = 3000: 24 of its 54 solves)
+                # m = 3000: 24 of its 54 solves reuse one)
                 key = rows.tobytes()
                 if held_last.get("key") != key:
                     E, scale = stacked(rows)
