@@ -35,8 +35,14 @@ class Extrapolator {
       double lam = span > 0 ? (tt - t0) / span : 0;
       tau_ = ta + lam * (tb - ta);
     };
+    const int n1 = model_.n_coordinates();
     auto f = [&](double tt, const Vec& x, Vec& out) {
       torque_at(tt);
+      if (opt_.saturates()) {
+        const auto qd = x.segment(n1, tau_.size());
+        tau_ = tau_.cwiseMin(opt_.stall_torque - opt_.speed_slope.cwiseProduct(qd))
+                   .cwiseMax(-opt_.stall_torque - opt_.speed_slope.cwiseProduct(qd));
+      }
       state_derivative(model_, data_, x, tau_, pl_, out);
       ++evals;
     };
@@ -148,6 +154,14 @@ SimulationResult simulate(const ArmModel& model, const CRefVec& X0, const CRefVe
   if (opt.extrapolation_stages < 2 || opt.extrapolation_stages > 12)
     throw std::invalid_argument("extrapolation_stages must be in [2, 12]");
   if (opt.samples_per_interval < 1) throw std::invalid_argument("samples_per_interval must be >= 1");
+  if (opt.saturates()) {
+    require_size(opt.stall_torque, n, "stall_torque");
+    require_size(opt.speed_slope, n, "speed_slope");
+    if (!(opt.stall_torque.array() > 0).all() || !opt.stall_torque.allFinite())
+      throw std::invalid_argument("stall_torque must be finite and > 0 for every motor");
+    if (!(opt.speed_slope.array() >= 0).all() || !opt.speed_slope.allFinite())
+      throw std::invalid_argument("speed_slope must be finite and >= 0 for every motor");
+  }
 
   const int S = opt.samples_per_interval;
   SimulationResult res;

@@ -373,14 +373,16 @@ class Arm:
     # ---- time integration --------------------------------------------------------------
     def simulate(self, X0: Any, t: Any, tau: Any, payload_mass: float = 0.0, payload_inertia: float = 0.0,
                  torque: str = "hold", rtol: float = 1e-10, atol: float = 1e-12,
-                 samples_per_interval: int = 1) -> Simulation:
+                 samples_per_interval: int = 1, motors: Sequence[Motor] | None = None) -> Simulation:
         """Integrate the continuous nonlinear model from X0 under a torque history.
 
         t: (K+1,) increasing time nodes [s]; tau: joint torques [N m], (K, n) held on each
         interval when torque='hold', or (K+1, n) linear between nodes when torque='linear'.
         Adaptive extrapolation integrator (order 14) with relative tolerance rtol and absolute
         tolerance atol, restarted at every node; samples_per_interval output points per
-        interval. Returns a Simulation.
+        interval. motors (one Motor per joint): the torque applied is the commanded one
+        clipped to each motor's torque-speed line at the joint's speed, as a saturating DC
+        motor delivers it (None: the command, whatever it is). Returns a Simulation.
         """
         if torque not in TORQUE_SHAPES:
             raise ValueError(f"torque must be 'hold' or 'linear', got {torque!r}")
@@ -413,7 +415,13 @@ class Arm:
                              f"({(K * S + 1) * per_sample / 2**30:.3g} GiB of output); allowed: 1 to "
                              f"{max(1, (SIMULATION_OUTPUT_LIMIT // per_sample - 1) // K)} for this t "
                              f"(output up to {SIMULATION_OUTPUT_LIMIT / 2**30:g} GiB)")
-        ts, X, stats = _core.simulate(self._core, X0, t, tau, torque == "linear", mp, Ip, rtol, atol, S)
+        limits = {}
+        if motors is not None:
+            motors = list(motors)
+            if len(motors) != self.n_links or not all(isinstance(mt, Motor) for mt in motors):
+                raise ValueError(f"motors must be {self.n_links} flexdlcc.Motor (one per joint), got {motors!r}")
+            limits = {"stall_torque": np.array([mt.K1 for mt in motors]), "speed_slope": np.array([mt.K2 for mt in motors])}
+        ts, X, stats = _core.simulate(self._core, X0, t, tau, torque == "linear", mp, Ip, rtol, atol, S, **limits)
         tip, rigid = _core.tip_paths(self._core, X)
         return Simulation(ts, X, tip, rigid, stats)
 

@@ -16,6 +16,11 @@ struct SimulationOptions {
   int extrapolation_stages = 7;  // K: order 2K
   long max_steps = 10000000;
   int samples_per_interval = 1;  // output points per torque interval (>= 1)
+  // Motors that saturate (empty: off): the torque applied is the commanded one clipped to
+  // each motor's torque-speed line, -K1 - K2 qdot <= tau <= K1 - K2 qdot (n values each),
+  // what a real DC motor delivers when the command asks for more.
+  Vec stall_torque, speed_slope;  // K1 [N m], K2 [N m s/rad]
+  bool saturates() const { return stall_torque.size() > 0; }
   // Polled every kPollSteps steps; returning true stops the run with SimulationInterrupted
   // (the bindings poll Python's signal handlers here, so Ctrl-C reaches a long simulation).
   std::function<bool()> interrupted;
