@@ -6,11 +6,12 @@ import json
 import math
 import os
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from enum import Enum
 from typing import Any
 
 import numpy as np
 
-__all__ = ["IterationRecord", "Verification", "RefinedVerification", "Result"]
+__all__ = ["IterationRecord", "Verification", "RefinedVerification", "Result", "Verdict", "plain_data"]
 
 
 def _package_version() -> str:
@@ -23,16 +24,17 @@ def _shape(a: Any) -> str:
     return str(tuple(np.shape(a))) if a is not None else "None"
 
 
-def _plain(v: Any) -> Any:
-    """JSON-safe: numpy -> lists, non-finite floats -> None, dataclasses -> dicts."""
+def plain_data(v: Any) -> Any:
+    """JSON-safe plain data: numpy arrays -> lists, non-finite floats -> None (JSON has no
+    NaN), dataclasses -> dicts, enums that are str -> their value."""
     if is_dataclass(v) and not isinstance(v, type):
-        return _plain(asdict(v))
+        return plain_data(asdict(v))
     if isinstance(v, np.ndarray):
-        return _plain(v.tolist())
+        return plain_data(v.tolist())
     if isinstance(v, (list, tuple)):
-        return [_plain(x) for x in v]
+        return [plain_data(x) for x in v]
     if isinstance(v, dict):
-        return {str(k): _plain(x) for k, x in v.items()}
+        return {str(k): plain_data(x) for k, x in v.items()}
     if isinstance(v, (np.floating, float)):
         f = float(v)
         return f if math.isfinite(f) else None
@@ -41,6 +43,20 @@ def _plain(v: Any) -> Any:
     if isinstance(v, np.bool_):
         return bool(v)
     return v
+
+
+class Verdict(str, Enum):
+    """What a result is worth for the arm (Result.verdict), the first line of its summary and
+    the command line's exit code (0, 3, 1)."""
+
+    HOLDS = "holds"  # converged, verified, and it holds on the refined model (or the arm is rigid)
+    OPTIMISED_MODEL_ONLY = "optimised_model_only"  # verified on its own model; the refined one disagrees or was not run
+    NOT_VERIFIED = "not_verified"  # the run did not converge, or its own re-simulation breaks a tolerance
+
+    def describe(self) -> str:
+        return {"holds": "holds on the refined model",
+                "optimised_model_only": "verified on the optimised model only",
+                "not_verified": "not verified"}[self.value]
 
 
 @dataclass
@@ -89,8 +105,19 @@ class RefinedVerification:
     the largest link tip deflection, the sum of the link's modal tip deflections, and its rate,
     against the goal's zero); tip_deviation: |p_tip(t_f) - goal tip point| [m]; tip_speed [m/s] and joint_speed (largest |qdot|) [rad/s] at t_f;
     peak tip deflection [m] (against d_max); worst torque-bound excess [N m]. verified False
-    (with the reasons) flags a result that holds on its own model but not on the refined one;
-    the result's status does not change."""
+    (with the reasons) flags modal residuals: the refined model's joint and link states at t_f
+    outside the problem's final tolerances.
+
+    The verdict is `holds`, in physical terms (holds_reasons, holds_failed: why not), of the
+    motion the motors deliver when they saturate on their torque-speed lines (a command
+    beyond the line gets the line): the tip within tip_tolerance [m] of the goal at t_f
+    (delivered_tip_deviation; the final tolerances said at the tip, verify.tip_tolerances),
+    tip_residual_vibration (the tip's largest distance from the goal over two slowest-mode
+    periods after t_f, the motors holding the goal's static torque) [m] within tip_tolerance,
+    and delivered_peak_tip_deflection [m] within d_max. delivered_tip_speed [m/s] is reported
+    beside tip_speed_tolerance, not judged (precision is a position). A light arm's
+    joints and modal coordinates can trade against each other while the tip is at rest
+    (massless hubs), so the tip, not the state, decides. The result's status does not change."""
 
     modes: list
     rtol: float
@@ -106,6 +133,15 @@ class RefinedVerification:
     verified: bool
     reasons: list = field(default_factory=list)
     failed: list = field(default_factory=list)  # the checks behind the reasons (verify.CHECKS)
+    delivered_tip_deviation: float = float("nan")
+    delivered_tip_speed: float = float("nan")
+    delivered_peak_tip_deflection: float = float("nan")
+    tip_residual_vibration: float = float("nan")
+    tip_tolerance: float = float("nan")
+    tip_speed_tolerance: float = float("nan")
+    holds: bool = False
+    holds_reasons: list = field(default_factory=list)
+    holds_failed: list = field(default_factory=list)
 
     @classmethod
     def from_dict(cls, d: dict | None) -> "RefinedVerification | None":
@@ -114,7 +150,9 @@ class RefinedVerification:
         nan = lambda v: float("nan") if v is None else v  # noqa: E731
         inf = lambda v: math.inf if v is None else v  # noqa: E731
         kw = {k: d[k] for k in (f.name for f in fields(cls)) if k in d}
-        for k in ("tip_deviation", "tip_speed", "joint_speed", "peak_tip_deflection", "worst_torque_violation"):
+        for k in ("tip_deviation", "tip_speed", "joint_speed", "peak_tip_deflection", "worst_torque_violation",
+                  "tip_residual_vibration", "tip_tolerance", "tip_speed_tolerance", "delivered_tip_deviation",
+                  "delivered_tip_speed", "delivered_peak_tip_deflection"):
             if k in kw:
                 kw[k] = nan(kw[k])
         kw["final_error"] = {g: nan(v) for g, v in kw.get("final_error", {}).items()}
@@ -218,24 +256,39 @@ class Result:
     def verified(self) -> bool:
         return self.verification is not None and self.verification.verified
 
+    @property
+    def verdict(self) -> Verdict:
+        """HOLDS: converged, verified, and it holds on the refined model (RefinedVerification.holds;
+        a rigid arm has no refined model and holds when verified); OPTIMISED_MODEL_ONLY:
+        converged and verified, but the refined model says it does not hold, or the refined
+        check was off; NOT_VERIFIED: anything else."""
+        if not (self.converged and self.verified):
+            return Verdict.NOT_VERIFIED
+        refined = self.verification.refined
+        if refined is not None:
+            return Verdict.HOLDS if refined.holds else Verdict.OPTIMISED_MODEL_ONLY
+        links = (self.problem or {}).get("arm", {}).get("links", [])
+        flexible = any(l.get("modes", 0) > 0 for l in links)
+        return Verdict.OPTIMISED_MODEL_ONLY if flexible else Verdict.HOLDS
+
     def summary(self) -> dict:
         """Scalars and the history (JSON-ready), without the trajectory arrays."""
         d = {
             "flexdlcc_version": self.flexdlcc_version,
             "status": self.status, "message": self.message, "payload_mass": self.payload_mass,
             "payload_inertia": self.payload_inertia, "iterations": self.iterations,
-            "solve_seconds": self.solve_seconds, "verified": self.verified,
+            "solve_seconds": self.solve_seconds, "verified": self.verified, "verdict": self.verdict.value,
             "verification": None if self.verification is None else asdict(self.verification),
             "infeasible_groups": self.infeasible_groups, "returned_iteration": self.returned_iteration,
             "minimum_t_final": self.minimum_t_final, "starts": self.starts, "events": self.events,
             "history": [asdict(h) for h in self.history], "problem": self.problem, "settings": self.settings,
         }
-        return _plain(d)
+        return plain_data(d)
 
     def to_dict(self) -> dict:
         """Everything, arrays as nested lists."""
         d = self.summary()
-        d.update(_plain({"t": self.t, "states": self.states, "torques": self.torques,
+        d.update(plain_data({"t": self.t, "states": self.states, "torques": self.torques,
                          "torque_lower": self.torque_bounds[0], "torque_upper": self.torque_bounds[1],
                          "tip_path": self.tip_path, "rigid_tip_path": self.rigid_tip_path}))
         return d

@@ -10,10 +10,11 @@ from scipy.linalg import eigh
 
 from .kinematics import joint_path
 from .model import Arm
-from .problem import Problem
+from .problem import Problem, holding_torque
 from .result import RefinedVerification, Verification
 
-__all__ = ["verify", "verify_refined", "refined_arm", "warn_refined", "residual_vibration", "check_torques"]
+__all__ = ["verify", "verify_refined", "refined_arm", "warn_refined", "residual_vibration", "check_torques",
+           "tip_residual_vibration", "tip_tolerances"]
 
 _log = logging.getLogger("flexdlcc")
 #: Modes added to every flexible link by the refined-model verification (0: off).
@@ -120,6 +121,74 @@ def torque_excess(problem: Problem, torques: np.ndarray, qd: np.ndarray, S: int)
     return worst
 
 
+#: Periods of the slowest elastic mode over which the tip is watched after t_f (refined check).
+VIBRATION_PERIODS = 2.0
+
+
+def tip_tolerances(problem: Problem) -> tuple[float, float]:
+    """The final-state tolerances said at the tip: (position [m], speed [m/s]). A joint error
+    of tol moves the tip by at most tol times the distance from that joint to the tip (at most
+    the links beyond it, end to end); a link's tip deflection moves it by the deflection. So
+    position = tol_q sum_i sum_{k>=i} L_k + tol_delta (flexible links), and likewise for the
+    speed with the joint-velocity and deflection-rate tolerances. The refined check judges the
+    tip against these: what the problem allows of the end effector, in metres."""
+    tp, tv, td, tr = problem.final_tolerance.as_tuple()
+    lengths = np.array([l.length for l in problem.arm.links])
+    lever = float(np.cumsum(lengths[::-1]).sum())  # sum over joints of the distance to the tip
+    flexible = sum(1 for l in problem.arm.links if l.modes > 0)
+    return tp * lever + td * flexible, tv * lever + tr * flexible
+
+
+def slowest_elastic_frequency(arm: Arm, z: np.ndarray, payload_mass: float, payload_inertia: float) -> float:
+    """The lowest non-zero natural frequency [rad/s] of the linearised arm at z with free joints
+    (the joints' rigid-body modes, at zero frequency without gravity, left out); 0 for a rigid arm."""
+    M = arm.mass_matrix(z, payload_mass, payload_inertia)
+    K = arm.static_stiffness(z, payload_mass, payload_inertia)
+    lam = eigh(0.5 * (K + K.T), M, eigvals_only=True)
+    elastic = lam[lam > 1e-9 * max(float(np.abs(lam).max()), 1e-300)]
+    return float(np.sqrt(elastic.min())) if elastic.size else 0.0
+
+
+def tip_residual_vibration(arm: Arm, X_end: np.ndarray, q_goal: np.ndarray, goal_tip: np.ndarray,
+                           payload_mass: float, payload_inertia: float, rtol: float = 1e-9,
+                           samples: int = 400) -> float:
+    """The largest distance [m] of the tip from the goal tip point after t_f, when the motors
+    hold the goal's static torque (zero without gravity) and the arm moves on from its state
+    X_end at t_f by the nonlinear model (free joints, as a motor that stops driving leaves
+    them), watched for VIBRATION_PERIODS periods of the slowest elastic mode: what ringing and
+    drift the end effector shows once the motion is over."""
+    n1 = arm.n_coordinates
+    w = slowest_elastic_frequency(arm, X_end[:n1], payload_mass, payload_inertia)
+    if w <= 0:
+        return float(np.linalg.norm(arm.tip_position(X_end[:n1]) - goal_tip))
+    window = VIBRATION_PERIODS * 2 * np.pi / w
+    hold = holding_torque(arm, q_goal, payload_mass)
+    sim = arm.simulate(X_end, [0.0, window], hold[None, :], payload_mass, payload_inertia, torque="hold",
+                       rtol=rtol, atol=1e-12, samples_per_interval=samples)
+    return float(np.linalg.norm(sim.tip_path - goal_tip, axis=1).max())
+
+
+def _physical_failures(problem: Problem, tip_dev: float, vibration: float, peak: float,
+                       tip_tol: float) -> list[tuple[str, str]]:
+    """Why a re-simulation does not hold at the end effector, as (check, reason) pairs: the tip
+    at t_f farther from the goal than tip_tol [m], ringing or drifting after t_f beyond
+    tip_tol, the peak tip deflection [m] over d_max. NaN fails its check.
+
+    The tip speed at t_f is reported, not judged: precision is a position. A slow motion left
+    at t_f shows as the tip's excursion in the window after it; a fast mode's speed says
+    nothing of precision (a stiff link, EI 2e4 N m^2, 0.2 kg m^2 hub: on three modes its tip
+    rings at 8.8 mm/s with 0.5 mm of excursion, within the 1.1 mm tolerance)."""
+    out = []
+    if not tip_dev <= tip_tol:
+        out.append(("final_state", f"tip {tip_dev:.3g} m from the goal at t_f (tolerance {tip_tol:.3g} m)"))
+    if not vibration <= tip_tol:
+        out.append(("final_state", f"tip rings or drifts up to {vibration:.3g} m from the goal after t_f "
+                                   f"(tolerance {tip_tol:.3g} m)"))
+    if problem.d_max is not None and not peak <= problem.d_max * (1 + D_MAX_ALLOWANCE):
+        out.append(("tip_deflection", f"peak tip deflection {peak:.5g} m > d_max {problem.d_max:.5g} m"))
+    return out
+
+
 def refined_arm(arm: Arm, extra_modes: int = REFINED_MODES) -> Arm | None:
     """The same arm with extra_modes more clamped-free modes on every flexible link (at most
     MAX_MODES_PER_LINK); rigid links (modes = 0) stay rigid. None when no link is flexible or
@@ -142,6 +211,16 @@ def verify_refined(problem: Problem, torques: np.ndarray, payload_mass: float, p
     [rad/s] at t_f, the peak tip deflection (judged against d_max as in verify) and the worst
     motor-bound excess at the samples (judged against the same allowance). None when the arm
     has no flexible link (nothing to refine).
+
+    The verdict (RefinedVerification.holds) is the end effector's: the same torques commanded
+    to motors that saturate on their torque-speed lines (Arm.simulate's motors: the refined
+    joints ring faster than the optimised ones, and a DC motor delivers no more than its line
+    at the joint's speed), re-simulated on the refined model; it holds when the tip ends within
+    tip_tolerances of the goal point, stays there for VIBRATION_PERIODS periods of the
+    slowest mode after t_f, and stays within d_max (the delivered_* fields and
+    tip_residual_vibration). The other fields are of the command as given: the modal residuals
+    (`verified`, `reasons`), tip_deviation, tip_speed, joint_speed, the peak tip deflection and
+    the worst excess of the command over the motor bounds.
 
     The refined model's highest mode is much faster than the optimised one's (the massless-hub
     paper arm: 298 rad/s free-joint with one mode per link, 3297 rad/s with three); the adaptive
@@ -172,11 +251,14 @@ def verify_refined(problem: Problem, torques: np.ndarray, payload_mass: float, p
                            torque="linear" if problem.linear_torque else "hold", rtol=rtol, atol=1e-12,
                            samples_per_interval=S)
     except (RuntimeError, ValueError) as exc:
+        why = [f"the refined re-simulation failed: {exc}"]
+        tip_tol, speed_tol = tip_tolerances(problem)
         return RefinedVerification(modes=modes, rtol=rtol, final_error={g: nan for g in GROUPS}, final_tolerance=tol,
                                    tip_deviation=nan, tip_speed=nan, joint_speed=nan, peak_tip_deflection=nan,
                                    d_max=problem.d_max, worst_torque_violation=nan, torque_violation_allowed=allowed,
-                                   verified=False, reasons=[f"the refined re-simulation failed: {exc}"],
-                                   failed=["simulation"])
+                                   verified=False, reasons=why, failed=["simulation"], tip_residual_vibration=nan,
+                                   tip_tolerance=tip_tol, tip_speed_tolerance=speed_tol, holds=False,
+                                   holds_reasons=why, holds_failed=["simulation"])
     XT = sim.states[-1]
     e = np.abs(XT - Xf)
     # Each link's modal tip deflections sum to its tip deflection, the quantity the optimised
@@ -189,23 +271,46 @@ def verify_refined(problem: Problem, torques: np.ndarray, payload_mass: float, p
     peak = float(sim.tip_deflection.max())
     worst = torque_excess(problem, torques, sim.states[:, n1:n1 + n], S)
     failures = _failures(problem, errors, tol, peak, worst, allowed)
+    # The verdict: the same torques commanded to motors that saturate on their torque-speed
+    # lines (what the motors deliver), judged at the end effector.
     tip_dev = float(np.linalg.norm(sim.tip_path[-1] - goal_tip))
     tip_speed = float(np.linalg.norm(arm.tip_jacobian(XT[:n1]) @ XT[n1:]))
     joint_speed = float(np.abs(XT[n1:n1 + n]).max())
+    physical: list[tuple[str, str]] = []
+    tip_delivered = speed_delivered = vibration = peak_delivered = nan
+    try:
+        delivered = sim if not problem.torque_limits else arm.simulate(
+            X0, problem.t, torques, payload_mass, payload_inertia,
+            torque="linear" if problem.linear_torque else "hold", rtol=rtol, atol=1e-12, samples_per_interval=S,
+            motors=problem.motors)
+        XD = delivered.states[-1]
+        tip_delivered = float(np.linalg.norm(delivered.tip_path[-1] - goal_tip))
+        speed_delivered = float(np.linalg.norm(arm.tip_jacobian(XD[:n1]) @ XD[n1:]))
+        peak_delivered = float(delivered.tip_deflection.max())
+        vibration = tip_residual_vibration(arm, XD, problem.q_goal, goal_tip, payload_mass, payload_inertia, rtol)
+    except (RuntimeError, ValueError) as exc:
+        physical.append(("simulation", f"the refined simulation with saturating motors failed: {exc}"))
+    tip_tol, speed_tol = tip_tolerances(problem)
+    physical += _physical_failures(problem, tip_delivered, vibration, peak_delivered, tip_tol)
     return RefinedVerification(modes=modes, rtol=rtol, final_error=errors, final_tolerance=tol, tip_deviation=tip_dev,
                                tip_speed=tip_speed, joint_speed=joint_speed, peak_tip_deflection=peak,
                                d_max=problem.d_max, worst_torque_violation=worst, torque_violation_allowed=allowed,
-                               verified=not failures, reasons=[f[1] for f in failures], failed=_checks(failures))
+                               verified=not failures, reasons=[f[1] for f in failures], failed=_checks(failures),
+                               delivered_tip_deviation=tip_delivered, delivered_tip_speed=speed_delivered,
+                               delivered_peak_tip_deflection=peak_delivered,
+                               tip_residual_vibration=vibration, tip_tolerance=tip_tol, tip_speed_tolerance=speed_tol,
+                               holds=not physical, holds_reasons=[f[1] for f in physical],
+                               holds_failed=_checks(physical))
 
 
 def warn_refined(r: RefinedVerification | None) -> str | None:
-    """Warn (warnings.warn and the 'flexdlcc' logger) when the refined-model check failed;
-    the text, or None."""
-    if r is None or r.verified:
+    """Warn (warnings.warn and the 'flexdlcc' logger) when the result does not hold on the
+    refined model (RefinedVerification.holds); the text, or None."""
+    if r is None or r.holds:
         return None
-    text = (f"the result does not hold on the refined model ({'/'.join(map(str, r.modes))} modes per link): "
-            + "; ".join(r.reasons) + " (the optimised model's result and status stand; more modes in the "
-            "problem's arm would optimise for it)")
+    text = (f"the result does not hold on the refined model ({'/'.join(map(str, r.modes))} modes per link, "
+            "saturating motors): " + "; ".join(r.holds_reasons) + " (the optimised model's result and status "
+            "stand; more modes in the problem's arm would optimise for it: flexdlcc.converge)")
     _log.warning("%s", text)
     warnings.warn(text, stacklevel=4)
     return text
@@ -232,8 +337,7 @@ def verify(problem: Problem, torques: np.ndarray, payload_mass: float, payload_i
             return None
         r = verify_refined(problem, T, payload_mass, payload_inertia, extra, rtol, samples_per_interval,
                            torque_violation_allowed)
-        if r is not None and not r.verified:
-            warn_refined(r)
+        warn_refined(r)
         return r
     if samples_per_interval is None:
         samples_per_interval = min(max(8, problem.n_sub_used), 64)

@@ -119,6 +119,70 @@ def test_cli_summary_shows_the_refined_line(tmp_path, capsys):
     f.write_text(LIGHT_TOML)
     main(["solve", str(f), "--no-plots"])
     out = capsys.readouterr().out
-    line = [l for l in out.splitlines() if l.startswith("refined model (3 modes)")]
+    lines = out.splitlines()
+    assert lines[0].startswith("capacity") and "verified on the optimised model only" in lines[0], out
+    line = [l for l in lines if l.startswith("refined model (3 modes)")]
     assert line, out
-    assert "NOT verified" in line[0] and "joint speed" in line[0]
+    assert "does NOT hold with saturating motors" in line[0] and "residual vibration" in line[0]
+    command = [l for l in lines if l.startswith("refined command")]
+    assert command and "NOT verified" in command[0] and "joint speed" in command[0]
+
+
+def test_light_arm_does_not_hold_at_the_tip(light):
+    # On three modes with saturating motors the tip ends 2.7 mm from the goal and rings up to
+    # 3.7 mm after t_f, against the 1.1 mm the final tolerances allow at the tip.
+    r, caught = light
+    ref = r.verification.refined
+    assert not ref.holds and r.verdict == flexdlcc.Verdict.OPTIMISED_MODEL_ONLY
+    assert ref.tip_tolerance == pytest.approx(1e-3 * 1.0 + 1e-4)
+    assert ref.delivered_tip_deviation > ref.tip_tolerance and ref.tip_residual_vibration > ref.tip_tolerance
+    assert ref.tip_residual_vibration >= ref.delivered_tip_deviation  # the window starts at t_f
+    assert "final_state" in ref.holds_failed and len(ref.holds_reasons) == 2
+    assert any("saturating motors" in m and "tip" in m for m in caught), caught
+    # the motors saturate: the command exceeds their bounds on the refined model
+    assert ref.worst_torque_violation > 1.0
+
+
+def test_tip_tolerances_are_the_final_tolerances_at_the_tip():
+    from flexdlcc.verify import tip_tolerances
+    link = lambda length, modes: Link(length, 1.0, 30.0, modes=modes)  # noqa: E731
+    arm = Arm([link(1.0, 1), link(0.5, 2), link(0.25, 0)])
+    p = Problem(arm, [Motor(4.0, 20.0)] * 3, start=[0.0, 0.0, 0.0], goal=[0.1, 0.1, 0.1], t_final=1.0, set_points=4,
+                final_tolerance=FinalTolerance(1e-3, 2e-3, 1e-4, 3e-3))
+    # joint 1 is 1.75 m from the tip, joint 2 0.75 m, joint 3 0.25 m; two flexible links
+    pos, speed = tip_tolerances(p)
+    assert pos == pytest.approx(1e-3 * 2.75 + 2 * 1e-4)
+    assert speed == pytest.approx(2e-3 * 2.75 + 2 * 3e-3)
+
+
+def test_residual_vibration_of_a_link_on_a_heavy_hub_is_its_modal_amplitude():
+    # A hub of 1e4 kg m^2 holds the joint still: a tip deflected by 1 mm at rest rings about the
+    # goal point with that amplitude (the mode shape is 1 at the tip), and nothing drifts.
+    from flexdlcc.verify import slowest_elastic_frequency, tip_residual_vibration
+    arm = Arm([Link(1.0, 1.0, 30.0, modes=1, hub_inertia=1e4)])
+    X = np.array([0.3, 1e-3, 0.0, 0.0])
+    goal = arm.tip_position([0.3, 0.0])
+    assert tip_residual_vibration(arm, X, np.array([0.3]), goal, 0.0, 0.0) == pytest.approx(1e-3, rel=1e-3)
+    # the window is two periods of the clamped-free mode, beta_1^2 sqrt(EI / (mu L^4))
+    assert slowest_elastic_frequency(arm, X[:2], 0.0, 0.0) == pytest.approx(1.87510407 ** 2 * math.sqrt(30.0),
+                                                                           rel=1e-3)
+
+
+def test_saturating_motors_deliver_their_torque_speed_line():
+    # A rigid link, J = 0.1 + 1/3 kg m^2, commanded 10 N m from rest by a motor of K1 = 4 N m,
+    # K2 = 0.2 N m s/rad: J qd' = K1 - K2 qd, so qd(t) = K1 / K2 (1 - exp(-K2 t / J)).
+    arm = Arm([Link(1.0, 1.0, 30.0, modes=0, hub_inertia=0.1)])
+    J = 0.1 + 1.0 / 3.0
+    motor = Motor(4.0, 20.0)
+    t = np.linspace(0.0, 1.0, 3)
+    sim = arm.simulate([0.0, 0.0], t, [[10.0], [10.0]], rtol=1e-12, samples_per_interval=4, motors=[motor])
+    qd = sim.states[:, 1]
+    exact = 4.0 / 0.2 * (1 - np.exp(-0.2 * sim.t / J))
+    np.testing.assert_allclose(qd, exact, rtol=1e-9, atol=1e-12)
+    free = arm.simulate([0.0, 0.0], t, [[10.0], [10.0]], rtol=1e-12, samples_per_interval=4)
+    np.testing.assert_allclose(free.states[:, 1], 10.0 * free.t / J, rtol=1e-9, atol=1e-12)
+    # within the line the motor delivers the command
+    inside = arm.simulate([0.0, 0.0], t, [[1.0], [1.0]], rtol=1e-12, motors=[motor])
+    np.testing.assert_allclose(inside.states[:, 1], 1.0 * inside.t / J, rtol=1e-9, atol=1e-12)
+    with pytest.raises(ValueError, match="motors must be 1 flexdlcc.Motor"):
+        arm.simulate([0.0, 0.0], t, [[1.0], [1.0]], motors=[motor, motor])
