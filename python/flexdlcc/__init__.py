@@ -22,10 +22,11 @@ __all__ = ["Arm", "Link", "Motor", "Simulation", "StateJacobians", "cases"]
 from .kinematics import TipPoint, inverse_kinematics
 from .problem import FinalTolerance, Problem, static_load_capacity
 from .solver import Solver, SolverOptions, Status, solve
-from .result import IterationRecord, RefinedVerification, Result, Verification
+from .result import IterationRecord, RefinedVerification, Result, Verdict, Verification
 from .minimum_time import MinimumTime, minimum_t_final
 from .sweep import SweepResult, sweep
+from .convergence import Convergence, Level, converge
 
 __all__ += ["TipPoint", "inverse_kinematics", "FinalTolerance", "Problem", "static_load_capacity",
             "Solver", "SolverOptions", "Status", "solve", "IterationRecord", "Result", "Verification", "RefinedVerification", "MinimumTime",
-            "minimum_t_final", "sweep", "SweepResult"]
+            "minimum_t_final", "sweep", "SweepResult", "Verdict", "converge", "Convergence", "Level"]

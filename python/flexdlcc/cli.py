@@ -8,8 +8,15 @@
     flexdlcc sweep PROBLEM.toml --goal-grid X0:X1:NX,Y0:Y1:NY --out DIR
                                   a payload map: one solve per grid point (flexdlcc.sweep)
 
-Exit codes: 0 converged and verified (simulate: the re-simulation meets every tolerance;
-plot: figures written), 1 the solver stopped without a verified optimum (simulate: a tolerance
+    flexdlcc converge PROBLEM.toml
+                                  a convergence study: set points, torque shape and modes
+                                  refined until the payload stops moving (flexdlcc.converge)
+
+Exit codes: 0 an answer that holds: converged, verified, and it holds on the refined model
+(converge: the study converged and its answer holds; simulate: the re-simulation meets every
+tolerance; plot: figures written), 3 verified on the optimised model only (the refined model
+says the answer does not hold there, or the check was off; converge: the study did not converge
+but its last level verified), 1 the solver stopped without a verified optimum (simulate: a tolerance
 is broken; sweep: some point's task failed with an exception, status 'error'), 2 bad input
 (nothing is written then; sweep: also an --out holding another sweep), 130 interrupted by
 Ctrl-C (case/solve: after the current LP; the best iterate so far is saved to --out, status
@@ -25,6 +32,8 @@ import sys
 import warnings
 
 from . import cases
+from .convergence import converge
+from .result import Verdict
 from .model import TORQUE_SHAPES
 from .solver import SolverOptions, solve
 
@@ -65,6 +74,16 @@ def _add_mode_continuation(p: argparse.ArgumentParser) -> None:
                         "each from the previous solution, e.g. 1 for a 3-mode arm")
 
 
+def _add_study(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--rtol", type=float, default=0.01,
+                   help="convergence study: the relative payload change that counts as converged (default 0.01)")
+    p.add_argument("--max-seconds", type=float, default=math.inf,
+                   help="convergence study: start no new level after this many seconds (default: no limit)")
+    p.add_argument("--max-modes", type=int, default=4, help="convergence study: most modes per link tried (default 4)")
+    p.add_argument("--max-set-points", type=int, default=960,
+                   help="convergence study: most set points tried (default 960)")
+
+
 def _mode_list(text: str | None) -> list[int] | None:
     """--mode-continuation's comma-separated mode counts."""
     if text is None:
@@ -91,6 +110,10 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--modes", type=int, default=None,
                    help="clamped-free modes per link of the case's arm (default: the case's, 1 on the paper arm)")
     _add_mode_continuation(c)
+    c.add_argument("--converge", action="store_true",
+                   help="a convergence study from the case (flexdlcc converge): set points doubled, held -> "
+                        "linear torques, one more mode per link, until the payload moves by at most --rtol")
+    _add_study(c)
     c.add_argument("--form", choices=("sparse", "condensed"), default="sparse", help="LP form")
     c.add_argument("--max-iterations", type=int, default=None, help="ILP iterations per stage (default 2000: one stage with the step projection)")
     c.add_argument("--out", default=None, help="folder for result.json, trajectory.npz and trajectory.csv")
@@ -136,6 +159,16 @@ def _parser() -> argparse.ArgumentParser:
                         "arm, motors, end points, times or torque grid) instead of refusing them (a warning says what differs)")
     m.add_argument("--out", default=None, help="folder for simulation.json and simulation.csv")
     _add_output(m)
+
+    v = sub.add_parser("converge", help="a convergence study of a problem file: its capacity refined in set "
+                                        "points, torque shape and modes until it stops moving")
+    v.add_argument("problem", help="problem file (TOML): the first level of the study")
+    _add_grid(v, "the file's")
+    _add_study(v)
+    v.add_argument("--out", default=None, help="folder for convergence.json, levels.csv, convergence.png, "
+                                               "result/ (the answer) and levels/NN/ (every level)")
+    v.add_argument("--no-plots", action="store_true", help="do not write convergence.png")
+    _add_output(v)
 
     p = sub.add_parser("plot", help="figures of a saved result folder")
     p.add_argument("result", help="result folder (result.json, trajectory.npz)")
@@ -194,7 +227,7 @@ def main(argv: list[str] | None = None) -> int:
             if getattr(args, "quiet", False):  # --quiet: no warnings (the refined-model check's either)
                 warnings.simplefilter("ignore")
             return {"case": _case, "solve": _solve, "simulate": _simulate, "plot": _plot,
-                    "sweep": _sweep}[args.command](args)
+                    "sweep": _sweep, "converge": _converge}[args.command](args)
     except _BadInput as exc:
         print(f"flexdlcc: error: {exc}", file=sys.stderr)
         return 2
@@ -308,6 +341,8 @@ def _case(args: argparse.Namespace) -> int:
         raise _BadInput(str(exc)) from None
     if args.plots:
         _need_matplotlib()
+    if args.converge:
+        return _study(args, problem, options, f"case {args.name}", plots=args.plots)
     result = _run_solve(problem, options)
     figures = []
     if args.out:
@@ -379,10 +414,69 @@ def _goal_missed(result, options: SolverOptions) -> bool:
     return bool(result.history) and result.history[-1].max_slack > options.slack_tol and not result.converged
 
 
+#: Exit code of each verdict (module docstring).
+EXIT_CODES = {Verdict.HOLDS: 0, Verdict.OPTIMISED_MODEL_ONLY: 3, Verdict.NOT_VERIFIED: 1}
+
+
 def _exit_code(result) -> int:
     if result.status == "interrupted":
         return 130  # the shell's code for SIGINT; the best iterate so far is saved
-    return 0 if result.converged and result.verified else 1
+    return EXIT_CODES[result.verdict]
+
+
+def _verdict_row(result) -> tuple:
+    """The summary's first line: the capacity and what it is worth."""
+    v = result.verdict
+    text = f"{result.payload_mass:.6g} kg, {v.describe()}"
+    r = result.verification.refined if result.verification is not None else None
+    if r is not None:
+        text += f" ({'/'.join(map(str, r.modes))} modes per link" + (
+            ")" if r.holds else ": " + "; ".join(r.holds_reasons) + ")")
+    elif v == Verdict.NOT_VERIFIED:
+        text += f" ({result.status})"
+    return ("capacity", text)
+
+
+# ---- converge -------------------------------------------------------------------------------
+def _converge(args: argparse.Namespace) -> int:
+    _check_out(args.out)
+    pf = _load(args)
+    try:
+        options = SolverOptions(**{**pf.solver, "progress": False if args.quiet else None})
+    except ValueError as exc:
+        raise _BadInput(f"{pf.path}: solver: {exc}") from None
+    if args.out and not args.no_plots:
+        _need_matplotlib()
+    return _study(args, pf.problem, options, f"problem {pf.path} ({pf.problem.name})",
+                  plots=bool(args.out) and not args.no_plots)
+
+
+def _study(args: argparse.Namespace, problem, options: SolverOptions, title: str, plots: bool) -> int:
+    """Run flexdlcc.converge, save it into --out, print it; the exit code of its verdict."""
+    for name in ("max_modes", "max_set_points"):
+        if getattr(args, name) < 1:
+            raise _BadInput(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    try:
+        study = converge(problem, rtol=args.rtol, options=options, max_modes=args.max_modes,
+                         max_set_points=args.max_set_points, max_seconds=args.max_seconds,
+                         progress=not (args.quiet or args.json))
+    except ValueError as exc:
+        raise _BadInput(str(exc)) from None
+    if args.out:
+        study.save(args.out, plots=plots)
+    if args.json:
+        d = study.summary()
+        if args.out:
+            d["saved"] = args.out
+        print(json.dumps(d, indent=2))
+    elif not args.quiet:
+        print(f"convergence study of {title}")
+        print(study.describe())
+        if args.out:
+            print(f"saved {args.out}")
+    if study.holds:
+        return 0
+    return EXIT_CODES[study.result.verdict] if study.result.verdict != Verdict.HOLDS else 3
 
 
 def _report(args, result, problem, title: str, figures: list) -> None:
@@ -396,7 +490,7 @@ def _report(args, result, problem, title: str, figures: list) -> None:
     if args.quiet:
         return
     v = result.verification
-    rows = [("problem", title),
+    rows = [_verdict_row(result), ("problem", title),
             ("grid", f"m = {problem.set_points}, scheme {problem.scheme_used}, n_sub {problem.n_sub_used}, "
                      f"w_max {problem.w_max:.4g} rad/s"),
             ("status", f"{result.status}: {result.message}"),
@@ -433,9 +527,14 @@ def _verification_rows(v) -> list:
         rows.append(("path deviation, all samples", f"{v.path_deviation:.3g} rad"))
     r = getattr(v, "refined", None)
     if r is not None:
-        rows.append((f"refined model ({'/'.join(map(str, r.modes))} modes)",
-                     f"{'verified' if r.verified else 'NOT verified'}: tip {r.tip_deviation:.3g} m from the goal, "
-                     f"tip speed {r.tip_speed:.3g} m/s, joint speed {r.joint_speed:.3g} rad/s at t_f"
+        name = f"refined model ({'/'.join(map(str, r.modes))} modes)"
+        rows.append((name, f"{'holds' if r.holds else 'does NOT hold'} with saturating motors: tip "
+                           f"{r.delivered_tip_deviation:.3g} m from the goal (tolerance {r.tip_tolerance:.3g} m), "
+                           f"tip speed {r.delivered_tip_speed:.3g} m/s (tolerance {r.tip_speed_tolerance:.3g} m/s) "
+                           f"at t_f, residual vibration {r.tip_residual_vibration:.3g} m"))
+        rows.append(("refined command", f"{'verified' if r.verified else 'NOT verified'} as commanded: exceeds the "
+                                        f"motor bounds by {r.worst_torque_violation:.3g} N m, joint speed "
+                                        f"{r.joint_speed:.3g} rad/s at t_f"
                      + ("" if r.verified else " (" + "; ".join(r.reasons) + ")")))
     return rows
 
@@ -516,10 +615,10 @@ def _problem_differs(stored, problem) -> list:
     """(field, description) for each field of the problem the torques were solved for (the
     `problem` of the result.json beside them) that differs from `problem`; [] when the same,
     or when there is no description to compare with."""
-    from .result import _plain
+    from .result import plain_data
     if not isinstance(stored, dict):
         return []
-    now = _plain(problem.describe())
+    now = plain_data(problem.describe())
     out = []
     for k in _FINGERPRINT:
         if k in stored and k in now and not _same(stored[k], now[k]):
@@ -534,7 +633,7 @@ def _problem_differs(stored, problem) -> list:
 
 def _simulate(args: argparse.Namespace) -> int:
     import numpy as np
-    from .result import _plain
+    from .result import plain_data
     from .verify import verify
     _check_out(args.out)
     if not 1e-14 <= args.rtol < 1:
@@ -566,7 +665,7 @@ def _simulate(args: argparse.Namespace) -> int:
     X = problem.rollout(T, mp, Ip)
     v = verify(problem, T, mp, Ip, X, rtol=args.rtol)
     from . import __version__
-    summary = _plain({"flexdlcc_version": __version__, "problem_file": pf.path, "name": problem.name,
+    summary = plain_data({"flexdlcc_version": __version__, "problem_file": pf.path, "name": problem.name,
                       "torques": args.torques, "problem_differs": [k for k, _ in differs],
                       "payload_mass": mp, "payload_inertia": Ip, "set_points": problem.set_points,
                       "scheme": problem.scheme_used, "n_sub": problem.n_sub_used,

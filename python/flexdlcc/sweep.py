@@ -402,8 +402,8 @@ def _row(key: str, point: Mapping[str, Any], status: str, message: str, seconds:
          "payload_mass": kw.get("payload_mass"), "payload_inertia": kw.get("payload_inertia"),
          "binding": kw.get("binding", ""), "iterations": kw.get("iterations", 0),
          "seconds": seconds, "message": message}
-    from .result import _plain
-    return _plain(r)
+    from .result import plain_data
+    return plain_data(r)
 
 
 def _read_row(folder: str) -> dict | None:
@@ -553,8 +553,8 @@ def _check(data: dict, source: str, axes: list, solver: dict) -> None:
 
 
 def _definition(data: dict, source: str, axes: list, solver: dict) -> dict:
-    from .result import _plain
-    return json.loads(json.dumps(_plain({"format": FORMAT, "problem": data, "axes": [[k, v] for k, v in axes],
+    from .result import plain_data
+    return json.loads(json.dumps(plain_data({"format": FORMAT, "problem": data, "axes": [[k, v] for k, v in axes],
                                          "solver": solver, "source": source}), default=str))
 
 

@@ -12,11 +12,12 @@ def test_case_json_and_saved_results(tmp_path):
     out = tmp_path / "res"
     p = run("case", "paper-two-link", "--set-points", "6", "--max-iterations", "3", "--quiet", "--json",
             "--out", str(out))
-    assert p.returncode in (0, 1), p.stderr
+    assert p.returncode in (0, 1, 3), p.stderr
     summary = json.loads(p.stdout)  # stdout is JSON only
     assert summary["problem"]["set_points"] == 6
     assert summary["iterations"] >= 1
-    assert (p.returncode == 0) == (summary["status"] == "converged" and summary["verified"])
+    assert (p.returncode == 0) == (summary["verdict"] == "holds")
+    assert (p.returncode in (0, 3)) == (summary["status"] == "converged" and summary["verified"])
     for f in ("result.json", "trajectory.npz", "trajectory.csv"):
         assert (out / f).stat().st_size > 0
 
@@ -25,12 +26,12 @@ def test_case_given_path_reports_the_end_state(tmp_path):
     """--path: the summary carries the path error; the end state the path fixes is reported
     with an infinite (null) tolerance; --path-end needs --path."""
     p = run("case", "paper-two-link", "--path", "--max-iterations", "3", "--quiet", "--json")
-    assert p.returncode in (0, 1), p.stderr
+    assert p.returncode in (0, 1, 3), p.stderr
     v = json.loads(p.stdout)["verification"]
     assert v["final_tolerance"]["deflection"] is None and v["final_tolerance"]["joint_position"] == 1e-3
     assert v["path_error"] <= 1e-4 + v["discretisation_gap"]
     p = run("case", "paper-two-link", "--path", "--path-end", "impose", "--max-iterations", "1", "--quiet", "--json")
-    assert p.returncode in (0, 1), p.stderr
+    assert p.returncode in (0, 1, 3), p.stderr
     assert json.loads(p.stdout)["verification"]["final_tolerance"]["deflection"] == 1e-4
     p = run("case", "paper-two-link", "--path-end", "impose", "--quiet")
     assert p.returncode == 2 and "--path-end needs --path" in p.stderr

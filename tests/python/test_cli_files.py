@@ -107,7 +107,7 @@ def test_solve_not_converged_exit_1_and_summary_table(tmp_path):
 def test_solve_json_with_verbose_progress_keeps_stdout_json(tmp_path):
     prob = write(tmp_path, TWO_LINK)
     p = run("solve", prob, "--json", "--verbose", "--set-points", "4")
-    assert p.returncode in (0, 1), p.stderr
+    assert p.returncode in (0, 1, 3), p.stderr
     s = json.loads(p.stdout)
     assert s["problem"]["set_points"] == 4
     # --verbose: one DEBUG log line per iteration on stderr, with the history record's fields
@@ -132,11 +132,12 @@ def test_there_are_the_three_examples():
 def test_example_loads_and_runs(example, tmp_path):
     p = run("solve", example, "--set-points", "4", "--max-iterations", "2", "--initial-torque", "zero",
             "--json", "--quiet", "--out", tmp_path / "o", "--format", "png")
-    assert p.returncode in (0, 1), p.stderr
+    assert p.returncode in (0, 1, 3), p.stderr
     s = json.loads(p.stdout)
     assert s["problem"]["set_points"] == 4
     assert s["iterations"] >= 1
-    assert (p.returncode == 0) == (s["status"] == "converged" and s["verified"])
+    assert (p.returncode == 0) == (s["verdict"] == "holds")
+    assert (p.returncode in (0, 3)) == (s["status"] == "converged" and s["verified"])
     for stem in FIGS:
         assert_png(tmp_path / "o" / f"{stem}.png")
 

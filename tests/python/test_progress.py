@@ -146,7 +146,7 @@ def test_cli_verbose_logs_every_iteration_and_quiet_prints_nothing(tmp_path, cap
     level, handlers = logger.level, list(logger.handlers)
     try:
         code = main(["solve", str(prob), "--json", "--verbose"])
-        assert code in (0, 1)
+        assert code in (0, 1, 3)
         cap = capsys.readouterr()
         import json
         s = json.loads(cap.out)  # stdout stays JSON
@@ -158,7 +158,7 @@ def test_cli_verbose_logs_every_iteration_and_quiet_prints_nothing(tmp_path, cap
         main(["solve", str(prob), "--json", "--verbose"])
         again = [l for l in capsys.readouterr().err.splitlines() if l.startswith("flexdlcc DEBUG: ")]
         assert len(again) == s["iterations"]
-        assert main(["solve", str(prob), "--quiet"]) in (0, 1)
+        assert main(["solve", str(prob), "--quiet"]) in (0, 1, 3)
         cap = capsys.readouterr()
         assert cap.err == ""
     finally:
