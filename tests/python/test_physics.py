@@ -650,3 +650,34 @@ def test_symbolic_static_stiffness(symbolic):
         Kfd = jacobian(grad, z, 1e-5)
         for j in range(n1):
             assert np.max(np.abs(Kc[:, j] - Kfd[:, j])) <= 1e-7 * np.abs(Kc).max()
+
+
+def test_damping_decays_a_single_mode_as_the_analytic_damped_oscillator():
+    """One mode on a link whose 1e8 kg m^2 hub holds the joint still: with modal damping ratio
+    zeta, delta(t) = delta0 e^(-zeta w t) (cos w_d t + zeta / sqrt(1 - zeta^2) sin w_d t),
+    w = beta_1^2 sqrt(EI / (mu L^4)), w_d = w sqrt(1 - zeta^2). The continuous model follows it,
+    and so do the discrete map's rollout and its Jacobians with damping."""
+    zeta, EI, d0 = 0.05, 30.0, 1e-3
+    arm = Arm([Link(1.0, 1.0, EI, modes=1, hub_inertia=1e8, damping_ratio=zeta)])
+    w = cf_root(1) ** 2 * math.sqrt(EI)
+    wd = w * math.sqrt(1 - zeta ** 2)
+    exact = lambda t: d0 * np.exp(-zeta * w * t) * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta ** 2)  # noqa: E731
+                                                    * np.sin(wd * t))
+    X0 = np.array([0.0, d0, 0.0, 0.0])
+    m, tf = 10, 1.0  # 1 s: the amplitude decays by e^-(zeta w) = 0.38
+    t = np.linspace(0.0, tf, m + 1)
+    sim = arm.simulate(X0, t, np.zeros((m, 1)), rtol=1e-11, samples_per_interval=50)
+    # the hub still turns a little (its coupling shifts w by ~1e-8 relative)
+    np.testing.assert_allclose(sim.states[:, 1], exact(sim.t), rtol=0, atol=2e-6 * d0)
+    assert np.abs(sim.states[sim.t > 0.8, 1]).max() < 0.5 * d0  # it did decay (to 0.38 d0 at 1 s)
+    X = arm.rollout(X0, np.zeros((m, 1)), scheme="rk4", n_sub=200, interval=tf / m)
+    np.testing.assert_allclose(X[:, 1], exact(t), rtol=0, atol=2e-6 * d0)
+    # the map's Jacobian with damping against central differences
+    Ta = np.array([0.3])
+    _, Px, _ = arm.discrete_map(X0, Ta, scheme="rk4", n_sub=20, interval=0.01)
+    num = jacobian(lambda x: arm.discrete_map(x, Ta, scheme="rk4", n_sub=20, interval=0.01, jacobians=False),
+                   X0, 1e-5 * np.array([1.0, d0, w * d0, w * d0]))
+    np.testing.assert_allclose(Px, num, rtol=1e-6, atol=1e-8)
+    undamped = Arm([Link(1.0, 1.0, EI, modes=1, hub_inertia=1e8)])
+    _, Px0, _ = undamped.discrete_map(X0, Ta, scheme="rk4", n_sub=20, interval=0.01)
+    assert np.abs(Px - Px0).max() > 1e-3  # the damping is in the Jacobian
