@@ -29,7 +29,8 @@ void def_along_trajectory(py::module_& m, const char* name, Run run, Convert con
 
 void expose_discretisation(py::module_& mod, py::module_& bench) {
   py::class_<DiscreteMap>(mod, "DiscreteMap",
-                          "The discrete map of one interval: scheme ('euler', 'trapezoid', 'rk4'), n_sub "
+                          "The discrete map of one interval: scheme ('euler', 'trapezoid', 'rk4', 'gauss2', "
+                          "'radau3'), n_sub "
                           "sub-steps, interval length Omega [s], torque 'hold' (T(j) over the interval) or "
                           "'linear' (from node T(j) to T(j+1); the trapezoid scheme is always linear).")
       .def(py::init([](const std::string& scheme, int n_sub, double Omega, const std::string& torque) {
@@ -62,6 +63,14 @@ void expose_discretisation(py::module_& mod, py::module_& bench) {
                (dm.linear_torque() ? "linear" : "hold") + "')";
       });
 
+  mod.def("butcher_tableau",
+          [](const std::string& scheme) {
+            const ButcherTableau& t = butcher_tableau(scheme_from_string(scheme));
+            return py::make_tuple(Mat(t.A), Vec(t.b), Vec(t.c));
+          },
+          py::arg("scheme"),
+          "(A, b, c) of a collocation scheme ('gauss2', 'radau3'): stages K_i = f(Y + h sum_j a_ij K_j, "
+          "tau(t + c_i h)), Y+ = Y + h sum_i b_i K_i.");
   mod.def("max_natural_frequency",
           convert_call(+[](const ArmModel& a, const Vec& z, double mp, double Ip) {
             return max_natural_frequency(a, z, payload(mp, Ip)); }, "z"),

@@ -4,9 +4,12 @@
 #include <Eigen/LU>
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <exception>
 #include <limits>
+#include <memory>
 #include <stdexcept>
+#include <vector>
 
 #include "flexdlcc/parallel.hpp"
 
@@ -16,7 +19,10 @@ Scheme scheme_from_string(const std::string& name) {
   if (name == "euler") return Scheme::Euler;
   if (name == "trapezoid") return Scheme::Trapezoid;
   if (name == "rk4") return Scheme::RK4;
-  throw std::invalid_argument("scheme must be one of 'euler', 'trapezoid', 'rk4', got '" + name + "'");
+  if (name == "gauss2") return Scheme::Gauss2;
+  if (name == "radau3") return Scheme::Radau3;
+  throw std::invalid_argument("scheme must be one of 'euler', 'trapezoid', 'rk4', 'gauss2', 'radau3', got '" + name +
+                              "'");
 }
 
 std::string scheme_name(Scheme s) {
@@ -24,8 +30,42 @@ std::string scheme_name(Scheme s) {
     case Scheme::Euler: return "euler";
     case Scheme::Trapezoid: return "trapezoid";
     case Scheme::RK4: return "rk4";
+    case Scheme::Gauss2: return "gauss2";
+    case Scheme::Radau3: return "radau3";
   }
   return "?";
+}
+
+bool is_collocation(Scheme s) { return s == Scheme::Gauss2 || s == Scheme::Radau3; }
+
+const ButcherTableau& butcher_tableau(Scheme s) {
+  // Hairer & Wanner, Solving ODEs II, tables IV.5.1 (Gauss, s = 2) and IV.5.6 (Radau IIA, s = 3).
+  static const ButcherTableau gauss2 = [] {
+    const double r = std::sqrt(3.0) / 6;
+    ButcherTableau t;
+    t.A.resize(2, 2);
+    t.A << 0.25, 0.25 - r, 0.25 + r, 0.25;
+    t.b.resize(2);
+    t.b << 0.5, 0.5;
+    t.c.resize(2);
+    t.c << 0.5 - r, 0.5 + r;
+    return t;
+  }();
+  static const ButcherTableau radau3 = [] {
+    const double r = std::sqrt(6.0);
+    ButcherTableau t;
+    t.A.resize(3, 3);
+    t.A << (88 - 7 * r) / 360, (296 - 169 * r) / 1800, (-2 + 3 * r) / 225,
+           (296 + 169 * r) / 1800, (88 + 7 * r) / 360, (-2 - 3 * r) / 225,
+           (16 - r) / 36, (16 + r) / 36, 1.0 / 9;
+    t.b = t.A.row(2).transpose();  // stiffly accurate: Y+ is the last stage point
+    t.c.resize(3);
+    t.c << (4 - r) / 10, (4 + r) / 10, 1.0;
+    return t;
+  }();
+  if (s == Scheme::Gauss2) return gauss2;
+  if (s == Scheme::Radau3) return radau3;
+  throw std::invalid_argument("scheme '" + scheme_name(s) + "' has no collocation tableau");
 }
 
 void DiscreteMap::validate() const {
@@ -95,6 +135,127 @@ void check_torques(int n, const DiscreteMap& map, const Eigen::Ref<const Mat>& T
                                 std::to_string(T.cols()));
 }
 
+
+// One sub-step Y -> Y+ of a collocation Runge-Kutta scheme (Butcher tableau A, b, c with s
+// stages): the stage derivatives K = [K_1; ...; K_s] solve G(K) = K_i - f(Y + h sum_j a_ij K_j,
+// tau_i) = 0 with tau_i the torque at the stage time c_i, and Y+ = Y + h sum_i b_i K_i.
+// The buffers live here so that the sub-steps of an interval reuse them.
+class CollocationStep {
+ public:
+  CollocationStep(const ButcherTableau& tab, int n1, int n, int np)
+      : tab_(tab), s_(tab.stages()), ns_(2 * n1), stages_(s_, Eval(n1, n, np)), start_(n1, n, np) {
+    K_.resize(s_ * ns_);
+    G_.resize(s_ * ns_);
+    M_.resize(s_ * ns_, s_ * ns_);
+  }
+
+  // wa(lam), wb(lam): weights of T(j), T(j+1) at the fraction lam of the interval; la, lb: the
+  // sub-step's start and end fractions. With jac, Sx = dY+/dY and Sp = dY+/dp (implicit function
+  // theorem at the converged stages).
+  template <class Weights>
+  void step(const ArmModel& model, DynamicsData& data, const DiscreteMap& map, double h, double la, double lb,
+            Weights held, bool linear, const Vec& Ta, const Vec& Tb, const Payload& pl, Vec& Y, bool jac, Mat& Sx,
+            Mat& Sp) {
+    const int N = s_ * ns_;
+    std::vector<double> lam(s_);
+    for (int i = 0; i < s_; ++i) lam[i] = la + tab_.c[i] * (lb - la);
+    auto eval_stages = [&](bool with_jac) {
+      for (int i = 0; i < s_; ++i) {
+        stage_point(Y, h, i);
+        eval(model, data, Ys_, Ta, Tb, held(lam[i]), lam[i], linear, pl, stages_[i], with_jac);
+      }
+    };
+    // Newton from K = 0 (every stage point at Y; an explicit predictor lands outside Newton's
+    // basin on a stiff arm, as for the trapezoid), first with the simplified matrix
+    // I - h A (x) fX(Y) at the sub-step start; refactored at the current stage points
+    // (exact Newton) whenever the iteration contracts slowly.
+    K_.setZero();
+    eval(model, data, Y, Ta, Tb, held(lam[0]), lam[0], linear, pl, start_, true);
+    factor([&](int) -> const Mat& { return start_.fX; }, h);
+    bool exact = false, refactor = false, converged = false;
+    double prev_step = std::numeric_limits<double>::infinity();
+    const double scale = 1 + Y.lpNorm<Eigen::Infinity>();
+    eval_stages(false);
+    for (int it = 0; it < map.newton_max_iter; ++it) {
+      if (refactor) {
+        factor([&](int i) -> const Mat& { return stages_[i].fX; }, h);
+        exact = true;
+        refactor = false;
+      }
+      for (int i = 0; i < s_; ++i) G_.segment(ns_ * i, ns_) = K_.segment(ns_ * i, ns_) - stages_[i].f;
+      dK_ = lu_.solve(G_);
+      K_ -= dK_;
+      if (!K_.allFinite()) break;
+      const double step = h * dK_.lpNorm<Eigen::Infinity>();
+      // Converged at newton_tol; or stalled at the round-off floor of f with an exact matrix
+      // (the step no longer shrinks and is already below 1e-9), as the trapezoid does.
+      if (step <= map.newton_tol * scale || (exact && step <= 1e-9 * scale && step >= 0.5 * prev_step)) {
+        converged = true;
+        break;
+      }
+      refactor = it > 0 && step > 0.25 * prev_step;
+      exact = false;
+      prev_step = step;
+      eval_stages(refactor);
+    }
+    if (!converged)
+    {
+      char tol[32];
+      std::snprintf(tol, sizeof tol, "%g", map.newton_tol);
+      throw std::runtime_error(scheme_name(map.scheme) + ": Newton on the stage equations did not converge to " +
+                               tol + " within " + std::to_string(map.newton_max_iter) +
+                               " iterations (step too large for this arm?)");
+    }
+    Vec dY = Vec::Zero(ns_);
+    for (int i = 0; i < s_; ++i) dY += tab_.b[i] * K_.segment(ns_ * i, ns_);
+    if (jac) {
+      // dG/dK = I - h diag(fX_i) (A (x) I), dG/dY = -[fX_i], dG/dp = -[fp_i]: so
+      // dK/d[Y, p] = (dG/dK)^-1 [fX_i, fp_i], at the converged stage points.
+      eval_stages(true);
+      factor([&](int i) -> const Mat& { return stages_[i].fX; }, h);
+      const int np = static_cast<int>(stages_[0].fp.cols());
+      rhs_.resize(N, ns_ + np);
+      for (int i = 0; i < s_; ++i) {
+        rhs_.block(ns_ * i, 0, ns_, ns_) = stages_[i].fX;
+        rhs_.block(ns_ * i, ns_, ns_, np) = stages_[i].fp;
+      }
+      dK_dq_ = lu_.solve(rhs_);
+      Sx.setIdentity(ns_, ns_);
+      Sp.setZero(ns_, np);
+      for (int i = 0; i < s_; ++i) {
+        Sx += (h * tab_.b[i]) * dK_dq_.block(ns_ * i, 0, ns_, ns_);
+        Sp += (h * tab_.b[i]) * dK_dq_.block(ns_ * i, ns_, ns_, np);
+      }
+    }
+    Y += h * dY;
+  }
+
+ private:
+  // Ys_ = Y + h sum_j a_ij K_j.
+  void stage_point(const Vec& Y, double h, int i) {
+    Ys_ = Y;
+    for (int j = 0; j < s_; ++j)
+      if (tab_.A(i, j) != 0) Ys_ += (h * tab_.A(i, j)) * K_.segment(ns_ * j, ns_);
+  }
+  // LU of I - h [a_ij fX_i] (block row i scaled by stage i's Jacobian).
+  template <class StageJacobian>
+  void factor(StageJacobian fX, double h) {
+    for (int i = 0; i < s_; ++i) {
+      const Mat& Ji = fX(i);
+      for (int j = 0; j < s_; ++j) M_.block(ns_ * i, ns_ * j, ns_, ns_) = (-h * tab_.A(i, j)) * Ji;
+    }
+    M_.diagonal().array() += 1.0;
+    lu_.compute(M_);
+  }
+
+  const ButcherTableau& tab_;
+  const int s_, ns_;
+  std::vector<Eval> stages_;
+  Eval start_;
+  Vec K_, G_, dK_, Ys_;
+  Mat M_, rhs_, dK_dq_;
+  Eigen::PartialPivLU<Mat> lu_;
+};
 }  // namespace
 
 void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& map,
@@ -128,6 +289,8 @@ void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& 
   }
   if (record) J->sub_x.resize(n1 + n, map.n_sub - 1);
   Eval e1(n1, n, np), e2(n1, n, np), e3(n1, n, np), e4(n1, n, np);
+  std::unique_ptr<CollocationStep> collocation;
+  if (is_collocation(map.scheme)) collocation = std::make_unique<CollocationStep>(butcher_tableau(map.scheme), n1, n, np);
   const Mat I = Mat::Identity(ns, ns);
   // RK4's stages and the chain rule through them, allocated by their first assignment (once an
   // interval, and the chain rule's only with Jacobians); the products are small (2 n1 <= a few
@@ -223,6 +386,10 @@ void interval_map(const ArmModel& model, DynamicsData& data, const DiscreteMap& 
         Y = Yn;
         break;
       }
+      case Scheme::Gauss2:
+      case Scheme::Radau3:
+        collocation->step(model, data, map, h, la, lb, held, linear, TaV, TbV, pl, Y, jac, Sx, Sp);
+        break;
     }
     check_finite_state(Y, "interval_map");
     const int w = n1 + n;

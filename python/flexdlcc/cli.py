@@ -25,7 +25,7 @@ import sys
 import warnings
 
 from . import cases
-from .model import TORQUE_SHAPES
+from .model import SCHEMES, TORQUE_SHAPES
 from .solver import SolverOptions, solve
 
 CASES = {"paper-two-link": (cases.paper_two_link, cases.paper_two_link_path)}
@@ -53,7 +53,8 @@ def _add_output(p: argparse.ArgumentParser) -> None:
 
 def _add_grid(p: argparse.ArgumentParser, default_note: str) -> None:
     p.add_argument("--set-points", type=int, default=None, help=f"number of intervals m (default: {default_note})")
-    p.add_argument("--scheme", choices=("euler", "trapezoid", "rk4"), default=None, help="discrete map (default rk4)")
+    p.add_argument("--scheme", choices=SCHEMES, default=None,
+                   help="discrete map (default rk4; gauss2, radau3: implicit, A-stable)")
     p.add_argument("--n-sub", type=int, default=None, help="sub-steps per interval (default: from the highest frequency)")
     p.add_argument("--torque", choices=TORQUE_SHAPES, default=None,
                    help="torque held over each interval or linear between nodes (default: the scheme's, hold for rk4)")

@@ -453,7 +453,7 @@ class Arm:
 
 
 #: The discrete maps (docs/method.md §2.1).
-SCHEMES = ("euler", "trapezoid", "rk4")
+SCHEMES = ("euler", "trapezoid", "rk4", "gauss2", "radau3")
 #: The torque between two nodes: held over the interval, or linear to the next node.
 TORQUE_SHAPES = ("hold", "linear")
 

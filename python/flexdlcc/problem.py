@@ -16,6 +16,8 @@ from .model import SCHEMES, TORQUE_SHAPES, Arm, Motor
 __all__ = ["Problem", "FinalTolerance", "static_load_capacity", "holding_torque", "unheld_joints", "choose_sub_steps"]
 
 #: h * w_max bounds of docs/method.md §2.3: accurate (rk4, trapezoid) and stable (rk4) step sizes.
+#: The implicit collocation schemes (gauss2, radau3) are A-stable: no h * w_max bound, only
+#: their phase / amplitude error limits n_sub.
 ACCURATE_H_OMEGA = 0.5
 RK4_STABLE_H_OMEGA = 2.8
 #: Accumulated phase error [rad] of the fastest mode allowed by the default n_sub.
@@ -123,13 +125,39 @@ def unheld_joints(problem: "Problem") -> list[str]:
     return out
 
 
+#: Schemes stable at any h w (implicit collocation Runge-Kutta).
+A_STABLE_SCHEMES = ("gauss2", "radau3")
+
+
 def _phase_error(scheme: str, hw: float, steps: int) -> float:
-    """Accumulated phase error [rad] of an undamped mode over `steps` steps of h w = hw."""
+    """Accumulated phase error [rad] of an undamped mode over `steps` steps of h w = hw
+    (leading term; for radau3 also its amplitude loss, relative to the mode's amplitude).
+
+    A Runge-Kutta step maps a mode y' = i w y by its stability function R(i x), x = h w;
+    per step the error against e^(i x) is that of R as a Pade approximant of exp:
+    gauss2 ((2,2) Pade, order 4): |R(ix)| = 1 and the phase lags by x^5 / 720;
+    radau3 ((2,3) Pade, order 5): the amplitude falls by x^6 / 7200 and the phase lags by
+    x^7 / 42000 (constants k! j! / ((k+j)! (k+j+1)!) of the (k, j) Pade error, and measured
+    on R(ix) from the Butcher tableau, tests/python/test_discretisation.py)."""
     if scheme == "rk4":
         return steps * hw ** 5 / 120
     if scheme == "trapezoid":
         return steps * hw ** 3 / 12
+    if scheme == "gauss2":
+        return steps * hw ** 5 / 720
+    if scheme == "radau3":
+        return steps * (hw ** 6 / 7200 + hw ** 7 / 42000)
     return math.inf
+
+
+def stability_function(scheme: str, z: complex) -> complex:
+    """R(z) of one step of an implicit collocation scheme on y' = lambda y, z = h lambda:
+    gauss2 the (2,2) Pade approximant of exp(z), radau3 the (2,3) one."""
+    if scheme == "gauss2":
+        return (1 + z / 2 + z * z / 12) / (1 - z / 2 + z * z / 12)
+    if scheme == "radau3":
+        return (1 + 2 * z / 5 + z * z / 20) / (1 - 3 * z / 5 + 3 * z * z / 20 - z ** 3 / 60)
+    raise ValueError(f"no stability function for scheme {scheme!r}")
 
 
 def choose_sub_steps(scheme: str, interval: float, w_max: float, n_sub: int | None,
@@ -139,9 +167,14 @@ def choose_sub_steps(scheme: str, interval: float, w_max: float, n_sub: int | No
 
     Default: the smallest n_sub with h w_max <= 0.5 whose accumulated phase error of the
     w_max mode over the `intervals` intervals stays below phase_tol [rad] (the fast mode of a
-    light arm is excited by every torque step, so its phase decides the final state)."""
-    need = max(1, math.ceil(interval * w_max / ACCURATE_H_OMEGA))
-    if scheme in ("rk4", "trapezoid") and w_max > 0:
+    light arm is excited by every torque step, so its phase decides the final state).
+    gauss2 and radau3 are A-stable: no h w_max bound, the smallest n_sub whose phase error
+    (radau3: and amplitude loss) stays below phase_tol (see _phase_error); an explicit smaller
+    n_sub is stable, and the warning says how far the w_max mode drifts (gauss2) or is damped
+    (radau3)."""
+    a_stable = scheme in A_STABLE_SCHEMES
+    need = 1 if a_stable else max(1, math.ceil(interval * w_max / ACCURATE_H_OMEGA))
+    if scheme in ("rk4", "trapezoid", *A_STABLE_SCHEMES) and w_max > 0:
         while _phase_error(scheme, interval * w_max / need, intervals * need) > phase_tol:
             need = max(need + 1, int(need * 1.1))
     if n_sub is None:
@@ -157,6 +190,16 @@ def choose_sub_steps(scheme: str, interval: float, w_max: float, n_sub: int | No
         msg = (f"rk4 is unstable at h w_max = {hw:.3g} > {RK4_STABLE_H_OMEGA} (w_max = {w_max:.4g} rad/s); "
                f"use n_sub >= {math.ceil(interval * w_max / RK4_STABLE_H_OMEGA)} for stability, "
                f">= {need} for accuracy")
+    elif n_sub < need and a_stable:
+        steps = intervals * n_sub
+        R = stability_function(scheme, 1j * hw)
+        if scheme == "gauss2":
+            drift = abs(math.remainder(steps * (hw - math.atan2(R.imag, R.real)), 2 * math.pi))
+            what = f"drifts by {drift:.3g} rad of phase over the motion (amplitude kept)"
+        else:
+            what = f"is damped to {abs(R) ** steps:.3g} of its amplitude over the motion"
+        msg = (f"{scheme} is stable but inaccurate at h w_max = {hw:.3g}: the {w_max:.4g} rad/s mode {what}; "
+               f"the minimum n_sub for {phase_tol} rad is {need}")
     elif n_sub < need:
         msg = (f"{scheme} is inaccurate at h w_max = {hw:.3g}: the {w_max:.4g} rad/s mode drifts by "
                f"{_phase_error(scheme, hw, intervals * n_sub):.3g} rad of phase over the motion; "
@@ -177,8 +220,11 @@ class Problem:
       the path and the held torques fix (docs/method.md §4.6), are not imposed but reported by the
       verification; 'impose': the final-state rows with their slacks as on a free path (the
       ILP then trades payload for a smaller end-state error: 0 kg on the paper case).
-    scheme: 'euler', 'trapezoid' or 'rk4' (None: rk4); n_sub: sub-steps per interval (None:
-      chosen so that h w_max <= 0.5, w_max the highest linearised frequency).
+    scheme: 'euler', 'trapezoid', 'rk4', or the implicit A-stable collocation schemes 'gauss2'
+      (Gauss-Legendre, order 4) and 'radau3' (Radau IIA, order 5, damps unresolved modes)
+      (None: rk4); n_sub: sub-steps per interval (None: chosen so that h w_max <= 0.5 (explicit)
+      and the w_max mode's phase error stays below PHASE_TOL, w_max the highest linearised
+      frequency).
     torque: 'hold' (m torques, each held over its interval) or 'linear' (m + 1 node torques,
       linear in between: continuous, so a change of torque does not step every mode into
       ringing); None: the scheme's own ('linear' for trapezoid, else 'hold').

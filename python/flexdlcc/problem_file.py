@@ -6,7 +6,7 @@ Layout (SI units; every key optional unless marked *):
     name = "my-arm"
     t_final* = 1.0                 # [s]
     set_points = 30                # intervals m
-    scheme = "rk4"                 # euler | trapezoid | rk4
+    scheme = "rk4"                 # euler | trapezoid | rk4 | gauss2 | radau3
     n_sub = 42                     # sub-steps per interval (default: from w_max)
 
     [arm]
@@ -252,7 +252,7 @@ def parse_problem(data: dict, source: str = "<problem>") -> ProblemFile:
     """Validate a problem description (the parsed TOML) and build the Problem."""
     import warnings
     from .kinematics import TipPoint, inverse_kinematics
-    from .model import TORQUE_SHAPES, Arm, Link, Motor
+    from .model import SCHEMES, TORQUE_SHAPES, Arm, Link, Motor
     from .problem import FinalTolerance, Problem
 
     c = _Checker(source)
@@ -262,7 +262,7 @@ def parse_problem(data: dict, source: str = "<problem>") -> ProblemFile:
         c.fail("name", name, "expected a string")
     t_final = c.real(data["t_final"], "t_final", 0.0, True, unit="s")
     set_points = c.integer(data.get("set_points", 30), "set_points", 2, 100000)
-    scheme = c.choice(data["scheme"], "scheme", ("euler", "trapezoid", "rk4")) if "scheme" in data else None
+    scheme = c.choice(data["scheme"], "scheme", SCHEMES) if "scheme" in data else None
     n_sub = c.integer(data["n_sub"], "n_sub", 1, 100000) if "n_sub" in data else None
     torque = c.choice(data["torque"], "torque", TORQUE_SHAPES) if "torque" in data else None
 

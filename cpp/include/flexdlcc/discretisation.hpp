@@ -8,12 +8,26 @@
 
 namespace flexdlcc {
 
-enum class Scheme { Euler, Trapezoid, RK4 };
+// Gauss2 (2-stage Gauss-Legendre, order 4, A-stable, |R(iy)| = 1) and Radau3 (3-stage Radau
+// IIA, order 5, L-stable: damps unresolved fast modes) are implicit collocation Runge-Kutta
+// schemes: their step is not limited by the arm's top modal frequency.
+enum class Scheme { Euler, Trapezoid, RK4, Gauss2, Radau3 };
 
 Scheme scheme_from_string(const std::string& name);
 std::string scheme_name(Scheme s);
-// The trapezoid scheme always holds torque linear between nodes T(j), T(j+1).
+// The trapezoid scheme always holds torque linear between nodes T(j), T(j+1); the others
+// (rk4, the collocation schemes) take the torque held or linear, as DiscreteMap::torque says.
 inline bool torque_is_linear(Scheme s) { return s == Scheme::Trapezoid; }
+
+// Butcher tableau of a collocation scheme (gauss2, radau3): stages K_i = f(Y + h sum_j a_ij K_j,
+// tau(t + c_i h)), Y+ = Y + h sum_i b_i K_i. invalid_argument for the other schemes.
+struct ButcherTableau {
+  Mat A;
+  Vec b, c;
+  int stages() const { return static_cast<int>(b.size()); }
+};
+bool is_collocation(Scheme s);
+const ButcherTableau& butcher_tableau(Scheme s);
 
 // The torque between two nodes: held at T(j) over [t_j, t_j+1], or linear from T(j) to
 // T(j+1) (continuous at the nodes: a torque step excites every mode, a ramp far less).
@@ -24,7 +38,7 @@ struct DiscreteMap {
   int n_sub = 1;        // sub-steps per interval (>= 1)
   double Omega = 0.0;   // interval length [s]
   TorqueShape torque = TorqueShape::Held;  // (the trapezoid scheme is linear regardless)
-  double newton_tol = 1e-12;
+  double newton_tol = 1e-12;  // implicit schemes (trapezoid, gauss2, radau3)
   int newton_max_iter = 50;
   // m + 1 torque nodes T(1..m+1), linear in between, instead of m held torques.
   bool linear_torque() const { return torque == TorqueShape::Linear || torque_is_linear(scheme); }
