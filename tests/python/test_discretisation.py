@@ -119,7 +119,7 @@ def test_order_by_interval_halving(scheme, order, ms):
     assert np.all(np.abs(p - order) < 0.06 * order + 0.04), p
 
 
-@pytest.mark.parametrize("scheme", ["euler", "rk4", "trapezoid"])
+@pytest.mark.parametrize("scheme", ["euler", "rk4", "trapezoid", "gauss2", "radau3"])
 @pytest.mark.parametrize("n_sub", [1, 3])
 def test_rollout_equals_repeated_discrete_map(scheme, n_sub):
     arm = soft_arm()
@@ -246,3 +246,163 @@ def test_trapezoid_paper_faithful_step_converges():
     res = Xn - X - h / 2 * (arm.state_derivative(X, Ta, 0.5, 0.001) + arm.state_derivative(Xn, Tb, 0.5, 0.001))
     assert np.abs(res).max() <= 1e-9 * (1 + np.abs(Xn).max())
     assert np.abs(Xn[:2] - X[:2]).max() < 0.5  # the physical root, not a spurious one
+
+
+# ------------------------------------------------------------------------------------------
+# The implicit collocation maps gauss2 (order 4) and radau3 (order 5).
+
+COLLOCATION_ORDER_CASES = [("gauss2", 4, [4, 8, 16, 32]), ("radau3", 5, [4, 8, 16, 32])]
+
+
+@pytest.mark.parametrize("torque", ["hold", "linear"])
+@pytest.mark.parametrize("scheme, order, n_subs", COLLOCATION_ORDER_CASES)
+def test_collocation_order_by_substep_halving(references, scheme, order, n_subs, torque):
+    """m = 4 intervals, n_sub doubled: the error at all nodes against simulate (rtol 1e-12) falls
+    by 2^4 (gauss2) / 2^5 (radau3), held or linear torque (the stages read the torque at
+    their own times c_i). Measured orders in the print of a verbose run."""
+    arm, held, lin = references
+    T, ref = (T_LIN, lin) if torque == "linear" else (T_HELD, held)
+    errs = []
+    for ns in n_subs:
+        Xs = arm.rollout(X0, T, scheme=scheme, n_sub=ns, interval=T_F / M_INT, torque=torque)
+        errs.append(np.abs(Xs - ref).max() / np.abs(ref).max())
+    p = observed_orders(errs)
+    print(f"{scheme} {torque}: n_sub {n_subs}, relative errors {np.array(errs)}, observed orders {p}")
+    assert np.all(np.abs(p - order) < 0.5), p
+    assert errs[-1] < {"gauss2": 1e-7, "radau3": 1e-9}[scheme], errs
+
+
+def _top_mode(arm, z):
+    """The fastest free-joint mode at z: (w [rad/s], M-normalised shape phi, mass matrix M)."""
+    import scipy.linalg
+    M = arm.mass_matrix(z)
+    K = arm.static_stiffness(z)
+    w2, phi = scipy.linalg.eigh(0.5 * (K + K.T), M)
+    return math.sqrt(w2[-1]), phi[:, -1], M
+
+
+def test_collocation_maps_are_a_stable_on_the_stiff_arm():
+    """The paper arm with 3 modes per link (w_max ~ 3100 rad/s) on the paper grid (Omega = 1/30 s),
+    n_sub = 1: h w_max ~ 100, far past rk4's stability limit 2.8. Zero torque, from rest with a
+    small deflection along the top mode, 30 intervals: rk4 blows up; gauss2 and radau3 stay
+    bounded; gauss2 (|R(iy)| = 1) keeps the top mode's amplitude, radau3 (L-stable) damps it."""
+    arm, _ = flexdlcc.cases.paper_two_link_arm(modes=3)
+    n, n1 = arm.n_links, arm.n_coordinates
+    z0 = np.zeros(n1)
+    z0[1] = math.pi / 2
+    w, phi, M = _top_mode(arm, z0)
+    Omega, m = 1 / 30, 30
+    assert Omega * w > 50
+    amp0 = 1e-6  # modal amplitude (phi^T M phi = 1): a tiny, linear-regime deflection
+    X0s = np.concatenate([z0 + amp0 * phi, np.zeros(n1)])
+
+    def top_amplitude(X):
+        a = phi @ M @ (X[:n1] - z0)
+        b = phi @ M @ X[n1:] / w
+        return math.hypot(a, b)
+
+    T = np.zeros((m, n))
+    with pytest.raises(RuntimeError):
+        Xs = arm.rollout(X0s, T, scheme="rk4", n_sub=1, interval=Omega)
+        # (if the map does not throw, it must at least have grown without bound)
+        assert np.abs(Xs[-1]).max() < 1e3, "rk4 at h w_max ~ 100 should be unstable"
+    amps = {}
+    for scheme in ("gauss2", "radau3"):
+        Xs = arm.rollout(X0s, T, scheme=scheme, n_sub=1, interval=Omega)
+        assert np.all(np.isfinite(Xs))
+        amps[scheme] = np.array([top_amplitude(X) for X in Xs]) / amp0
+        # bounded: joint angles stay at the start, speeds and deflections at the start's scale
+        assert np.abs(Xs[:, :n] - z0[:n]).max() < 1e-3, scheme
+        assert np.abs(Xs[:, n1:]).max() < 10 * amp0 * w * np.abs(phi).max(), scheme
+    print(f"top mode w = {w:.1f} rad/s, h w = {Omega * w:.1f}: amplitude / initial, gauss2 "
+          f"{amps['gauss2'][[1, 10, 30]]}, radau3 {amps['radau3'][[1, 10, 30]]}")
+    assert np.all(np.abs(amps["gauss2"] - 1) < 0.05), amps["gauss2"]
+    assert amps["radau3"][-1] < 1e-6 and amps["radau3"][1] < 0.1, amps["radau3"]
+
+
+@pytest.mark.parametrize("scheme", ["gauss2", "radau3"])
+def test_stability_function_and_phase_error_constants(scheme):
+    """problem.stability_function is R(z) = 1 + z b^T (I - z A)^-1 1 of the C++ tableau, and the
+    leading phase / amplitude errors that choose_sub_steps uses (_phase_error) are R's: gauss2
+    |R(ix)| = 1, phase lag x^5 / 720; radau3 amplitude loss x^6 / 7200, phase lag x^7 / 42000."""
+    from flexdlcc import _core
+    from flexdlcc.problem import _phase_error, stability_function
+    A, b, c = _core.butcher_tableau(scheme)
+    np.testing.assert_allclose(A.sum(axis=1), c, atol=1e-15)
+    for z in (0.3j, 2j, 50j, -1.0, -200.0 + 3j, 0.5 + 0.5j):
+        R = 1 + z * b @ np.linalg.solve(np.eye(len(b)) - z * A, np.ones(len(b)))
+        assert abs(stability_function(scheme, z) - R) < 1e-13 * max(1, abs(R))
+    for x in ((0.02, 0.05) if scheme == "gauss2" else (0.05, 0.1)):  # above round-off of 1 - |R|
+        R = stability_function(scheme, 1j * x)
+        lag, loss = x - math.atan2(R.imag, R.real), 1 - abs(R)
+        if scheme == "gauss2":
+            assert abs(loss) < 1e-15
+            assert lag * 720 / x ** 5 == pytest.approx(1, rel=2e-3)
+            assert _phase_error(scheme, x, 10) == pytest.approx(10 * lag, rel=2e-3)
+        else:
+            assert loss * 7200 / x ** 6 == pytest.approx(1, rel=2e-3)
+            assert lag * 42000 / x ** 7 == pytest.approx(1, rel=2e-3)
+            assert _phase_error(scheme, x, 10) == pytest.approx(10 * (loss + lag), rel=2e-3)
+    # A-stable: |R| <= 1 on the imaginary axis and in the left half plane; radau3 L-stable
+    for y in (1.0, 10.0, 1e3):
+        assert abs(stability_function(scheme, 1j * y)) <= 1 + 1e-15
+        assert abs(stability_function(scheme, -y + 1j * y)) < 1
+    if scheme == "radau3":
+        assert abs(stability_function(scheme, 1e6j)) < 1e-5
+
+
+def test_choose_sub_steps_for_the_a_stable_schemes():
+    """gauss2 / radau3: the default n_sub is set by the phase-error tolerance alone (no h w_max
+    bound, fewer than rk4's); an explicit n_sub = 1 far past rk4's limit is stable and warns of
+    the phase drift (gauss2) or the damping (radau3); rk4's rule is unchanged."""
+    from flexdlcc.problem import PHASE_TOL, _phase_error, choose_sub_steps
+    Omega, w, m = 1 / 30, 1044.7, 30
+    rk4, msg = choose_sub_steps("rk4", Omega, w, None, m)
+    assert msg is None
+    for scheme in ("gauss2", "radau3"):
+        need, msg = choose_sub_steps(scheme, Omega, w, None, m)
+        assert msg is None and need < rk4
+        assert _phase_error(scheme, Omega * w / need, m * need) <= PHASE_TOL
+        least = next(k for k in range(1, rk4 + 1) if _phase_error(scheme, Omega * w / k, m * k) <= PHASE_TOL)
+        assert least <= need <= 1.1 * least + 1  # the search grows n_sub by 10 %, as for rk4
+        ns, msg = choose_sub_steps(scheme, Omega, w, 1, m)
+        assert ns == 1 and "stable but inaccurate" in msg
+        assert ("drifts" if scheme == "gauss2" else "damped") in msg
+    # slow modes: one sub-step suffices
+    assert choose_sub_steps("gauss2", Omega, 3.0, None, m)[0] == 1
+
+
+@pytest.mark.filterwarnings("ignore:.*stable but inaccurate")
+def test_collocation_schemes_are_wired_everywhere():
+    """gauss2 / radau3 by name through the bindings, Arm, Problem, problem files and the CLI;
+    torque held or linear (as rk4); rk4 stays the default."""
+    from flexdlcc import _core
+    from flexdlcc.cli import _parser
+    from flexdlcc.model import SCHEMES
+    from flexdlcc.problem_file import parse_problem
+    assert {"gauss2", "radau3"} <= set(SCHEMES)
+    for scheme in ("gauss2", "radau3"):
+        assert _core.DiscreteMap(scheme, 2, 0.1).linear_torque is False
+        dm = _core.DiscreteMap(scheme, 2, 0.1, "linear")
+        assert dm.scheme == scheme and dm.linear_torque and dm.torque_params(2) == 4
+        assert repr(_core.DiscreteMap(scheme, 3, 0.1, "hold")) == f"DiscreteMap('{scheme}', n_sub=3, Omega=0.1, torque='hold')"
+        for torque in ("hold", "linear"):
+            p = flexdlcc.cases.paper_two_link(set_points=4, scheme=scheme, n_sub=2, torque=torque)
+            assert p.scheme_used == scheme and p.n_sub_used == 2 and p.describe()["scheme"] == scheme
+            T = np.full((p.torque_nodes, 2), 0.05)
+            X = p.rollout(T, 0.3, 0.0)
+            lin = p.linearise(X, T, 0.3, 0.0)
+            assert lin.psi_p.shape == (4, p.arm.n_state, (4 if torque == "linear" else 2) + 2)
+            assert lin.substep_values.shape == (4, p.arm.n_coordinates + 2)
+            np.testing.assert_allclose(lin.next_states, X[1:], rtol=0, atol=1e-13)
+        data = {"t_final": 1.0, "scheme": scheme, "n_sub": 3,
+                "arm": {"links": [{"length": 1.0, "mass_per_length": 1.0, "EI": 50.0}] * 2},
+                "motors": {"stall_torque": 5.0, "no_load_speed": 3.0}, "start": {"q": [0.0, 1.0]},
+                "goal": {"q": [0.5, 1.0]}}
+        pf = parse_problem(data)
+        assert pf.problem.scheme_used == scheme and pf.problem.n_sub_used == 3
+        args = _parser().parse_args(["case", "paper-two-link", "--scheme", scheme])
+        assert args.scheme == scheme
+    assert flexdlcc.cases.paper_two_link().scheme_used == "rk4"
+    with pytest.raises(ValueError, match="gauss2"):
+        _core.DiscreteMap("gauss3", 1, 0.1)

@@ -173,7 +173,7 @@ def soft_arm():
                0.2, 0.003, (1.0, -9.81))
 
 
-@pytest.mark.parametrize("scheme", ["euler", "rk4", "trapezoid"])
+@pytest.mark.parametrize("scheme", ["euler", "rk4", "trapezoid", "gauss2", "radau3", "gauss2-linear", "radau3-linear"])
 @pytest.mark.parametrize("n_sub", [1, 3])
 def test_discrete_map_jacobians_vs_fd(scheme, n_sub):
     arm = soft_arm()
@@ -185,14 +185,16 @@ def test_discrete_map_jacobians_vs_fd(scheme, n_sub):
     Ta = rng.uniform(-0.5, 0.5, n)
     Tb = rng.uniform(-0.5, 0.5, n)
     mp, Ip = 0.4, 0.003
-    lin = scheme == "trapezoid"
+    scheme, _, torque = scheme.partition("-")  # "gauss2-linear": the collocation map with linear torque
+    torque = torque or None
+    lin = scheme == "trapezoid" or torque == "linear"
 
     def F(x=X, ta=Ta, tb=Tb, m=mp, i=Ip):
         return arm.discrete_map(x, ta, tb if lin else None, scheme=scheme, n_sub=n_sub, interval=Omega,
-                                payload_mass=m, payload_inertia=i, jacobians=False)
+                                payload_mass=m, payload_inertia=i, jacobians=False, torque=torque)
 
     Xn, Px, Pp = arm.discrete_map(X, Ta, Tb if lin else None, scheme=scheme, n_sub=n_sub, interval=Omega,
-                                  payload_mass=mp, payload_inertia=Ip, jacobians=True)
+                                  payload_mass=mp, payload_inertia=Ip, jacobians=True, torque=torque)
     np.testing.assert_allclose(Xn, F(), rtol=0, atol=1e-13 * np.abs(Xn).max())
     npar = (2 * n if lin else n) + 2
     assert Px.shape == (ns, ns) and Pp.shape == (ns, npar)
@@ -239,12 +241,14 @@ def test_trapezoid_one_step_satisfies_implicit_rule():
     assert np.abs(res).max() <= 1e-11 * (1 + np.abs(Xn).max())
 
 
-@pytest.mark.parametrize("scheme, n_sub", [("trapezoid", 8), ("euler", 1), ("rk4", None)])
+@pytest.mark.parametrize("scheme, n_sub", [("trapezoid", 8), ("euler", 1), ("rk4", None), ("gauss2", 1),
+                                           ("radau3", 1), ("gauss2", 4)])
 def test_discrete_map_jacobians_paper_arm(scheme, n_sub):
     """The paper's stiff arm (w_max ~ 300 rad/s, cond(M) ~ 1e4) on the paper's grid
     (Omega = 1/30 s): euler n_sub = 1 (eq. 4; unstable but differentiable), trapezoid with
-    h w_max ~ 1.2 and rk4 with the default sub-step rule h w_max <= 0.5. (Trapezoid n_sub = 1
-    is left to test_discretisation: its Newton does not converge from this state.)"""
+    h w_max ~ 1.2 and rk4 with the default sub-step rule h w_max <= 0.5; gauss2 / radau3 at
+    h w_max ~ 10 (n_sub = 1), past rk4's stability limit. (Trapezoid n_sub = 1 is left to
+    test_discretisation: its Newton does not converge from this state.)"""
     arm, _ = flexdlcc.cases.paper_two_link_arm()
     n, n1 = arm.n_links, arm.n_coordinates
     Omega = 1 / 30
@@ -272,7 +276,8 @@ def test_discrete_map_jacobians_paper_arm(scheme, n_sub):
     print(f"paper arm {scheme} n_sub={n_sub}: FD errors Psi_x {ex:.2e}, Psi_p {ep:.2e}")
     # FD noise of the map: the trapezoid's Newton stops at 1e-12 (1 + |X|) (docs/method.md §2.1), the
     # explicit schemes carry the round-off of f (eps cond(M) |f|) times the interval
-    noise = 1e-12 * (1 + np.abs(Xn).max()) if lin else fd_noise(arm, X, mp, Ip) * Omega
+    implicit = scheme in ("trapezoid", "gauss2", "radau3")
+    noise = 1e-12 * (1 + np.abs(Xn).max()) if implicit else fd_noise(arm, X, mp, Ip) * Omega
     hp = np.concatenate([np.full(n * (2 if lin else 1), 1e-3), [H_M, H_I]])
     assert jac_excess(Px, Px_fd, hX, noise) <= 1 and jac_excess(Pp, Pp_fd, hp, noise) <= 1, (ex, ep)
     assert ex < 1e-5 and ep < 1e-5, (ex, ep)
