@@ -44,18 +44,32 @@ double omega_for(const ArmModel& m, const Vec& X, double hw) {
   return hw / max_natural_frequency(m, X.head(m.n_coordinates()), kPl);
 }
 
-const char* name(Scheme s) {
-  switch (s) {
-    case Scheme::Euler: return "euler";
-    case Scheme::RK4: return "rk4";
-    default: return "trapezoid";
-  }
+std::string name(Scheme s) { return scheme_name(s); }
+
+// Two links with two modes each (n1 = 6), hubs, damping and gravity: the arm of the
+// collocation schemes' own Jacobian tests.
+ArmParams two_link_two_mode_params() {
+  ArmParams a;
+  a.links.push_back(link(0.8, 0.9, 40.0, 2, 0.5, 0.01, 0.02));
+  a.links.push_back(link(0.6, 0.6, 20.0, 2, 0.3, 0.005, 0.01));
+  a.tip_mass = 0.2;
+  a.tip_inertia = 0.003;
+  a.gravity = Vec2(0.7, -9.81);
+  return a;
 }
 
 }  // namespace
 
 TEST(Scheme, NamesRoundTripAndRejectUnknown) {
-  for (Scheme s : {Scheme::Euler, Scheme::RK4, Scheme::Trapezoid}) EXPECT_EQ(scheme_from_string(scheme_name(s)), s);
+  for (Scheme s : {Scheme::Euler, Scheme::RK4, Scheme::Trapezoid, Scheme::Gauss2, Scheme::Radau3})
+    EXPECT_EQ(scheme_from_string(scheme_name(s)), s);
+  EXPECT_EQ(scheme_name(Scheme::Gauss2), "gauss2");
+  EXPECT_EQ(scheme_name(Scheme::Radau3), "radau3");
+  EXPECT_FALSE(torque_is_linear(Scheme::Gauss2));
+  EXPECT_FALSE(torque_is_linear(Scheme::Radau3));
+  EXPECT_TRUE(is_collocation(Scheme::Gauss2) && is_collocation(Scheme::Radau3));
+  EXPECT_FALSE(is_collocation(Scheme::RK4) || is_collocation(Scheme::Trapezoid) || is_collocation(Scheme::Euler));
+  EXPECT_THROW(butcher_tableau(Scheme::RK4), std::invalid_argument);
   EXPECT_EQ(scheme_name(Scheme::Euler), "euler");
   EXPECT_EQ(scheme_name(Scheme::RK4), "rk4");
   EXPECT_EQ(scheme_name(Scheme::Trapezoid), "trapezoid");
@@ -123,10 +137,11 @@ TEST_P(IntervalJacobians, MatchCentralDifferences) {
 
 INSTANTIATE_TEST_SUITE_P(
     AllSchemes, IntervalJacobians,
-    ::testing::Combine(::testing::Values(Scheme::Euler, Scheme::RK4, Scheme::Trapezoid), ::testing::Values(1, 2),
+    ::testing::Combine(::testing::Values(Scheme::Euler, Scheme::RK4, Scheme::Trapezoid, Scheme::Gauss2, Scheme::Radau3),
+                       ::testing::Values(1, 2),
                        ::testing::Values(0, 1), ::testing::Values(TorqueShape::Held, TorqueShape::Linear)),
     [](const ::testing::TestParamInfo<std::tuple<Scheme, int, int, TorqueShape>>& info) {
-      return std::string(name(std::get<0>(info.param))) + "_nsub" + std::to_string(std::get<1>(info.param)) +
+      return name(std::get<0>(info.param)) + "_nsub" + std::to_string(std::get<1>(info.param)) +
              (std::get<2>(info.param) ? "_three_link" : "_two_link") +
              (std::get<3>(info.param) == TorqueShape::Linear ? "_linear_torque" : "_held_torque");
     });
@@ -192,7 +207,7 @@ TEST(IntervalMap, TrapezoidSatisfiesImplicitRuleWithLinearTorque) {
 
 TEST(IntervalMap, ConvergenceOrdersAgainstContinuousSimulation) {
   // Global error of n_sub sub-steps over one interval vs the extrapolation simulator at
-  // rtol 1e-12: halving h divides it by 2 (euler), 4 (trapezoid), 16 (rk4).
+  // rtol 1e-12: halving h divides it by 2 (euler), 4 (trapezoid), 16 (rk4, gauss2), 32 (radau3).
   ArmModel model(two_link_params());
   const int n = model.n_links();
   const Vec X = test_state(model, 44), Ta = Vec::LinSpaced(n, 0.3, -0.2), Tb = Vec::LinSpaced(n, -0.1, 0.4);
@@ -217,7 +232,9 @@ TEST(IntervalMap, ConvergenceOrdersAgainstContinuousSimulation) {
   // Linear torque: rk4's stages read the torque at their own times, so it keeps its order.
   for (Case c : {Case{Scheme::Euler, 1, 64, TorqueShape::Held}, Case{Scheme::Trapezoid, 2, 8, TorqueShape::Held},
                  Case{Scheme::RK4, 4, 16, TorqueShape::Held}, Case{Scheme::Euler, 1, 64, TorqueShape::Linear},
-                 Case{Scheme::RK4, 4, 16, TorqueShape::Linear}}) {
+                 Case{Scheme::RK4, 4, 16, TorqueShape::Linear}, Case{Scheme::Gauss2, 4, 4, TorqueShape::Held},
+                 Case{Scheme::Gauss2, 4, 4, TorqueShape::Linear}, Case{Scheme::Radau3, 5, 4, TorqueShape::Held},
+                 Case{Scheme::Radau3, 5, 4, TorqueShape::Linear}}) {
     DiscreteMap map = make_map(c.s, c.n0, Om);
     map.torque = c.torque;
     const Vec& ref = map.linear_torque() ? ref_lin : ref_held;
@@ -237,6 +254,151 @@ TEST(IntervalMap, ConvergenceOrdersAgainstContinuousSimulation) {
 }
 
 // ---------------------------------------------------------------------------------------
+// The collocation schemes (gauss2, radau3).
+
+TEST(Collocation, TableauxSatisfyTheirOrderAndCollocationConditions) {
+  // Gauss s = 2: B(4) and C(2); Radau IIA s = 3: B(5), C(3), c_3 = 1 and b = last row of A.
+  for (auto [s, order] : {std::pair{Scheme::Gauss2, 4}, std::pair{Scheme::Radau3, 5}}) {
+    SCOPED_TRACE(name(s));
+    const ButcherTableau& t = butcher_tableau(s);
+    const int st = t.stages();
+    EXPECT_EQ(st, s == Scheme::Gauss2 ? 2 : 3);
+    for (int k = 1; k <= order; ++k)
+      EXPECT_NEAR(t.b.dot(t.c.array().pow(k - 1).matrix()), 1.0 / k, 1e-15) << "B(" << k << ")";
+    // order exactly: B(order + 1) fails
+    EXPECT_GT(std::abs(t.b.dot(t.c.array().pow(order).matrix()) - 1.0 / (order + 1)), 1e-6);
+    for (int k = 1; k <= st; ++k)
+      EXPECT_TRUE(vec_close(t.A * t.c.array().pow(k - 1).matrix(), t.c.array().pow(k).matrix() / k, 1e-15))
+          << "C(" << k << ")";
+  }
+  const ButcherTableau& r = butcher_tableau(Scheme::Radau3);
+  EXPECT_EQ(r.c[2], 1.0);
+  EXPECT_TRUE(vec_close(r.b, r.A.row(2).transpose(), 0.0));
+}
+
+// The map is the tableau's step: stages solved here by plain fixed-point iteration (h w_max
+// = 0.3, a contraction), torque linear and read at the stage times c_i.
+TEST(Collocation, MapIsTheTableauStepWithStageTorques) {
+  ArmModel model(two_link_params());
+  const int n = model.n_links(), ns = model.n_state();
+  const Vec X = test_state(model, 45), Ta = Vec::LinSpaced(n, 0.5, -0.4), Tb = Vec::LinSpaced(n, -0.3, 0.6);
+  const double Om = omega_for(model, X, 0.6);
+  for (Scheme s : {Scheme::Gauss2, Scheme::Radau3}) {
+    SCOPED_TRACE(name(s));
+    const ButcherTableau& t = butcher_tableau(s);
+    const int st = t.stages();
+    auto tableau_step = [&](const Vec& Y, double h, double la, double lb, bool linear) {
+      std::vector<Vec> K(st, Vec::Zero(ns));
+      for (int it = 0; it < 200; ++it) {
+        std::vector<Vec> Kn(st);
+        for (int i = 0; i < st; ++i) {
+          Vec Yi = Y;
+          for (int j = 0; j < st; ++j) Yi += h * t.A(i, j) * K[j];
+          const double lam = la + t.c[i] * (lb - la);
+          Kn[i] = f_of(model, Yi, linear ? Vec((1 - lam) * Ta + lam * Tb) : Ta, kPl);
+        }
+        K = Kn;
+      }
+      Vec Yn = Y;
+      for (int i = 0; i < st; ++i) Yn += h * t.b[i] * K[i];
+      return Yn;
+    };
+    for (TorqueShape shape : {TorqueShape::Held, TorqueShape::Linear}) {
+      const bool linear = shape == TorqueShape::Linear;
+      DiscreteMap map = make_map(s, 1, Om / 2);
+      map.torque = shape;
+      EXPECT_TRUE(vec_close(step(model, map, X, Ta, Tb, kPl), tableau_step(X, Om / 2, 0, 1, linear), 1e-12));
+      map = make_map(s, 2, Om);
+      map.torque = shape;
+      const Vec two = tableau_step(tableau_step(X, Om / 2, 0, 0.5, linear), Om / 2, 0.5, 1, linear);
+      EXPECT_TRUE(vec_close(step(model, map, X, Ta, Tb, kPl), two, 1e-12)) << (linear ? "linear" : "held");
+    }
+  }
+}
+
+// Px, Pp and the interior sub-steps' Jacobians sub_Jx, sub_Jp against central differences,
+// on a two-link arm with two modes per link at h w_max = 4 per sub-step (past rk4's
+// stability limit 2.8: the implicit schemes' own regime).
+TEST(Collocation, JacobiansAndSubStepJacobiansMatchCentralDifferences) {
+  ArmModel model(two_link_two_mode_params());
+  const int n = model.n_links(), ns = model.n_state(), n1 = model.n_coordinates(), w = n1 + n;
+  ASSERT_EQ(n1, 6);
+  const Vec X = test_state(model, 46);
+  const Vec Ta = Vec::LinSpaced(n, 0.4, -0.3), Tb = Vec::LinSpaced(n, -0.2, 0.5);
+  const int n_sub = 3;
+  for (Scheme s : {Scheme::Gauss2, Scheme::Radau3}) {
+    for (TorqueShape shape : {TorqueShape::Held, TorqueShape::Linear}) {
+      SCOPED_TRACE(name(s) + (shape == TorqueShape::Linear ? " linear" : " held"));
+      DiscreteMap map = make_map(s, n_sub, n_sub * omega_for(model, X, 4.0));
+      map.torque = shape;
+      const bool lin = map.linear_torque();
+      const int np = map.torque_params(n) + 2;
+      IntervalJacobian J;
+      const Vec Xn = step(model, map, X, Ta, Tb, kPl, &J);
+      ASSERT_EQ(J.sub_x.rows(), w);
+      ASSERT_EQ(J.sub_x.cols(), n_sub - 1);
+      ASSERT_EQ(J.sub_Jx.rows(), w * (n_sub - 1));
+      ASSERT_EQ(J.sub_Jx.cols(), ns);
+      ASSERT_EQ(J.sub_Jp.cols(), np);
+      // values_only: the same sub-step values, the derivatives left alone.
+      IntervalJacobian V;
+      V.values_only = true;
+      EXPECT_TRUE(vec_close(step(model, map, X, Ta, Tb, kPl, &V), Xn, 0.0));
+      EXPECT_TRUE(columns_close(V.sub_x, J.sub_x, 0.0, 1e-14));
+      EXPECT_EQ(V.Px.size() + V.Pp.size() + V.sub_Jx.size() + V.sub_Jp.size(), 0);
+
+      // [X(j+1); z, thetadot at sub-steps 1 .. n_sub-1] as one vector.
+      auto all = [&](const Vec& Y, const Vec& ta, const Vec& tb, const Payload& pl) {
+        IntervalJacobian Jv;
+        Jv.values_only = true;
+        Vec out(ns + w * (n_sub - 1));
+        out.head(ns) = step(model, map, Y, ta, tb, pl, &Jv);
+        out.tail(w * (n_sub - 1)) = Eigen::Map<const Vec>(Jv.sub_x.data(), w * (n_sub - 1));
+        return out;
+      };
+      Vec sx = Vec::Constant(ns, 1e-4);
+      sx.segment(n, n1 - n).setConstant(1e-5);
+      const Mat Dx = fd_jacobian([&](const Vec& Y) { return all(Y, Ta, Tb, kPl); }, X, sx);
+      EXPECT_TRUE(columns_close(J.Px, Dx.topRows(ns), 1e-7));
+      EXPECT_TRUE(columns_close(J.sub_Jx, Dx.bottomRows(w * (n_sub - 1)), 1e-7));
+      Vec p(np);
+      p.head(n) = Ta;
+      if (lin) p.segment(n, n) = Tb;
+      p[np - 2] = kPl.mass;
+      p[np - 1] = kPl.inertia;
+      Vec sp = Vec::Constant(np, 1e-3);
+      sp[np - 1] = 2e-5;
+      const Mat Dp = fd_jacobian(
+          [&](const Vec& q) {
+            return all(X, q.head(n), lin ? Vec(q.segment(n, n)) : Tb, Payload{q[np - 2], q[np - 1]});
+          },
+          p, sp);
+      EXPECT_TRUE(columns_close(J.Pp, Dp.topRows(ns), 1e-7));
+      EXPECT_TRUE(columns_close(J.sub_Jp, Dp.bottomRows(w * (n_sub - 1)), 1e-7));
+      // The Jacobians are not trivially near the identity at this step.
+      EXPECT_GT((J.Px - Mat::Identity(ns, ns)).lpNorm<Eigen::Infinity>(), 0.1);
+    }
+  }
+}
+
+TEST(Collocation, NewtonThatCannotConvergeThrows) {
+  ArmModel model(two_link_two_mode_params());
+  const int n = model.n_links();
+  const Vec X = test_state(model, 47), T = Vec::LinSpaced(n, 0.4, -0.3);
+  for (Scheme s : {Scheme::Gauss2, Scheme::Radau3}) {
+    DiscreteMap map = make_map(s, 1, omega_for(model, X, 3.0));
+    EXPECT_NO_THROW(step(model, map, X, T, T, kPl)) << name(s);
+    map.newton_max_iter = 1;
+    try {
+      step(model, map, X, T, T, kPl);
+      ADD_FAILURE() << name(s) << ": no exception with one Newton iteration";
+    } catch (const std::runtime_error& e) {
+      EXPECT_NE(std::string(e.what()).find(name(s) + ": Newton"), std::string::npos) << e.what();
+    }
+  }
+}
+
+// ---------------------------------------------------------------------------------------
 
 // Discrete inverse dynamics: the joint angles of a rollout under known torques are tracked
 // back to those torques (unique: the joint angles are collocated with the torques), from a
@@ -245,7 +407,7 @@ TEST(TrackJointPath, RecoversTheTorquesOfARollout) {
   ArmModel model(three_link_params());
   const int n = model.n_links(), m = 5;
   const Vec X1 = test_state(model, 52);
-  for (Scheme s : {Scheme::Euler, Scheme::RK4, Scheme::Trapezoid}) {
+  for (Scheme s : {Scheme::Euler, Scheme::RK4, Scheme::Trapezoid, Scheme::Gauss2, Scheme::Radau3}) {
     const DiscreteMap map = make_map(s, 3, 0.004);
     const int cols = torque_is_linear(s) ? m + 1 : m;
     Mat T(n, cols);
@@ -269,7 +431,7 @@ TEST(Rollout, EqualsRepeatedIntervalMap) {
   ArmModel model(three_link_params());
   const int n = model.n_links(), ns = model.n_state(), m = 6;
   const Vec X1 = test_state(model, 51);
-  for (Scheme s : {Scheme::Euler, Scheme::RK4, Scheme::Trapezoid}) {
+  for (Scheme s : {Scheme::Euler, Scheme::RK4, Scheme::Trapezoid, Scheme::Gauss2, Scheme::Radau3}) {
     const DiscreteMap map = make_map(s, 2, 0.004);
     const int cols = torque_is_linear(s) ? m + 1 : m;
     Mat T(n, cols);
@@ -303,7 +465,7 @@ TEST(Linearise, BlocksEqualIntervalMapJacobiansAnyThreads) {
   const int n = model.n_links(), ns = model.n_state(), m = 10;
   const Vec X1 = test_state(model, 61);
   std::mt19937 rng(62);
-  for (Scheme s : {Scheme::Euler, Scheme::RK4, Scheme::Trapezoid}) {
+  for (Scheme s : {Scheme::Euler, Scheme::RK4, Scheme::Trapezoid, Scheme::Gauss2, Scheme::Radau3}) {
     const DiscreteMap map = make_map(s, 2, 0.005);
     const int cols = torque_is_linear(s) ? m + 1 : m;
     const Mat T = Mat::NullaryExpr(n, cols, [&]() { return std::uniform_real_distribution<double>(-0.5, 0.5)(rng); });
@@ -345,7 +507,7 @@ TEST(RolloutValues, HoldsTheLinearisationValuesOfTheRolloutWithoutJacobians) {
   ArmModel model(two_link_params());
   const int n = model.n_links(), ns = model.n_state(), m = 5;
   const Vec X1 = test_state(model, 71);
-  for (Scheme s : {Scheme::Euler, Scheme::RK4, Scheme::Trapezoid}) {
+  for (Scheme s : {Scheme::Euler, Scheme::RK4, Scheme::Trapezoid, Scheme::Gauss2, Scheme::Radau3}) {
     SCOPED_TRACE(name(s));
     const DiscreteMap map = make_map(s, 3, 0.005);
     const int cols = torque_is_linear(s) ? m + 1 : m;
@@ -406,7 +568,7 @@ TEST(IntervalMap, RejectsBadInputs) {
   DynamicsData data(model);
   const Vec X = Vec::Zero(ns), T = Vec::Zero(n);
   Vec out(ns), outbad(ns + 1);
-  for (Scheme s : {Scheme::Euler, Scheme::RK4, Scheme::Trapezoid}) {
+  for (Scheme s : {Scheme::Euler, Scheme::RK4, Scheme::Trapezoid, Scheme::Gauss2, Scheme::Radau3}) {
     SCOPED_TRACE(name(s));
     const DiscreteMap map = make_map(s, 1, 0.01);
     EXPECT_NO_THROW(interval_map(model, data, map, X, T, T, kPl, out, nullptr));
