@@ -302,10 +302,8 @@ def test_collocation_maps_are_a_stable_on_the_stiff_arm():
         return math.hypot(a, b)
 
     T = np.zeros((m, n))
-    with pytest.raises(RuntimeError):
-        Xs = arm.rollout(X0s, T, scheme="rk4", n_sub=1, interval=Omega)
-        # (if the map does not throw, it must at least have grown without bound)
-        assert np.abs(Xs[-1]).max() < 1e3, "rk4 at h w_max ~ 100 should be unstable"
+    with pytest.raises(RuntimeError):  # rk4 diverges: a non-finite state or a broken mass matrix
+        arm.rollout(X0s, T, scheme="rk4", n_sub=1, interval=Omega)
     amps = {}
     for scheme in ("gauss2", "radau3"):
         Xs = arm.rollout(X0s, T, scheme=scheme, n_sub=1, interval=Omega)
