@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import pathlib
 import subprocess
 import sys
@@ -28,7 +27,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "python"))
 
 import flexdlcc  # noqa: E402
-from flexdlcc import Arm, Link, Motor, Problem, cases  # noqa: E402
+from flexdlcc import Problem, cases  # noqa: E402
 
 CASES = {
     "hubs": ("the paper's arm with hubs of 0.01 kg m^2, d_max none", {"hub_inertia": 0.01}),
@@ -42,9 +41,7 @@ CASES = {
 def problem(name: str, scheme: str | None) -> Problem:
     kw = CASES[name][1]
     if kw is None:
-        arm = Arm([Link(1.0, 1.0, 2000.0, modes=1, hub_inertia=0.2)], tip_mass=0.1)
-        return Problem(arm, [Motor(4.0, math.inf)], start=[0.0], goal=[1.0], t_final=1.0, set_points=10,
-                       scheme=scheme, name="stiff-one-link")
+        return cases.stiff_one_link(scheme=scheme)
     return cases.paper_two_link(scheme=scheme, **kw)
 
 
@@ -83,8 +80,8 @@ def main() -> None:
                    else f"not converged: {d['message']}")
         lines.append(f"**{name}**: {CASES[name][0]}. {verdict} ({d['wall_seconds']:.0f} s).\n")
         lines.append("| level | from | set points | torque | modes | n_sub | payload [kg] | change | status | "
-                     "verified | holds | iterations | s |")
-        lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+                     "verified | holds | iterations | s | why it does not hold |")
+        lines.append("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
         for lv in d["levels"]:
             frm = "-" if lv["parent"] is None else f"{lv['parent']} ({lv['refines']})"
             change = "-" if lv["change"] is None else f"{lv['change']:.2%}"
@@ -92,7 +89,7 @@ def main() -> None:
             lines.append(f"| {lv['index']} | {frm} | {lv['set_points']} | {lv['torque']} | "
                          f"{'/'.join(map(str, lv['modes']))} | {lv['n_sub']} | {payload} | {change} | "
                          f"{lv['status']} | {lv['verified']} | {lv['refined_verified']} | {lv['iterations']} | "
-                         f"{lv['seconds']:.1f} |")
+                         f"{lv['seconds']:.1f} | {'; '.join(lv['refined_reasons']) or '-'} |")
         lines.append("")
     (out / f"{args.out}.md").write_text("\n".join(lines))
 

@@ -62,3 +62,31 @@ def paper_two_link_path(d_max: float | None = None, set_points: int = PAPER_SET_
     payload is the DLCC along that path (paper: 1.2 kg)."""
     kwargs.setdefault("name", "paper-two-link-path")
     return paper_two_link(d_max, set_points, hub_inertia, path=paper_tip_path, **kwargs)
+
+
+#: A stiff link on a heavy hub, driven by a motor without speed limit: its capacity tends to the
+#: rigid arm's, which is closed form (bang-bang, switching at t_f / 2).
+STIFF_LENGTH, STIFF_MU, STIFF_EI, STIFF_HUB, STIFF_TIP_MASS, STIFF_STALL_TORQUE = 1.0, 1.0, 2000.0, 0.2, 0.1, 4.0
+
+
+def stiff_rigid_capacity(hub_inertia: float = STIFF_HUB, t_final: float = 1.0, angle: float = 1.0) -> float:
+    """The rigid limit [kg] of `stiff_one_link`: rest to rest over `angle` [rad] in t_final [s]
+    at the stall torque K1, J = K1 t_f^2 / (4 angle) = hub + mu L^3 / 3 + (m_e + m_p) L^2."""
+    J = STIFF_STALL_TORQUE * t_final ** 2 / (4 * angle)
+    return (J - hub_inertia - STIFF_MU * STIFF_LENGTH ** 3 / 3) / STIFF_LENGTH ** 2 - STIFF_TIP_MASS
+
+
+def stiff_one_link(d_max: float | None = None, set_points: int = 10, hub_inertia: float = STIFF_HUB,
+                   modes: int = 1, **kwargs):
+    """A stiff one-link arm whose converged capacity is known: L = 1 m, mu = 1 kg/m,
+    EI = 2000 N m^2 (first mode near 230 rad/s free-joint), hub 0.2 kg m^2, end effector
+    0.1 kg, a motor of 4 N m stall torque and no speed limit; from 0 to 1 rad in 1 s on
+    set_points intervals. Its rigid limit is `stiff_rigid_capacity()` (0.3667 kg); `flexdlcc
+    converge` finds 0.3676 kg, holding on the refined model. Further Problem fields may be
+    given as keyword arguments."""
+    import math
+    from .problem import Problem
+    arm = Arm([Link(STIFF_LENGTH, STIFF_MU, STIFF_EI, modes=modes, hub_inertia=hub_inertia)], tip_mass=STIFF_TIP_MASS)
+    kwargs.setdefault("name", "stiff-one-link")
+    return Problem(arm, [Motor(STIFF_STALL_TORQUE, math.inf)], start=[0.0], goal=[1.0], t_final=1.0,
+                   set_points=set_points, d_max=d_max, **kwargs)

@@ -37,7 +37,9 @@ from .model import SCHEMES, TORQUE_SHAPES
 from .result import Verdict
 from .solver import SolverOptions, solve
 
-CASES = {"paper-two-link": (cases.paper_two_link, cases.paper_two_link_path)}
+#: Built-in cases: name -> (the free task, the task along its prescribed path or None).
+CASES = {"paper-two-link": (cases.paper_two_link, cases.paper_two_link_path),
+         "stiff-one-link": (cases.stiff_one_link, None)}
 
 
 class _BadInput(Exception):
@@ -108,6 +110,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="with --path: report (default) the final joint speeds and vibration the path fixes, "
                         "or impose the free path's final-state rows")
     _add_grid(c, "the case's")
+    c.add_argument("--hub-inertia", type=float, default=None,
+                   help="hub inertia at every joint [kg m^2] (default: the case's, massless on the paper arm)")
     c.add_argument("--modes", type=int, default=None,
                    help="clamped-free modes per link of the case's arm (default: the case's, 1 on the paper arm)")
     _add_mode_continuation(c)
@@ -322,6 +326,10 @@ def _case(args: argparse.Namespace) -> int:
         kw["torque"] = args.torque
     if args.modes is not None:
         kw["modes"] = args.modes
+    if args.hub_inertia is not None:
+        kw["hub_inertia"] = args.hub_inertia
+    if args.path and path is None:
+        raise _BadInput(f"case {args.name} has no prescribed path (--path)")
     if args.path_end is not None:
         if not args.path:
             raise _BadInput("--path-end needs --path (it says what happens to the end state along a given path)")

@@ -8,7 +8,8 @@ current solution:
 
   set_points  twice the set points (n_sub follows the problem's own rule);
   torque      the other torque shape on the same grid (held <-> linear between nodes);
-  modes       one more mode on every flexible link (up to max_modes).
+  modes       one more mode on every flexible link (up to max_modes), on the A-stable
+              radau3 map (MODE_SCHEME) whose sub-steps do not follow the top mode's stability.
 
 When every neighbour changes the payload by at most rtol (relative) and the level holds on
 the refined model (`RefinedVerification.holds`), the study has converged. Otherwise: when the
@@ -39,12 +40,19 @@ from .result import Result, Verdict, plain_data
 from .solver import SolverOptions, solve
 from .solver.guesses import torques_on_grid
 
-__all__ = ["DIRECTIONS", "Level", "Convergence", "converge", "richardson_error"]
+__all__ = ["DIRECTIONS", "MODE_SCHEME", "Level", "Convergence", "converge", "richardson_error"]
 
 _log = logging.getLogger("flexdlcc")
 
 #: The refinement directions, in the order they are tried.
 DIRECTIONS = ("set_points", "torque", "modes")
+#: The discrete map of a level that adds modes: A-stable, so its sub-steps follow its phase
+#: error, not rk4's stability. The paper arm with 0.01 kg m^2 hubs: rk4 needs 149 / 601
+#: sub-steps per interval with 2 / 3 modes, radau3 39 / 163; on 2 modes radau3 at 16
+#: sub-steps converged and verified in 13 iterations and 5.5 s where rk4 took 28 and 27.5 s,
+#: on 3 modes at 64 in 13 iterations and 24 s where rk4 did not finish in 45 min
+#: (bench/results/implicit_maps.md).
+MODE_SCHEME = "radau3"
 
 
 @dataclass
@@ -56,7 +64,8 @@ class Level:
     [s]; refines: the direction that made it from level `parent` ('start' for the first);
     change: |payload - parent's payload| / max of the two (None for the first); start: where
     its solve started ('previous': the parent's torques and payload; 'options': the options'
-    own initial guess, with why when the parent's start was tried first)."""
+    own initial guess, with why when the parent's start was tried first); refined_reasons: why
+    it does not hold on the refined model (RefinedVerification.holds_reasons)."""
 
     index: int
     set_points: int
@@ -73,6 +82,7 @@ class Level:
     parent: int | None = None
     change: float | None = None
     start: str = "options"
+    refined_reasons: list = field(default_factory=list)
 
     def label(self) -> str:
         """'m = 60, hold, modes 1/1'."""
@@ -145,13 +155,14 @@ class Convergence:
         with open(written[0], "w") as f:
             json.dump(self.summary(), f, indent=2)
         cols = ["index", "set_points", "torque", "modes", "n_sub", "payload_mass", "status", "verified",
-                "refined_verified", "iterations", "seconds", "refines", "parent", "change", "start"]
+                "refined_verified", "iterations", "seconds", "refines", "parent", "change", "start", "refined_reasons"]
         with open(written[1], "w", newline="") as f:
             w = csv.writer(f)
             w.writerow(cols)
             for lv in self.levels:
                 row = asdict(lv)
                 row["modes"] = "/".join(map(str, lv.modes))
+                row["refined_reasons"] = "; ".join(lv.refined_reasons)
                 w.writerow([row[c] for c in cols])
         written.append(self.result.save(os.path.join(path, "result")))
         for lv, r in zip(self.levels, self.results):
@@ -219,8 +230,10 @@ def richardson_error(levels: list, final: int) -> float:
     return d_fine / (2 ** p - 1)
 
 
-def _refine(problem: Problem, direction: str, max_set_points: int, max_modes: int) -> Problem | None:
-    """The problem refined one step in `direction`, or None when it cannot be refined."""
+def _refine(problem: Problem, direction: str, max_set_points: int, max_modes: int,
+            mode_scheme: str | None = None) -> Problem | None:
+    """The problem refined one step in `direction`, or None when it cannot be refined; a mode
+    refinement on the discrete map mode_scheme (None: the problem's), its n_sub automatic."""
     if direction == "set_points":
         m = 2 * problem.set_points
         return problem.replace(set_points=m) if m <= max_set_points else None
@@ -232,7 +245,9 @@ def _refine(problem: Problem, direction: str, max_set_points: int, max_modes: in
         arm = problem.arm
         if not arm.flexible or arm.max_modes >= max_modes:
             return None
-        return problem.replace(arm=arm.with_modes(lambda n: n + 1))
+        more = arm.with_modes(lambda n: n + 1)
+        return problem.replace(arm=more) if mode_scheme is None else \
+            problem.replace(arm=more, scheme=mode_scheme, n_sub=None)
     raise ValueError(f"direction must be one of {', '.join(DIRECTIONS)}, got {direction!r}")
 
 
@@ -256,7 +271,7 @@ def _holds(r: Result) -> bool | None:
 def converge(problem: Problem, rtol: float = 0.01, options: SolverOptions | None = None,
              directions: tuple = DIRECTIONS, max_set_points: int = 960, max_modes: int = 4,
              max_levels: int = 16, max_seconds: float = math.inf, progress: bool | Callable[[str], None] = True,
-             **option_fields: Any) -> Convergence:
+             mode_scheme: str | None = MODE_SCHEME, **option_fields: Any) -> Convergence:
     """The arm's capacity: solve `problem`, then refine it level by level (module docstring)
     until one more refinement in every direction changes the payload by at most rtol and the
     level holds on the refined model.
@@ -267,7 +282,8 @@ def converge(problem: Problem, rtol: float = 0.01, options: SolverOptions | None
     refines); directions: which of DIRECTIONS to refine; max_set_points, max_modes (per link):
     the finest set-point count and mode count tried; max_levels: solves at most; max_seconds
     [s]: no new level is started after this; progress: a line per level on stderr (True),
-    none (False), or a callable that takes each line.
+    none (False), or a callable that takes each line; mode_scheme: the discrete map of a level
+    that adds modes (MODE_SCHEME; None: the problem's own).
     Returns a Convergence."""
     if not isinstance(problem, Problem):
         raise ValueError(f"problem must be a flexdlcc.Problem, got {type(problem).__name__}")
@@ -309,7 +325,7 @@ def converge(problem: Problem, rtol: float = 0.01, options: SolverOptions | None
                    modes=[l.modes for l in prob.arm.links], n_sub=prob.n_sub_used, payload_mass=float(r.payload_mass),
                    status=str(r.status), verified=bool(r.verified), refined_verified=_holds(r),
                    iterations=int(r.iterations), seconds=time.perf_counter() - t, refines=refines, parent=parent,
-                   start=start,
+                   start=start, refined_reasons=_refined_reasons(r),
                    change=None if parent is None else _change(r.payload_mass, results[parent].payload_mass))
         levels.append(lv)
         results.append(r)
@@ -332,7 +348,7 @@ def converge(problem: Problem, rtol: float = 0.01, options: SolverOptions | None
         children: dict[str, int] = {}
         exhausted = []
         for d in directions:
-            fine = _refine(problems[current], d, max_set_points, max_modes)
+            fine = _refine(problems[current], d, max_set_points, max_modes, mode_scheme)
             if fine is None:
                 exhausted.append(d)
                 continue
@@ -421,6 +437,11 @@ def _key(lv: Level) -> tuple:
 
 def _key_of(problem: Problem) -> tuple:
     return (problem.set_points, "linear" if problem.linear_torque else "hold", tuple(l.modes for l in problem.arm.links))
+
+
+def _refined_reasons(r: Result) -> list:
+    ref = r.verification.refined if r.verification is not None else None
+    return [] if ref is None else list(ref.holds_reasons)
 
 
 def _rank(r: Result) -> tuple:

@@ -8,41 +8,41 @@ import warnings
 import pytest
 
 import flexdlcc
-from flexdlcc import Arm, Link, Motor, Problem
 from flexdlcc.cli import main
 from flexdlcc.convergence import Level, _refine, richardson_error
 
-# A stiff link on a heavy hub, motor without speed limit (K2 = 0): as EI grows it tends to
-# the rigid arm, whose rest-to-rest capacity over an angle th in t_f is closed form
-# (bang-bang, switching at t_f / 2): J = K1 t_f^2 / (4 th), J = hub + mu L^3 / 3 + (m_e + m_p) L^2.
-L, MU, EI, HUB, TIP, K1, TF, TH = 1.0, 1.0, 2000.0, 0.2, 0.1, 4.0, 1.0, 1.0
-RIGID_CAPACITY = (K1 * TF ** 2 / (4 * TH) - HUB - MU * L ** 3 / 3) / L ** 2 - TIP  # 0.3667 kg
-
-STIFF_TOML = f"""
+# cases.stiff_one_link: a stiff link on a heavy hub, motor without speed limit (K2 = 0). As EI
+# grows it tends to the rigid arm, whose rest-to-rest capacity over an angle th in t_f is
+# closed form (bang-bang, switching at t_f / 2): J = K1 t_f^2 / (4 th) = hub + mu L^3 / 3 + (m_e + m_p) L^2.
+RIGID_CAPACITY = (4.0 * 1.0 / 4 - 0.2 - 1.0 / 3) - 0.1  # 0.3667 kg, by hand
+STIFF_TOML = """
 name = "stiff-one-link"
-t_final = {TF}
+t_final = 1.0
 set_points = 10
 [arm]
-tip_mass = {TIP}
+tip_mass = 0.1
 [[arm.links]]
-length = {L}
-mass_per_length = {MU}
-EI = {EI}
+length = 1.0
+mass_per_length = 1.0
+EI = 2000.0
 modes = 1
-hub_inertia = {HUB}
+hub_inertia = 0.2
 [motors]
-stall_torque = {K1}
+stall_torque = 4.0
 no_load_speed = inf
 [start]
 q = [0.0]
 [goal]
-q = [{TH}]
+q = [1.0]
 """
 
 
 def stiff_problem(set_points=10):
-    arm = Arm([Link(L, MU, EI, modes=1, hub_inertia=HUB)], tip_mass=TIP)
-    return Problem(arm, [Motor(K1, math.inf)], start=[0.0], goal=[TH], t_final=TF, set_points=set_points)
+    return flexdlcc.cases.stiff_one_link(set_points=set_points)
+
+
+def test_the_rigid_limit_by_hand():
+    assert flexdlcc.cases.stiff_rigid_capacity() == pytest.approx(RIGID_CAPACITY, rel=1e-15)
 
 
 @pytest.fixture(scope="module")
@@ -132,10 +132,12 @@ def test_neighbours_in_each_direction():
     assert lin.linear_torque and lin.torque_nodes == 11
     assert not _refine(lin, "torque", 960, 4).linear_torque  # the other shape, both ways
     assert [l.modes for l in _refine(p, "modes", 960, 4).arm.links] == [2]
+    more = _refine(p, "modes", 960, 4, mode_scheme="radau3")
+    assert more.scheme_used == "radau3" and more.n_sub_used < _refine(p, "modes", 960, 4).n_sub_used
     assert _refine(p, "modes", 960, 1) is None
     trap = p.replace(scheme="trapezoid")
     assert _refine(trap, "torque", 960, 4) is None  # the trapezoid scheme is linear only
-    rigid = p.replace(arm=Arm([Link(L, MU, EI, modes=0, hub_inertia=HUB)], tip_mass=TIP))
+    rigid = flexdlcc.cases.stiff_one_link(modes=0)
     assert _refine(rigid, "modes", 960, 4) is None
 
 
@@ -162,3 +164,11 @@ def test_cli_study_that_runs_out_of_set_points_exits_3(tmp_path, capsys):
     d = json.loads((tmp_path / "o" / "convergence.json").read_text())
     assert d["converged"] is False and d["payload_mass"] is None  # no answer: NaN, null in JSON
     assert (tmp_path / "o" / "convergence.png").is_file()
+
+
+def test_cli_case_converge_is_the_readme_main_job(capsys):
+    # flexdlcc case stiff-one-link --converge --max-modes 1: converged, holds, exit 0; no path
+    assert main(["case", "stiff-one-link", "--converge", "--max-modes", "1"]) == 0
+    out = capsys.readouterr().out
+    assert out.splitlines()[1].startswith("capacity 0.367") and "holds on the refined model" in out
+    assert main(["case", "stiff-one-link", "--path", "--quiet"]) == 2

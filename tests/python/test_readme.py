@@ -34,8 +34,8 @@ def test_python_example_prints_what_the_readme_says(tmp_path):
 def test_setup_commands_name_what_exists():
     from flexdlcc.cli import CASES
     bash = "\n".join(_blocks("bash"))
-    assert "python3 -m venv .venv && .venv/bin/pip install . && .venv/bin/flexdlcc case paper-two-link" in bash
-    assert "paper-two-link" in CASES
+    assert "python3 -m venv .venv && .venv/bin/pip install . && .venv/bin/flexdlcc case stiff-one-link --converge --max-modes 1" in bash
+    assert "stiff-one-link" in CASES and "paper-two-link" in CASES
     assert "bash tests/run_tests.sh" in bash and (ROOT / "tests" / "run_tests.sh").is_file()
     for example in re.findall(r"examples/\S+\.toml", README):
         assert (ROOT / example).is_file(), example
