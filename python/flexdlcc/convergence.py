@@ -3,8 +3,8 @@
 A solve answers for the discrete problem it is given: m set points, a torque shape (held or
 linear), N clamped-free modes per link. The arm's capacity is the limit as the set points and
 the modes are refined; both torque shapes tend to it. `converge` walks towards it level by
-level. From the current level it solves one neighbour in each direction, each from the
-current solution:
+level. From the current level it solves one neighbour in each direction, from the current
+solution (a level with more modes from the options' own initial guess):
 
   set_points  twice the set points (n_sub follows the problem's own rule);
   torque      the other torque shape on the same grid (held <-> linear between nodes);
@@ -33,8 +33,8 @@ import time
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Callable
 
-import numpy as np
 
+from .plotting import require_matplotlib, save_figure
 from .problem import Problem
 from .result import Result, Verdict, plain_data
 from .solver import SolverOptions, solve
@@ -168,13 +168,7 @@ class Convergence:
         for lv, r in zip(self.levels, self.results):
             written.append(r.save(os.path.join(path, "levels", f"{lv.index:02d}")))
         if plots:
-            fig = figure(self)
-            for fmt in formats:
-                name = os.path.join(path, f"convergence.{fmt}")
-                fig.savefig(name, dpi=120)
-                written.append(name)
-            import matplotlib.pyplot as plt  # optional at import time of this module
-            plt.close(fig)
+            written += save_figure(figure(self), os.path.join(path, "convergence"), formats)
         return written
 
 
@@ -182,7 +176,6 @@ def figure(study: Convergence) -> Any:
     """Payload [kg] of every level against its index, coloured by the direction that made it,
     filled where the level holds on the refined model, with its discretisation as a label
     (a matplotlib Figure)."""
-    from .plotting import require_matplotlib
     plt = require_matplotlib()
     fig, ax = plt.subplots(figsize=(8, 4.5))
     colours = {"start": "black", "set_points": "tab:blue", "torque": "tab:orange", "modes": "tab:green"}
@@ -282,7 +275,8 @@ def converge(problem: Problem, rtol: float = 0.01, options: SolverOptions | None
     refines); directions: which of DIRECTIONS to refine; max_set_points, max_modes (per link):
     the finest set-point count and mode count tried; max_levels: solves at most; max_seconds
     [s]: no new level is started after this; progress: a line per level on stderr (True),
-    none (False), or a callable that takes each line; mode_scheme: the discrete map of a level
+    none (False), or a callable that takes each line (each also an INFO record of the logger
+    'flexdlcc'); mode_scheme: the discrete map of a level
     that adds modes (MODE_SCHEME; None: the problem's own).
     Returns a Convergence."""
     if not isinstance(problem, Problem):
@@ -296,8 +290,12 @@ def converge(problem: Problem, rtol: float = 0.01, options: SolverOptions | None
         options = SolverOptions(**option_fields)
     elif option_fields:
         raise ValueError("pass either options or keyword arguments, not both")
-    say = progress if callable(progress) else (lambda line: print(line, file=sys.stderr, flush=True)) \
+    show = progress if callable(progress) else (lambda line: print(line, file=sys.stderr, flush=True)) \
         if progress else (lambda line: None)
+
+    def say(line: str) -> None:
+        _log.info("%s", line)  # the logger 'flexdlcc' has every line, whatever the display
+        show(line)
     t0 = time.perf_counter()
     levels: list[Level] = []
     results: list[Result] = []
@@ -306,7 +304,11 @@ def converge(problem: Problem, rtol: float = 0.01, options: SolverOptions | None
     def run(prob: Problem, parent: int | None, refines: str) -> int:
         t = time.perf_counter()
         start = "options"
-        if parent is None:
+        if parent is None or refines == "modes":
+            # A level with more modes starts from the options' own guess: the extra modes move
+            # the optimum by a fifth or more and the coarse one breaks the finer model's motor
+            # bounds (hub arm, 2 modes on radau3, 39 sub-steps: 113 iterations and 132 s from the
+            # 1-mode optimum, 15 and 38 s from the default start, both to 0.4893 kg).
             r = solve(prob, options)
         else:
             prev = results[parent]

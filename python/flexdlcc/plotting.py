@@ -29,7 +29,8 @@ if TYPE_CHECKING:
     from .model import Simulation
     from .result import Result
 
-__all__ = ["PlottingUnavailable", "require_matplotlib", "plot_result", "make_figures", "resimulate", "FIGURES"]
+__all__ = ["PlottingUnavailable", "require_matplotlib", "plot_result", "make_figures", "resimulate", "save_figure",
+           "FIGURES"]
 
 FIGURES = ("joints", "torques", "tip_path", "payload", "deflection")
 
@@ -171,11 +172,18 @@ def plot_result(folder: str, out: str | None = None, formats: Sequence[str] = ("
     os.makedirs(out, exist_ok=True)
     files = []
     for stem, fig in make_figures(res, name=os.path.basename(os.path.normpath(folder))).items():
-        for fmt in formats:
-            p = os.path.join(out, f"{stem}.{fmt}")
-            fig.savefig(p, dpi=120)
-            files.append(p)
-        plt.close(fig)
+        files += save_figure(fig, os.path.join(out, stem), formats)
+    return files
+
+
+def save_figure(fig: Any, stem: str, formats: Sequence[str]) -> list[str]:
+    """Write fig as stem.<fmt> for every format (120 dpi), close it; the files written."""
+    plt = require_matplotlib()
+    files = []
+    for fmt in formats:
+        files.append(f"{stem}.{fmt}")
+        fig.savefig(files[-1], dpi=120)
+    plt.close(fig)
     return files
 
 

@@ -2,7 +2,6 @@
 torque shape and modes until it stops moving."""
 import csv
 import json
-import math
 import warnings
 
 import pytest
