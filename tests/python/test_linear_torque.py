@@ -7,7 +7,7 @@ import pytest
 import flexdlcc
 from flexdlcc.cli import _problem_differs
 from flexdlcc.problem_file import ProblemFileError, load_problem_file
-from flexdlcc.result import _plain
+from flexdlcc.result import plain_data
 from flexdlcc.solver import SolverOptions
 
 from _problems import RIGID
@@ -29,7 +29,7 @@ def test_the_option_and_its_checks():
     with pytest.raises(ValueError, match="trapezoid"):
         _one_link("hold").replace(scheme="trapezoid")
     # held torques solved for one problem are not those of the other
-    differs = _problem_differs(_plain(_one_link("hold").describe()), p)  # as result.json holds it
+    differs = _problem_differs(plain_data(_one_link("hold").describe()), p)  # as result.json holds it
     assert [k for k, _ in differs] == ["torque"]
 
 
