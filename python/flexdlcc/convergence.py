@@ -119,8 +119,10 @@ class Convergence:
 
     @property
     def holds(self) -> bool:
-        """The answer is converged and holds on the refined model."""
-        return self.converged and self.answer_level is not None
+        """The study converged and its answer holds on the refined model (an answer whose
+        refined check was off does not count)."""
+        answer = None if self.answer_level is None else self.levels[self.answer_level]
+        return self.converged and answer is not None and answer.refined_verified is True
 
     def summary(self) -> dict:
         """Plain data (JSON-ready): every field but the Results, the answer's summary as 'result'."""
@@ -276,8 +278,8 @@ def converge(problem: Problem, rtol: float = 0.01, options: SolverOptions | None
     the finest set-point count and mode count tried; max_levels: solves at most; max_seconds
     [s]: no new level is started after this; progress: a line per level on stderr (True),
     none (False), or a callable that takes each line (each also an INFO record of the logger
-    'flexdlcc'); mode_scheme: the discrete map of a level
-    that adds modes (MODE_SCHEME; None: the problem's own).
+    'flexdlcc'); mode_scheme: the discrete map of a level that adds modes (MODE_SCHEME;
+    None: the problem's own).
     Returns a Convergence."""
     if not isinstance(problem, Problem):
         raise ValueError(f"problem must be a flexdlcc.Problem, got {type(problem).__name__}")
@@ -296,6 +298,7 @@ def converge(problem: Problem, rtol: float = 0.01, options: SolverOptions | None
     def say(line: str) -> None:
         _log.info("%s", line)  # the logger 'flexdlcc' has every line, whatever the display
         show(line)
+
     t0 = time.perf_counter()
     levels: list[Level] = []
     results: list[Result] = []

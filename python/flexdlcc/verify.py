@@ -271,11 +271,11 @@ def verify_refined(problem: Problem, torques: np.ndarray, payload_mass: float, p
     peak = float(sim.tip_deflection.max())
     worst = torque_excess(problem, torques, sim.states[:, n1:n1 + n], S)
     failures = _failures(problem, errors, tol, peak, worst, allowed)
-    # The verdict: the same torques commanded to motors that saturate on their torque-speed
-    # lines (what the motors deliver), judged at the end effector.
     tip_dev = float(np.linalg.norm(sim.tip_path[-1] - goal_tip))
     tip_speed = float(np.linalg.norm(arm.tip_jacobian(XT[:n1]) @ XT[n1:]))
     joint_speed = float(np.abs(XT[n1:n1 + n]).max())
+    # The verdict: the same torques commanded to motors that saturate on their torque-speed
+    # lines (what the motors deliver), judged at the end effector.
     physical: list[tuple[str, str]] = []
     tip_delivered = speed_delivered = vibration = peak_delivered = nan
     try:
