@@ -77,13 +77,19 @@ def _add_mode_continuation(p: argparse.ArgumentParser) -> None:
                         "each from the previous solution, e.g. 1 for a 3-mode arm")
 
 
+#: The convergence study's flags and their defaults.
+STUDY_DEFAULTS = {"rtol": 0.01, "max_seconds": math.inf, "max_modes": 4, "max_set_points": 960}
+
+
 def _add_study(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--rtol", type=float, default=0.01,
+    d = STUDY_DEFAULTS
+    p.add_argument("--rtol", type=float, default=d["rtol"],
                    help="convergence study: the relative payload change that counts as converged (default 0.01)")
-    p.add_argument("--max-seconds", type=float, default=math.inf,
+    p.add_argument("--max-seconds", type=float, default=d["max_seconds"],
                    help="convergence study: start no new level after this many seconds (default: no limit)")
-    p.add_argument("--max-modes", type=int, default=4, help="convergence study: most modes per link tried (default 4)")
-    p.add_argument("--max-set-points", type=int, default=960,
+    p.add_argument("--max-modes", type=int, default=d["max_modes"],
+                   help="convergence study: most modes per link tried (default 4)")
+    p.add_argument("--max-set-points", type=int, default=d["max_set_points"],
                    help="convergence study: most set points tried (default 960)")
 
 
@@ -116,8 +122,8 @@ def _parser() -> argparse.ArgumentParser:
                    help="clamped-free modes per link of the case's arm (default: the case's, 1 on the paper arm)")
     _add_mode_continuation(c)
     c.add_argument("--converge", action="store_true",
-                   help="a convergence study from the case (flexdlcc converge): set points doubled, held -> "
-                        "linear torques, one more mode per link, until the payload moves by at most --rtol")
+                   help="a convergence study from the case (flexdlcc converge): set points doubled, the other "
+                        "torque shape, one more mode per link, until the payload moves by at most --rtol")
     _add_study(c)
     c.add_argument("--form", choices=("sparse", "condensed"), default="sparse", help="LP form")
     c.add_argument("--max-iterations", type=int, default=None, help="ILP iterations per stage (default 2000: one stage with the step projection)")
@@ -352,6 +358,9 @@ def _case(args: argparse.Namespace) -> int:
         _need_matplotlib()
     if args.converge:
         return _study(args, problem, options, f"case {args.name}", plots=args.plots)
+    study_flags = [f"--{k.replace('_', '-')}" for k, default in STUDY_DEFAULTS.items() if getattr(args, k) != default]
+    if study_flags:
+        raise _BadInput(f"{', '.join(study_flags)} belong to the convergence study: add --converge")
     result = _run_solve(problem, options)
     figures = []
     if args.out:
@@ -539,8 +548,8 @@ def _verification_rows(v) -> list:
         name = f"refined model ({'/'.join(map(str, r.modes))} modes)"
         rows.append((name, f"{'holds' if r.holds else 'does NOT hold'} with saturating motors: tip "
                            f"{r.delivered_tip_deviation:.3g} m from the goal (tolerance {r.tip_tolerance:.3g} m), "
-                           f"tip speed {r.delivered_tip_speed:.3g} m/s (tolerance {r.tip_speed_tolerance:.3g} m/s) "
-                           f"at t_f, residual vibration {r.tip_residual_vibration:.3g} m"))
+                           f"residual vibration {r.tip_residual_vibration:.3g} m after t_f; tip speed "
+                           f"{r.delivered_tip_speed:.3g} m/s at t_f (reported, not judged)"))
         rows.append(("refined command", f"{'verified' if r.verified else 'NOT verified'} as commanded: exceeds the "
                                         f"motor bounds by {r.worst_torque_violation:.3g} N m, joint speed "
                                         f"{r.joint_speed:.3g} rad/s at t_f"

@@ -171,3 +171,8 @@ def test_cli_case_converge_is_the_readme_main_job(capsys):
     out = capsys.readouterr().out
     assert out.splitlines()[1].startswith("capacity 0.367") and "holds on the refined model" in out
     assert main(["case", "stiff-one-link", "--path", "--quiet"]) == 2
+
+
+def test_study_flags_without_converge_are_refused(capsys):
+    assert main(["case", "stiff-one-link", "--rtol", "0.05", "--quiet"]) == 2
+    assert "--rtol belong to the convergence study: add --converge" in capsys.readouterr().err
