@@ -2,7 +2,7 @@
 N = 1, 2, ..., and each result re-simulated on N + 2 modes (`Verification.refined`).
 
     PYTHONPATH=python python3 bench/mode_convergence.py [--arms paper,paper_hubs] [--modes 1,2,3,4]
-        [--torques hold,linear] [--from-fewer-modes] [--timeout 1800] [--jobs 1] [--out mode_convergence]
+        [--torques hold,linear] [--scheme radau3] [--from-fewer-modes] [--timeout 1800] [--jobs 1] [--out mode_convergence]
         [--append] [--no-write]
     PYTHONPATH=python python3 bench/mode_convergence.py --rewrite [--out NAME]   # the .md from the .json
 
@@ -49,7 +49,8 @@ import flexdlcc
 from flexdlcc import cases
 from flexdlcc.solver import SolverOptions
 kw, modes, torque, fewer = json.loads(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4] == "1"
-p = cases.paper_two_link(modes=modes, torque=torque, **kw)
+scheme = None if sys.argv[5] == "default" else sys.argv[5]
+p = cases.paper_two_link(modes=modes, torque=torque, scheme=scheme, **kw)
 t0 = time.perf_counter()
 r = flexdlcc.solve(p, SolverOptions(threads=1, progress=False, mode_continuation=list(range(1, modes)) if fewer else []))
 row = dict(payload=r.payload_mass, status=str(r.status), verified=r.verification.verified, iterations=r.iterations,
@@ -57,20 +58,25 @@ row = dict(payload=r.payload_mass, status=str(r.status), verified=r.verification
 f = r.verification.refined
 if f is not None:
     row["refined"] = dict(modes=f.modes, verified=f.verified, joint_speed=f.joint_speed, tip_speed=f.tip_speed,
-                          tip_deviation=f.tip_deviation, torque_excess=f.worst_torque_violation)
+                          tip_deviation=f.tip_deviation, torque_excess=f.worst_torque_violation, holds=f.holds,
+                          delivered_tip_deviation=f.delivered_tip_deviation,
+                          tip_residual_vibration=f.tip_residual_vibration)
 print("ROW " + json.dumps(row))
 """
 
 
-def run(arm: str, modes: int, torque: str, fewer: bool, timeout: float) -> dict:
+def run(arm: str, modes: int, torque: str, fewer: bool, timeout: float, scheme: str = "default") -> dict:
     """One solve in its own interpreter (fewer: from the solutions on 1 .. modes - 1 modes,
-    SolverOptions.mode_continuation): the row, or its failure."""
+    SolverOptions.mode_continuation; scheme: the discrete map, 'default' the problem's): the
+    row, or its failure."""
     env = dict(os.environ, PYTHONWARNINGS="ignore")
     row = dict(arm=arm, modes=modes, torque=torque, start=START_FEWER if fewer else START_DEFAULT)
+    if scheme != "default":
+        row["scheme"] = scheme
     t0 = time.perf_counter()
     try:
         p = subprocess.run([sys.executable, "-c", _RUN, json.dumps(ARMS[arm][1]), str(modes), torque,
-                            "1" if fewer else "0"], env=env,
+                            "1" if fewer else "0", scheme], env=env,
                            capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
         return {**row, "status": "timeout", "seconds": time.perf_counter() - t0}
@@ -89,7 +95,7 @@ def _start(row: dict) -> str:
 
 def _key(row: dict) -> tuple:
     """A row's identity for --append."""
-    return row["arm"], row["modes"], row["torque"], _start(row)
+    return row["arm"], row["modes"], row["torque"], _start(row), row.get("scheme", "rk4")
 
 
 def _f(x, fmt):
@@ -107,16 +113,20 @@ def markdown(rows: list[dict], meta: dict) -> str:
         if not sel:
             continue
         L += [f"**{arm}**: {desc}.", "",
-              "| modes | torque | start | payload [kg] | status | verified | iterations | s | w_max [rad/s] | n_sub "
-              "| refined: joint speed [rad/s] | tip speed [m/s] | tip from goal [m] | motor excess [N m] | verified |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-        for r in sorted(sel, key=lambda r: (r["torque"], r["modes"], _start(r) != START_DEFAULT)):
+              "| modes | torque | scheme | start | payload [kg] | status | verified | iterations | s | w_max [rad/s] | "
+              "n_sub | refined: joint speed [rad/s] | tip speed [m/s] | tip from goal [m] | motor excess [N m] | "
+              "verified | saturating motors: tip from goal [m] | tip after t_f [m] | holds |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        for r in sorted(sel, key=lambda r: (r["torque"], r["modes"], _start(r) != START_DEFAULT, r.get("scheme", ""))):
             f = r.get("refined") or {}
-            L.append(f"| {r['modes']} | {r['torque']} | {_start(r)} | {_f(r.get('payload'), '.6f')} | {r['status']} | "
+            L.append(f"| {r['modes']} | {r['torque']} | {r.get('scheme', 'rk4')} | {_start(r)} | "
+                     f"{_f(r.get('payload'), '.6f')} | {r['status']} | "
                      f"{r.get('verified', '-')} | {r.get('iterations', '-')} | {_f(r.get('seconds'), '.0f')} | "
                      f"{_f(r.get('w_max'), '.0f')} | {r.get('n_sub', '-')} | {_f(f.get('joint_speed'), '.3g')} | "
                      f"{_f(f.get('tip_speed'), '.3g')} | {_f(f.get('tip_deviation'), '.2g')} | "
-                     f"{_f(f.get('torque_excess'), '.3g')} | {f.get('verified', '-')} |")
+                     f"{_f(f.get('torque_excess'), '.3g')} | {f.get('verified', '-')} | "
+                     f"{_f(f.get('delivered_tip_deviation'), '.2g')} | {_f(f.get('tip_residual_vibration'), '.2g')} | "
+                     f"{f.get('holds', '-')} |")
         L.append("")
     return "\n".join(L)
 
@@ -129,6 +139,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--from-fewer-modes", action="store_true",
                     help="solve N modes from the solutions on 1 .. N - 1 modes (mode_continuation), rows of their own")
     ap.add_argument("--timeout", type=float, default=1800.0, help="seconds per solve")
+    ap.add_argument("--scheme", default="default", help="discrete map of every solve (default: the problem's, rk4)")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--out", default="mode_convergence", help="bench/results/OUT.md and .json")
     ap.add_argument("--append", action="store_true", help="keep the last table's rows this run does not redo")
@@ -149,7 +160,7 @@ def main(argv: list[str] | None = None) -> int:
     command = "PYTHONPATH=python python3 bench/mode_convergence.py " + " ".join(argv or sys.argv[1:])
     with ThreadPoolExecutor(max_workers=max(1, a.jobs)) as ex:
         rows = []
-        for row in ex.map(lambda j: run(*j, a.timeout), jobs):
+        for row in ex.map(lambda j: run(*j, a.timeout, a.scheme), jobs):
             row["command"] = command
             print(json.dumps(row), flush=True)
             rows.append(row)
