@@ -1,6 +1,8 @@
 """Built-in reference cases (docs/method.md §6)."""
 from __future__ import annotations
 
+import math
+
 from .model import Arm, Link, Motor
 
 #: Appendix I of the paper: E = 2.06e11 N/m^2, I = 9.9e-12 m^4, L = 1.05 m, mu = 4.05e-3 kg/m.
@@ -84,7 +86,6 @@ def stiff_one_link(d_max: float | None = None, set_points: int = 10, hub_inertia
     set_points intervals. Its rigid limit is `stiff_rigid_capacity()` (0.3667 kg); `flexdlcc
     converge` finds 0.3676 kg, holding on the refined model. Further Problem fields may be
     given as keyword arguments."""
-    import math
     from .problem import Problem
     arm = Arm([Link(STIFF_LENGTH, STIFF_MU, STIFF_EI, modes=modes, hub_inertia=hub_inertia)], tip_mass=STIFF_TIP_MASS)
     kwargs.setdefault("name", "stiff-one-link")
