@@ -18,21 +18,29 @@ void expose_model(py::module_& mod, py::class_<ArmModel>& arm) {
   mod.attr("MAX_MODES_PER_LINK") = kMaxModesPerLink;
   mod.def("clamped_free_root", &clamped_free_root, py::arg("k"),
           "k-th root beta_k L of 1 + cos(x) cosh(x) = 0 (k >= 1).");
+  mod.def("clamped_mass_root", &clamped_mass_root, py::arg("k"), py::arg("mass_ratio"), py::arg("inertia_ratio") = 0.0,
+          "k-th root beta_k L (k >= 1) of a link clamped at its root carrying a rigid body at its tip of\n"
+          "mass ratio M_t / (mu L) and inertia ratio J_t / (mu L^3); both 0: clamped_free_root(k).");
 
   py::class_<LinkParams>(mod, "LinkParams", "One link's parameters (SI units); checked by ArmModel.")
       .def(py::init([](double length, double mu, double EI, int modes, double hub_mass, double hub_inertia,
-                       double damping) {
-             return LinkParams{length, mu, EI, modes, hub_mass, hub_inertia, damping};
+                       double damping, double shape_tip_mass, double shape_tip_inertia) {
+             return LinkParams{length, mu, EI, modes, hub_mass, hub_inertia, damping, shape_tip_mass, shape_tip_inertia};
            }),
            py::arg("length"), py::arg("mass_per_length"), py::arg("EI"), py::arg("modes"),
-           py::arg("hub_mass") = 0.0, py::arg("hub_inertia") = 0.0, py::arg("damping_ratio") = 0.0)
+           py::arg("hub_mass") = 0.0, py::arg("hub_inertia") = 0.0, py::arg("damping_ratio") = 0.0,
+           py::arg("shape_tip_mass") = 0.0, py::arg("shape_tip_inertia") = 0.0)
       .def_readwrite("length", &LinkParams::length, "L_i [m]")
       .def_readwrite("mass_per_length", &LinkParams::mass_per_length, "mu_i [kg/m]")
       .def_readwrite("EI", &LinkParams::EI, "bending stiffness [N m^2]")
-      .def_readwrite("modes", &LinkParams::modes, "clamped-free modes N_i")
+      .def_readwrite("modes", &LinkParams::modes, "modes N_i")
       .def_readwrite("hub_mass", &LinkParams::hub_mass, "m_h,i [kg] at joint i")
       .def_readwrite("hub_inertia", &LinkParams::hub_inertia, "J_h,i [kg m^2]")
-      .def_readwrite("damping_ratio", &LinkParams::damping_ratio, "modal damping ratio z_i");
+      .def_readwrite("damping_ratio", &LinkParams::damping_ratio, "modal damping ratio z_i")
+      .def_readwrite("shape_tip_mass", &LinkParams::shape_tip_mass,
+                     "M_t [kg]: tip mass the mode shapes are computed with (0 and 0: clamped-free)")
+      .def_readwrite("shape_tip_inertia", &LinkParams::shape_tip_inertia,
+                     "J_t [kg m^2]: tip inertia the mode shapes are computed with");
 
   py::class_<ArmParams>(mod, "ArmParams", "The arm's parameters: links from the base out, tip body, gravity.")
       .def(py::init([](const std::vector<LinkParams>& links, double tip_mass, double tip_inertia,

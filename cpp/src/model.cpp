@@ -64,44 +64,94 @@ double clamped_free_root(int k) {
   return x;
 }
 
-// phi(x) = cosh bx - cos bx - s (sinh bx - sin bx), written in exponentials so that the
-// large cosh/sinh terms cancel analytically (modes above the fourth lose all digits otherwise).
-// cosh bx - s sinh bx = a e^{bx} + c e^{-bx}, a = (1-s)/2, c = (1+s)/2, and
-// a e^{bx} = (sin bL - cos bL - e^{-bL}) e^{b(x-L)} / (1 - e^{-2bL} + 2 sin bL e^{-bL}).
+// Clamped-mass characteristic function at x = beta L. The tip's moment condition
+// phi'' = (J_t beta^4 / mu) phi' and shear condition phi''' = -(M_t beta^4 / mu) phi, with
+// phi = C - s S (C = cosh - cos, S = sinh - sin), each give s; equating them and multiplying
+// by 2 e^{-x} (the O(1) parts cancel analytically, so the root keeps every digit at large x):
+//   G = 2e + Ch cos x + b (Sh cos x - Ch sin x) - a (Sh cos x + Ch sin x) - a b (Ch cos x - 2e),
+// e = e^{-x}, Ch = 1 + e^2 = 2e cosh x, Sh = 1 - e^2 = 2e sinh x, a = J_t beta^3 / mu =
+// inertia_ratio x^3, b = M_t beta / mu = mass_ratio x. With a = b = 0 it is 2e (1 + cos x cosh x);
+// with a = 0 the tip-mass equation 1 + cos cosh + b (cos sinh - sin cosh) = 0.
 namespace {
-struct ShapeCoeffs {
-  double s, a_scaled, c, norm;
-};
-ShapeCoeffs coeffs(double beta, double L) {
-  double bL = beta * L, e = std::exp(-bL);
-  double denom = 1 - e * e + 2 * std::sin(bL) * e;  // 2 (sinh bL + sin bL) e^{-bL}
-  double s = ((1 + e * e) + 2 * std::cos(bL) * e) / denom;  // (cosh + cos)/(sinh + sin)
-  double a_scaled = (std::sin(bL) - std::cos(bL) - e) / denom;  // multiplies e^{b(x-L)}
-  double c = (1 + s) / 2;
-  double raw_tip = a_scaled + c * e - std::cos(bL) + s * std::sin(bL);
-  return {s, a_scaled, c, 1.0 / raw_tip};
+double clamped_mass_characteristic(double x, double mass_ratio, double inertia_ratio) {
+  const double e = std::exp(-x), ch = 1 + e * e, sh = 1 - e * e, co = std::cos(x), si = std::sin(x);
+  const double a = inertia_ratio * x * x * x, b = mass_ratio * x;
+  return 2 * e + ch * co + b * (sh * co - ch * si) - a * (sh * co + ch * si) - a * b * (ch * co - 2 * e);
 }
 }  // namespace
 
+double clamped_mass_root(int k, double mass_ratio, double inertia_ratio) {
+  if (k < 1) fail("mode index must be >= 1");
+  if (!(std::isfinite(mass_ratio) && mass_ratio >= 0)) fail("mass_ratio must be finite and >= 0, got " + fmt(mass_ratio));
+  if (!(std::isfinite(inertia_ratio) && inertia_ratio >= 0))
+    fail("inertia_ratio must be finite and >= 0, got " + fmt(inertia_ratio));
+  if (mass_ratio == 0 && inertia_ratio == 0) return clamped_free_root(k);
+  // A tip body lowers every root below the clamped-free one (Rayleigh: more inertia, same
+  // stiffness), one root per pi: scan for the k-th sign change in steps of pi / 64 up to the
+  // k-th clamped-free root, then bisect to round-off.
+  const double step = M_PI / 64, hi_end = clamped_free_root(k) + step;
+  double x0 = 1e-9, f0 = clamped_mass_characteristic(x0, mass_ratio, inertia_ratio);
+  int found = 0;
+  for (int i = 1; i * step <= hi_end; ++i) {
+    const double x1 = i * step, f1 = clamped_mass_characteristic(x1, mass_ratio, inertia_ratio);
+    if ((f0 < 0) != (f1 < 0) && ++found == k) {
+      double lo = x0, hi = x1, flo = f0;
+      for (int it = 0; it < 200 && hi - lo > 1e-15 * hi; ++it) {
+        const double mid = 0.5 * (lo + hi), fm = clamped_mass_characteristic(mid, mass_ratio, inertia_ratio);
+        if ((fm < 0) == (flo < 0)) {
+          lo = mid;
+          flo = fm;
+        } else {
+          hi = mid;
+        }
+      }
+      return 0.5 * (lo + hi);
+    }
+    x0 = x1;
+    f0 = f1;
+  }
+  fail("clamped_mass_root: root " + std::to_string(k) + " not found below the clamped-free one (mass_ratio " +
+       fmt(mass_ratio) + ", inertia_ratio " + fmt(inertia_ratio) + ")");
+  return 0;  // not reached
+}
+
+// phi(x) = cosh bx - cos bx - s (sinh bx - sin bx), written in exponentials so that the
+// large cosh/sinh terms cancel analytically (modes above the fourth lose all digits otherwise).
+// cosh bx - s sinh bx = a e^{bx} + c e^{-bx}, a = (1-s)/2, c = (1+s)/2, and a e^{bx} =
+// a_scaled e^{b(x-L)} with a_scaled = (1 - s) e^{bL} / 2: from the clamped-free condition
+//   a_scaled = (sin bL - cos bL - e^{-bL}) / (1 - e^{-2bL} + 2 sin bL e^{-bL}),
+// or with a tip body (mass ratio r, b = r bL) from the shear form of s, whose denominator is
+// > 0 for every bL > 0 (the moment condition holds at the root):
+//   a_scaled = (e + cos bL + sin bL - b (e + sin bL - cos bL)) / (1 + e^2 + 2 e cos bL + b (1 - e^2 - 2 e sin bL)).
+ModeShape::ModeShape(double beta_, double L_, double mass_ratio, double inertia_ratio) : beta(beta_), L(L_) {
+  const double bL = beta * L, e = std::exp(-bL);
+  if (mass_ratio == 0 && inertia_ratio == 0) {
+    const double denom = 1 - e * e + 2 * std::sin(bL) * e;  // 2 (sinh bL + sin bL) e^{-bL}
+    s = ((1 + e * e) + 2 * std::cos(bL) * e) / denom;       // (cosh + cos)/(sinh + sin)
+    a_scaled = (std::sin(bL) - std::cos(bL) - e) / denom;   // multiplies e^{b(x-L)}
+  } else {
+    const double b = mass_ratio * bL;
+    const double denom = (1 + e * e + 2 * e * std::cos(bL)) + b * (1 - e * e - 2 * e * std::sin(bL));
+    a_scaled = ((e + std::cos(bL) + std::sin(bL)) - b * (e + std::sin(bL) - std::cos(bL))) / denom;
+    s = 1 - 2 * e * a_scaled;
+  }
+  c = (1 + s) / 2;
+  const double raw_tip = a_scaled + c * e - std::cos(bL) + s * std::sin(bL);
+  norm = 1.0 / raw_tip;
+}
+
 double ModeShape::value(double x) const {
-  auto k = coeffs(beta, L);
   double bx = beta * x;
-  return k.norm * (k.a_scaled * std::exp(beta * (x - L)) + k.c * std::exp(-bx) - std::cos(bx) +
-                   k.s * std::sin(bx));
+  return norm * (a_scaled * std::exp(beta * (x - L)) + c * std::exp(-bx) - std::cos(bx) + s * std::sin(bx));
 }
 double ModeShape::slope(double x) const {
-  auto k = coeffs(beta, L);
   double bx = beta * x;
-  return k.norm * beta *
-         (k.a_scaled * std::exp(beta * (x - L)) - k.c * std::exp(-bx) + std::sin(bx) +
-          k.s * std::cos(bx));
+  return norm * beta * (a_scaled * std::exp(beta * (x - L)) - c * std::exp(-bx) + std::sin(bx) + s * std::cos(bx));
 }
 double ModeShape::curvature(double x) const {
-  auto k = coeffs(beta, L);
   double bx = beta * x;
-  return k.norm * beta * beta *
-         (k.a_scaled * std::exp(beta * (x - L)) + k.c * std::exp(-bx) + std::cos(bx) -
-          k.s * std::sin(bx));
+  return norm * beta * beta *
+         (a_scaled * std::exp(beta * (x - L)) + c * std::exp(-bx) + std::cos(bx) - s * std::sin(bx));
 }
 
 void require_size(const Eigen::Ref<const Vec>& v, Eigen::Index n, const char* name) {
@@ -156,6 +206,8 @@ ArmModel::ArmModel(const ArmParams& params) {
     nonneg(p.hub_mass, tag + "hub_mass");
     nonneg(p.hub_inertia, tag + "hub_inertia");
     nonneg(p.damping_ratio, tag + "damping_ratio");
+    nonneg(p.shape_tip_mass, tag + "shape_tip_mass");
+    nonneg(p.shape_tip_inertia, tag + "shape_tip_inertia");
     if (p.modes < 0 || p.modes > kMaxModesPerLink)
       fail(tag + "modes must be in [0, " + std::to_string(kMaxModesPerLink) + "], got " +
            std::to_string(p.modes));
@@ -176,9 +228,10 @@ ArmModel::ArmModel(const ArmParams& params) {
     lm.tip_slope = Vec::Zero(N);
     lm.omega = Vec::Zero(N);
     lm.damping = Vec::Zero(N);
+    const double mass_ratio = p.shape_tip_mass / lm.mass, inertia_ratio = p.shape_tip_inertia / (lm.mass * L * L);
     for (int k = 0; k < N; ++k) {
-      double bL = clamped_free_root(k + 1);
-      lm.shapes.push_back(ModeShape{bL / L, L});
+      double bL = clamped_mass_root(k + 1, mass_ratio, inertia_ratio);
+      lm.shapes.emplace_back(bL / L, L, mass_ratio, inertia_ratio);
       lm.omega[k] = bL * bL * std::sqrt(p.EI / (mu * L * L * L * L));
       lm.tip_slope[k] = lm.shapes[k].slope(L);
     }
@@ -198,7 +251,11 @@ ArmModel::ArmModel(const ArmParams& params) {
         lm.K += w * p.EI * ddphi * ddphi.transpose();
       }
     }
-    for (int k = 0; k < N; ++k) lm.damping[k] = 2 * p.damping_ratio * lm.omega[k] * lm.Mphi(k, k);
+    // Modal mass with the shape's tip body (phi(L) = 1): each mode of the clamped link and
+    // body decays at the damping ratio (for clamped-free modes the link's own M_kk).
+    for (int k = 0; k < N; ++k)
+      lm.damping[k] = 2 * p.damping_ratio * lm.omega[k] *
+                      (lm.Mphi(k, k) + p.shape_tip_mass + p.shape_tip_inertia * lm.tip_slope[k] * lm.tip_slope[k]);
     links_.push_back(std::move(lm));
   }
 }

@@ -33,7 +33,7 @@ import warnings
 
 from . import cases
 from .convergence import converge
-from .model import SCHEMES, TORQUE_SHAPES
+from .model import MODE_SHAPES, SCHEMES, TORQUE_SHAPES
 from .result import Verdict
 from .solver import SolverOptions, solve
 
@@ -119,7 +119,10 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--hub-inertia", type=float, default=None,
                    help="hub inertia at every joint [kg m^2] (default: the case's, massless on the paper arm)")
     c.add_argument("--modes", type=int, default=None,
-                   help="clamped-free modes per link of the case's arm (default: the case's, 1 on the paper arm)")
+                   help="modes per link of the case's arm (default: the case's, 1 on the paper arm)")
+    c.add_argument("--mode-shapes", choices=MODE_SHAPES, default=None,
+                   help="the links' mode shapes: clamped-free (default, the paper's) or clamped-mass (each link "
+                        "clamped at its hub carrying the outboard arm at its tip: fewer modes for the same frequencies)")
     _add_mode_continuation(c)
     c.add_argument("--converge", action="store_true",
                    help="a convergence study from the case (flexdlcc converge): set points doubled, the other "
@@ -334,6 +337,8 @@ def _case(args: argparse.Namespace) -> int:
         kw["modes"] = args.modes
     if args.hub_inertia is not None:
         kw["hub_inertia"] = args.hub_inertia
+    if args.mode_shapes is not None:
+        kw["mode_shapes"] = args.mode_shapes
     if args.path and path is None:
         raise _BadInput(f"case {args.name} has no prescribed path (--path)")
     if args.path_end is not None:

@@ -15,16 +15,24 @@ import numpy as np
 from . import _core
 from . import _validate as V
 
-__all__ = ["Link", "Arm", "Motor", "Simulation", "StateJacobians"]
+__all__ = ["Link", "Arm", "Motor", "Simulation", "StateJacobians", "MODE_SHAPES"]
+
+#: Mode shapes of a flexible link: "clamped-free" (the bare link clamped at its hub, the
+#: paper's) or "clamped-mass" (clamped at its hub and carrying at its tip the outboard arm
+#: as a rigid body: Arm.shape_tip_bodies).
+MODE_SHAPES = ("clamped-free", "clamped-mass")
 
 
 @dataclass(frozen=True)
 class Link:
     """One flexible link with its joint hub.
 
-    length [m], mass_per_length [kg/m], EI [N m^2], modes: number of clamped-free modes
+    length [m], mass_per_length [kg/m], EI [N m^2], modes: number of assumed modes
     (0 = rigid link), hub_mass [kg] and hub_inertia [kg m^2] of the actuator at the joint,
-    damping_ratio: modal damping ratio (dimensionless).
+    damping_ratio: modal damping ratio (dimensionless), mode_shapes: "clamped-free" (the
+    paper's) or "clamped-mass" (the link clamped at its hub with the outboard arm as a rigid
+    body at its tip, Arm.shape_tip_bodies: the first mode is then the arm's own, and
+    fewer modes reach the same frequencies and payload; docs/method.md §1.2).
     """
 
     length: float
@@ -34,6 +42,7 @@ class Link:
     hub_mass: float = 0.0
     hub_inertia: float = 0.0
     damping_ratio: float = 0.0
+    mode_shapes: str = "clamped-free"
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -44,6 +53,8 @@ class Link:
         set_(self, "hub_mass", V.non_negative(self.hub_mass, "hub_mass"))
         set_(self, "hub_inertia", V.non_negative(self.hub_inertia, "hub_inertia"))
         set_(self, "damping_ratio", V.non_negative(self.damping_ratio, "damping_ratio"))
+        if self.mode_shapes not in MODE_SHAPES:
+            raise ValueError(f"mode_shapes must be one of {', '.join(MODE_SHAPES)}, got {self.mode_shapes!r}")
 
     @property
     def mass(self) -> float:
@@ -148,14 +159,34 @@ class Arm:
         self._tip_mass = V.non_negative(tip_mass, "tip_mass")
         self._tip_inertia = V.non_negative(tip_inertia, "tip_inertia")
         self._gravity = V.array(gravity, "gravity", (2,))
+        bodies = self.shape_tip_bodies()
         self._core = _core.ArmModel(_core.ArmParams(
-            [_core.LinkParams(l.length, l.mass_per_length, l.EI, l.modes, l.hub_mass, l.hub_inertia, l.damping_ratio)
-             for l in links], self._tip_mass, self._tip_inertia, self._gravity))
+            [_core.LinkParams(l.length, l.mass_per_length, l.EI, l.modes, l.hub_mass, l.hub_inertia, l.damping_ratio,
+                              *body) for l, body in zip(links, bodies)], self._tip_mass, self._tip_inertia, self._gravity))
         for i in range(len(links)):
             c = self._core.link_constants(i)
             if not all(np.all(np.isfinite(np.asarray(v, dtype=float))) for v in c.values()):
                 raise ValueError(f"links[{i}]: length/mass_per_length/EI out of range, its modal integrals "
                                  f"overflow double precision ({links[i]})")
+
+    def shape_tip_bodies(self) -> list[tuple[float, float]]:
+        """(mass [kg], inertia [kg m^2]) of the rigid body each link's mode shapes carry at its
+        tip: (0, 0) for clamped-free links; for a clamped-mass link, everything outboard of it
+        lumped at its tip: the mass of the outer hubs, links and end effector, with no
+        rotary inertia (the next joint is free: it passes no moment, as in the free-joint
+        frequencies; the next hub's rotor turns with the next link), and the end effector's
+        inertia on the last link. The payload is not included: it is what the problem solves
+        for, and the shapes stay a fixed basis."""
+        out = []
+        for i, l in enumerate(self._links):
+            if l.mode_shapes == "clamped-free":
+                out.append((0.0, 0.0))
+                continue
+            outer = self._links[i + 1:]
+            mass = sum(o.hub_mass + o.mass for o in outer) + self._tip_mass
+            inertia = 0.0 if outer else self._tip_inertia
+            out.append((float(mass), float(inertia)))
+        return out
 
     def __reduce__(self) -> tuple:
         # Pickled by its parameters (the C++ model is rebuilt), so that problems reach the
@@ -213,12 +244,12 @@ class Arm:
 
     @property
     def flexible(self) -> bool:
-        """Some link has clamped-free modes (n_coordinates > n_links)."""
+        """Some link has elastic modes (n_coordinates > n_links)."""
         return self.n_coordinates > self.n_links
 
     @property
     def max_modes(self) -> int:
-        """The most clamped-free modes of any link (0: a rigid arm)."""
+        """The most elastic modes of any link (0: a rigid arm)."""
         return max(l.modes for l in self._links)
 
     def with_modes(self, modes: Callable[[int], int] | int) -> "Arm":
@@ -236,7 +267,8 @@ class Arm:
 
     def link_constants(self, i: int) -> dict:
         """Modal integrals of link i: mass, first/second moments, S_k, Sx_k, Mphi, K, mode
-        frequencies omega [rad/s] (clamped-free), damping coefficients."""
+        frequencies omega [rad/s] (of the clamped link with its shape tip body,
+        shape_tip_bodies; clamped-free: the bare link's), damping coefficients."""
         return self._core.link_constants(V.integer(i, "link index", 0, self.n_links - 1))
 
     # ---- argument checks ---------------------------------------------------------------

@@ -21,6 +21,7 @@ Layout (SI units; every key optional unless marked *):
     hub_mass = 0.0                 # [kg]
     hub_inertia = 0.0              # [kg m^2]
     damping_ratio = 0.0
+    mode_shapes = "clamped-free"   # clamped-free | clamped-mass (the outboard arm at the tip)
 
     [motors]                       # one table for all joints, or [[motors]] one per joint
     stall_torque* = 0.63           # [N m]
@@ -77,7 +78,7 @@ class ProblemFileError(ValueError):
 TOP_KEYS = ("name", "t_final", "set_points", "scheme", "n_sub", "torque", "arm", "motors", "start", "goal",
             "constraints", "objective", "solver")
 ARM_KEYS = ("links", "tip_mass", "tip_inertia", "gravity")
-LINK_KEYS = ("length", "mass_per_length", "EI", "modes", "hub_mass", "hub_inertia", "damping_ratio")
+LINK_KEYS = ("length", "mass_per_length", "EI", "modes", "hub_mass", "hub_inertia", "damping_ratio", "mode_shapes")
 MOTOR_KEYS = ("stall_torque", "no_load_speed")
 END_KEYS = ("q", "tip", "elbow")
 CONSTRAINT_KEYS = ("torque", "d_max", "polygon_sides", "joint_lower", "joint_upper", "joint_speed_max",
@@ -252,7 +253,7 @@ def parse_problem(data: dict, source: str = "<problem>") -> ProblemFile:
     """Validate a problem description (the parsed TOML) and build the Problem."""
     import warnings
     from .kinematics import TipPoint, inverse_kinematics
-    from .model import SCHEMES, TORQUE_SHAPES, Arm, Link, Motor
+    from .model import MODE_SHAPES, SCHEMES, TORQUE_SHAPES, Arm, Link, Motor
     from .problem import FinalTolerance, Problem
 
     c = _Checker(source)
@@ -281,7 +282,8 @@ def parse_problem(data: dict, source: str = "<problem>") -> ProblemFile:
                   modes=c.integer(ld.get("modes", 1), f"{key}.modes", 0, _max_modes()),
                   hub_mass=c.real(ld.get("hub_mass", 0.0), f"{key}.hub_mass", 0.0, unit="kg"),
                   hub_inertia=c.real(ld.get("hub_inertia", 0.0), f"{key}.hub_inertia", 0.0, unit="kg m^2"),
-                  damping_ratio=c.real(ld.get("damping_ratio", 0.0), f"{key}.damping_ratio", 0.0, hi=10.0))
+                  damping_ratio=c.real(ld.get("damping_ratio", 0.0), f"{key}.damping_ratio", 0.0, hi=10.0),
+                  mode_shapes=c.choice(ld.get("mode_shapes", "clamped-free"), f"{key}.mode_shapes", MODE_SHAPES))
         links.append(Link(**kw))
     n = len(links)
     tip_mass = c.real(arm_d.get("tip_mass", 0.0), "arm.tip_mass", 0.0, unit="kg")

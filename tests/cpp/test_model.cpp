@@ -278,3 +278,73 @@ TEST(ArmModel, RejectsBadParameters) {
   ok.tip_mass = 0;
   EXPECT_NO_THROW(ArmModel{ok});
 }
+
+// Clamped-mass modes (docs/method.md §1.1): a link clamped at its root carrying a rigid body
+// of mass M_t and inertia J_t at its tip. References: the literature value of the first two
+// roots at M_t = mu L (1.24792, 4.03114), the tip's boundary conditions, and orthogonality of
+// the eigenfunctions in the mass and stiffness that include the body.
+TEST(ClampedMassRoots, LiteratureValuesAndLimits) {
+  EXPECT_NEAR(clamped_mass_root(1, 1.0, 0.0), 1.24792, 5e-6);
+  EXPECT_NEAR(clamped_mass_root(2, 1.0, 0.0), 4.03114, 5e-6);
+  for (int k = 1; k <= 8; ++k) {
+    EXPECT_EQ(clamped_mass_root(k, 0.0, 0.0), clamped_free_root(k));
+    // A tiny body: the clamped-free root; each root falls as the body grows.
+    EXPECT_NEAR(clamped_mass_root(k, 1e-9, 0.0), clamped_free_root(k), 1e-6);
+    EXPECT_LT(clamped_mass_root(k, 0.5, 0.0), clamped_free_root(k));
+    EXPECT_LT(clamped_mass_root(k, 2.0, 0.0), clamped_mass_root(k, 0.5, 0.0));
+    EXPECT_LT(clamped_mass_root(k, 0.5, 0.1), clamped_mass_root(k, 0.5, 0.0));
+  }
+  // A heavy body: the first root tends to that of a massless spring, x^4 = 3 / ratio.
+  EXPECT_NEAR(clamped_mass_root(1, 1e4, 0.0), std::pow(3.0 / 1e4, 0.25), 1e-4 * std::pow(3.0 / 1e4, 0.25));
+  EXPECT_THROW(clamped_mass_root(0, 1.0, 0.0), std::invalid_argument);
+  EXPECT_THROW(clamped_mass_root(1, -1.0, 0.0), std::invalid_argument);
+  EXPECT_THROW(clamped_mass_root(1, 1.0, std::nan("")), std::invalid_argument);
+}
+
+TEST(ClampedMassModes, TipConditionsAndOrthogonalityWithTheBody) {
+  const double L = 0.9, mu = 0.8, EI = 12.0;
+  for (double rm : {0.3, 1.0, 4.0})
+    for (double rj : {0.0, 0.02, 0.3}) {
+      ArmParams a;
+      LinkParams p = link(L, mu, EI, 8);
+      p.shape_tip_mass = rm * mu * L;
+      p.shape_tip_inertia = rj * mu * L * L * L;
+      a.links.push_back(p);
+      ArmModel model(a);
+      const LinkModel& lm = model.link(0);
+      const int N = 8;
+      // Mass and stiffness of the clamped link with its body.
+      Mat M = lm.Mphi, K = lm.K;
+      for (int k = 0; k < N; ++k)
+        for (int l = 0; l < N; ++l)
+          M(k, l) += p.shape_tip_mass * lm.shapes[k].value(L) * lm.shapes[l].value(L) +
+                     p.shape_tip_inertia * lm.tip_slope[k] * lm.tip_slope[l];
+      for (int k = 0; k < N; ++k) {
+        SCOPED_TRACE("rm = " + std::to_string(rm) + ", rj = " + std::to_string(rj) + ", k = " + std::to_string(k + 1));
+        const ModeShape& s = lm.shapes[k];
+        const double w2 = lm.omega[k] * lm.omega[k];
+        EXPECT_NEAR(s.value(L), 1.0, 1e-12);
+        EXPECT_NEAR(s.value(0), 0.0, 1e-12);
+        EXPECT_NEAR(s.slope(0), 0.0, 1e-10 * s.beta);
+        // Moment: EI phi''(L) = J_t w^2 phi'(L); shear: EI phi'''(L) = -M_t w^2 phi(L) (phi''' by differences).
+        const double scale = EI * s.beta * s.beta * (1 + std::abs(s.slope(L)) / s.beta);
+        EXPECT_NEAR(EI * s.curvature(L), p.shape_tip_inertia * w2 * s.slope(L), 1e-9 * scale);
+        const double h = 1e-4 * L, d3 = (s.curvature(L - h) - 4 * s.curvature(L - h / 2) + 3 * s.curvature(L)) / h;
+        EXPECT_NEAR(EI * d3, -p.shape_tip_mass * w2, 1e-5 * EI * std::pow(s.beta, 3) * (1 + rm));
+        // The Rayleigh quotient of the mode is its frequency, and modes are orthogonal.
+        EXPECT_NEAR(K(k, k) / M(k, k), w2, 1e-9 * w2);
+        for (int l = 0; l < k; ++l) {
+          EXPECT_NEAR(M(k, l), 0.0, 1e-9 * std::sqrt(M(k, k) * M(l, l))) << "l = " << l + 1;
+          EXPECT_NEAR(K(k, l), 0.0, 1e-9 * std::sqrt(K(k, k) * K(l, l))) << "l = " << l + 1;
+        }
+      }
+    }
+}
+
+TEST(ClampedMassModes, RejectNegativeBody) {
+  ArmParams a;
+  LinkParams p = link(1.0, 1.0, 1.0, 1);
+  p.shape_tip_mass = -0.1;
+  a.links.push_back(p);
+  EXPECT_THROW(ArmModel{a}, std::invalid_argument);
+}

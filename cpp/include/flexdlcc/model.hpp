@@ -25,6 +25,10 @@ struct LinkParams {
   double hub_mass = 0.0;         // m_h,i [kg] at joint i
   double hub_inertia = 0.0;      // J_h,i [kg m^2]
   double damping_ratio = 0.0;    // z_i, modal damping ratio
+  // The body the mode shapes are computed with at the link's tip (clamped-mass modes):
+  // 0 and 0 give the clamped-free modes of the bare link.
+  double shape_tip_mass = 0.0;     // M_t [kg]
+  double shape_tip_inertia = 0.0;  // J_t [kg m^2]
 };
 
 struct ArmParams {
@@ -37,10 +41,19 @@ struct ArmParams {
 // Clamped-free Euler-Bernoulli root beta_k L (k = 1, 2, ...).
 double clamped_free_root(int k);
 
-// Mode shape phi_k(x) normalised to phi_k(L) = 1, and its first two derivatives.
+// Clamped-mass root beta_k L (k = 1, 2, ...) of a link clamped at x = 0 carrying a rigid
+// body at x = L of mass ratio M_t / (mu L) and inertia ratio J_t / (mu L^3):
+// EI phi''(L) = J_t w^2 phi'(L), EI phi'''(L) = -M_t w^2 phi(L). Both ratios 0: clamped-free.
+double clamped_mass_root(int k, double mass_ratio, double inertia_ratio);
+
+// Mode shape phi_k(x) = cosh bx - cos bx - s (sinh bx - sin bx), normalised to
+// phi_k(L) = 1, and its first two derivatives.
 struct ModeShape {
+  ModeShape(double beta, double L, double mass_ratio = 0.0, double inertia_ratio = 0.0);
   double beta;   // beta_k / L [1/m]
   double L;
+  // s in exponential form (model.cpp): a = (1 - s) e^{bL} / 2, c = (1 + s) / 2, norm = 1 / phi(L).
+  double s, a_scaled, c, norm;
   double value(double x) const;
   double slope(double x) const;      // phi'
   double curvature(double x) const;  // phi''
@@ -58,7 +71,7 @@ struct LinkModel {
   Mat Mphi;            // int mu phi_k phi_l dx
   Mat K;               // int EI phi_k'' phi_l'' dx
   Vec tip_slope;       // phi_k'(L)
-  Vec omega;           // clamped-free natural frequencies beta_k^2 sqrt(EI/(mu L^4)) [rad/s]
+  Vec omega;           // natural frequencies of the clamped link and its shape tip body, beta_k^2 sqrt(EI/(mu L^4)) [rad/s]
   Vec damping;         // 2 z w_k M_kk, diagonal modal damping coefficients
   std::vector<ModeShape> shapes;
 };
