@@ -16,8 +16,10 @@ Exit codes: 0 an answer that holds: converged, verified, and it holds on the ref
 (converge: the study converged and its answer holds; simulate: the re-simulation meets every
 tolerance; plot: figures written), 3 verified on the optimised model only (the refined model
 says the answer does not hold there, or the check was off; converge: the study did not converge
-but its last level verified), 1 the solver stopped without a verified optimum (simulate: a tolerance
-is broken; sweep: some point's task failed with an exception, status 'error'), 2 bad input
+but its last level verified), 1 the solver stopped without a verified optimum: its payload is a
+verified lower bound (verdict 'lower_bound', the summary's capacity line says '>=') or not
+verified at all (simulate: a tolerance is broken; sweep: some point's task failed with an
+exception, status 'error'), 2 bad input
 (nothing is written then; sweep: also an --out holding another sweep), 130 interrupted by
 Ctrl-C (case/solve: after the current LP; the best iterate so far is saved to --out, status
 'interrupted'; sweep: the finished points are kept, a rerun solves the others)."""
@@ -438,7 +440,7 @@ def _goal_missed(result, options: SolverOptions) -> bool:
 
 
 #: Exit code of each verdict (module docstring).
-EXIT_CODES = {Verdict.HOLDS: 0, Verdict.OPTIMISED_MODEL_ONLY: 3, Verdict.NOT_VERIFIED: 1}
+EXIT_CODES = {Verdict.HOLDS: 0, Verdict.OPTIMISED_MODEL_ONLY: 3, Verdict.LOWER_BOUND: 1, Verdict.NOT_VERIFIED: 1}
 
 
 def _exit_code(result) -> int:
@@ -450,11 +452,15 @@ def _exit_code(result) -> int:
 def _verdict_row(result) -> tuple:
     """The summary's first line: the capacity and what it is worth."""
     v = result.verdict
-    text = f"{result.payload_mass:.6g} kg, {v.describe()}"
+    if v == Verdict.LOWER_BOUND:
+        # Not the capacity: the solver stopped before an optimum, at a payload that verifies.
+        text = f">= {result.payload_mass:.6g} kg, {v.describe()}: the run ended {result.status}"
+    else:
+        text = f"{result.payload_mass:.6g} kg, {v.describe()}"
     r = result.verification.refined if result.verification is not None else None
     if r is not None:
         text += f" ({'/'.join(map(str, r.modes))} modes per link" + (
-            ")" if r.holds else ": " + "; ".join(r.holds_reasons) + ")")
+            ": holds)" if r.holds and v == Verdict.LOWER_BOUND else ")" if r.holds else ": " + "; ".join(r.holds_reasons) + ")")
     elif v == Verdict.NOT_VERIFIED:
         text += f" ({result.status})"
     return ("capacity", text)

@@ -51,12 +51,20 @@ class Verdict(str, Enum):
 
     HOLDS = "holds"  # converged, verified, and it holds on the refined model (or the arm is rigid)
     OPTIMISED_MODEL_ONLY = "optimised_model_only"  # verified on its own model; the refined one disagrees or was not run
-    NOT_VERIFIED = "not_verified"  # the run did not converge, or its own re-simulation breaks a tolerance
+    LOWER_BOUND = "lower_bound"  # the run did not converge; the payload it returns verifies, so the arm carries at least that
+    NOT_VERIFIED = "not_verified"  # its own re-simulation breaks a tolerance
 
     def describe(self) -> str:
         return {"holds": "holds on the refined model",
                 "optimised_model_only": "verified on the optimised model only",
+                "lower_bound": "a verified lower bound, not the capacity",
                 "not_verified": "not verified"}[self.value]
+
+    @property
+    def is_capacity(self) -> bool:
+        """The payload is an optimum the solver converged to (HOLDS or OPTIMISED_MODEL_ONLY),
+        not a lower bound or an unverified iterate."""
+        return self in (Verdict.HOLDS, Verdict.OPTIMISED_MODEL_ONLY)
 
 
 @dataclass
@@ -261,9 +269,13 @@ class Result:
         """HOLDS: converged, verified, and it holds on the refined model (RefinedVerification.holds;
         a rigid arm has no refined model and holds when verified); OPTIMISED_MODEL_ONLY:
         converged and verified, but the refined model says it does not hold, or the refined
-        check was off; NOT_VERIFIED: anything else."""
-        if not (self.converged and self.verified):
+        check was off; LOWER_BOUND: the run ended without converging (any other status) but
+        the payload it returns verifies: the arm carries at least that much, and more may be
+        possible; NOT_VERIFIED: the returned iterate's re-simulation breaks a tolerance."""
+        if not self.verified:
             return Verdict.NOT_VERIFIED
+        if not self.converged:
+            return Verdict.LOWER_BOUND
         refined = self.verification.refined
         if refined is not None:
             return Verdict.HOLDS if refined.holds else Verdict.OPTIMISED_MODEL_ONLY

@@ -186,3 +186,25 @@ def test_saturating_motors_deliver_their_torque_speed_line():
     np.testing.assert_allclose(inside.states[:, 1], 1.0 * inside.t / J, rtol=1e-9, atol=1e-12)
     with pytest.raises(ValueError, match="motors must be 1 flexdlcc.Motor"):
         arm.simulate([0.0, 0.0], t, [[1.0], [1.0]], motors=[motor, motor])
+
+
+def test_a_run_stopped_early_returns_a_lower_bound_not_the_capacity(tmp_path, capsys):
+    """The stiff link stopped after three iterations: its iterate verifies, so the arm carries
+    at least that payload, and the API, result.json and the summary say so; the converged run
+    carries more and is the capacity."""
+    from flexdlcc import cases
+    early = flexdlcc.solve(cases.stiff_one_link(), progress=False, max_iterations=3)
+    full = flexdlcc.solve(cases.stiff_one_link(), progress=False)
+    assert early.status == "max_iterations" and early.verified
+    assert early.verdict == flexdlcc.Verdict.LOWER_BOUND and not early.verdict.is_capacity
+    assert full.verdict == flexdlcc.Verdict.HOLDS and full.verdict.is_capacity
+    assert early.payload_mass <= full.payload_mass
+    back = Result.load(early.save(str(tmp_path / "early")))
+    assert back.verdict == flexdlcc.Verdict.LOWER_BOUND
+    assert json.loads(early.to_json())["verdict"] == "lower_bound"
+    code = main(["case", "stiff-one-link", "--max-iterations", "3", "--quiet"])
+    assert code == 1
+    main(["case", "stiff-one-link", "--max-iterations", "3"])
+    first = capsys.readouterr().out.splitlines()[0]
+    assert first.startswith("capacity") and ">= 0.367" in first and "lower bound" in first
+    assert "the run ended max_iterations" in first
