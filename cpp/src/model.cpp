@@ -228,9 +228,16 @@ ArmModel::ArmModel(const ArmParams& params) {
     lm.tip_slope = Vec::Zero(N);
     lm.omega = Vec::Zero(N);
     lm.damping = Vec::Zero(N);
-    const double mass_ratio = p.shape_tip_mass / lm.mass, inertia_ratio = p.shape_tip_inertia / (lm.mass * L * L);
+    // Ratios of the shape's tip body to the link (0 without one, whatever the link's scale).
+    const double mass_ratio = p.shape_tip_mass > 0 ? p.shape_tip_mass / lm.mass : 0.0;
+    const double inertia_ratio = p.shape_tip_inertia > 0 ? p.shape_tip_inertia / (lm.mass * L * L) : 0.0;
     for (int k = 0; k < N; ++k) {
-      double bL = clamped_mass_root(k + 1, mass_ratio, inertia_ratio);
+      double bL = 0;
+      try {
+        bL = clamped_mass_root(k + 1, mass_ratio, inertia_ratio);
+      } catch (const std::invalid_argument& e) {
+        fail(tag + "shape tip body out of range for the link: " + e.what());
+      }
       lm.shapes.emplace_back(bL / L, L, mass_ratio, inertia_ratio);
       lm.omega[k] = bL * bL * std::sqrt(p.EI / (mu * L * L * L * L));
       lm.tip_slope[k] = lm.shapes[k].slope(L);
