@@ -89,6 +89,7 @@ void expose_lp(py::module_& mod) {
   vec_field(settings, "delta_max", &LpSettings::delta_max);
   vec_field(settings, "X_final", &LpSettings::X_final);
   vec_field(settings, "final_tol", &LpSettings::final_tol);
+  vec_field(settings, "final_weight", &LpSettings::final_weight);
   vec_field(settings, "Delta_T", &LpSettings::Delta_T);
   vec_field(settings, "Delta_jump", &LpSettings::Delta_jump);
   vec_field(settings, "step_cost", &LpSettings::step_cost);

@@ -41,6 +41,7 @@ void LpSettings::validate(int n, int n1, int m) const {
   need(delta_max, n1 - n, "delta_max");
   need(X_final, 2 * n1, "X_final");
   need(final_tol, 2 * n1, "final_tol");
+  if (final_weight.size() != 0) need(final_weight, 2 * n1, "final_weight");
   need(Delta_T, n, "Delta_T");
   if (Delta_jump.size() != 0) need(Delta_jump, n, "Delta_jump");
   if (step_cost.size() != 0) need(step_cost, n, "step_cost");
@@ -61,6 +62,8 @@ void LpSettings::validate(int n, int n1, int m) const {
   if (!q_path.allFinite()) throw std::invalid_argument("q_path must be finite");
   if (!((final_tol.array() >= 0).all()))
     throw std::invalid_argument("final_tol must be >= 0 (+inf: not imposed)");
+  if (!((final_weight.array() > 0).all() && final_weight.allFinite()))
+    throw std::invalid_argument("final_weight must be finite and > 0");
   if (!((slack_scale.array() > 0).all() && slack_scale.allFinite()))
     throw std::invalid_argument("slack_scale must be finite and > 0");
   if (!((Delta_T.array() > 0).all())) throw std::invalid_argument("Delta_T must be > 0");
@@ -457,8 +460,9 @@ LpData assemble_lp(const ArmModel& model, const Linearisation& lin, const LpSett
     const int zc = lp.col_zeta + g;
     const double sc = s.slack_scale[g];
     if (std::isinf(s.final_tol[q])) continue;  // not imposed (given path: the path fixes it)
-    rows.add(m, {{q, 1.0}}, {{zc, -sc}}, -kInf, s.X_final[q] + s.final_tol[q], rg);
-    rows.add(m, {{q, 1.0}}, {{zc, sc}}, s.X_final[q] - s.final_tol[q], kInf, rg);
+    const double w = s.final_weight.size() ? s.final_weight[q] : 1.0;
+    rows.add(m, {{q, w}}, {{zc, -sc}}, -kInf, w * s.X_final[q] + s.final_tol[q], rg);
+    rows.add(m, {{q, w}}, {{zc, sc}}, w * s.X_final[q] - s.final_tol[q], kInf, rg);
   }
 
   // The LP's prediction of the final state X(m+1) = final_state_offset + final_state x.

@@ -265,6 +265,22 @@ class Arm:
         return (f"Arm(n_links={self.n_links}, modes={[l.modes for l in self._links]}, "
                 f"tip_mass={self._tip_mass}, gravity={self._gravity.tolist()})")
 
+    def modal_peaks(self) -> np.ndarray:
+        """Peak |phi_k(x)| along its link of each modal coordinate's shape, in coordinate order
+        (n_coordinates - n_links values, each >= 1 since phi_k(L) = 1): the largest deflection
+        [m] along the link per metre of the coordinate (its tip deflection). Clamped-free shapes
+        peak at the tip (exactly 1); a clamped-mass shape whose heavy tip barely moves peaks
+        inside the link (mode 2 of the hub arm: 106). Sampled at 2001 points per link."""
+        if getattr(self, "_modal_peaks", None) is None:
+            peaks = []
+            for i, l in enumerate(self._links):
+                x = np.linspace(0.0, l.length, 2001)
+                for k in range(l.modes):
+                    phi = np.asarray(self._core.mode_shape(i, k, x))[:, 0]
+                    peaks.append(max(1.0, float(np.abs(phi).max())))
+            self._modal_peaks = np.array(peaks, dtype=float)
+        return self._modal_peaks.copy()
+
     def link_constants(self, i: int) -> dict:
         """Modal integrals of link i: mass, first/second moments, S_k, Sx_k, Mphi, K, mode
         frequencies omega [rad/s] (of the clamped link with its shape tip body,

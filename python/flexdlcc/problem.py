@@ -454,6 +454,16 @@ class Problem:
         tp, tv, td, tr = self.imposed_final_tolerance
         return np.concatenate([np.full(n, tp), np.full(n1 - n, td), np.full(n, tv), np.full(n1 - n, tr)])
 
+    def final_weights(self) -> np.ndarray:
+        """Weights of the final-state rows (2 n1): the final tolerances bound w_q |X_q - X_f,q|,
+        1 for the joints and, for a modal coordinate and its rate, the peak of its shape along
+        the link (Arm.modal_peaks): what is bounded is the deflection the mode leaves anywhere
+        on the link, not only at its tip. Clamped-free shapes peak at the tip (weights 1); a
+        clamped-mass shape under a heavy tip can peak 100 times higher inside the link."""
+        n = self.arm.n_links
+        peaks = self.arm.modal_peaks()
+        return np.concatenate([np.ones(n), peaks, np.ones(n), peaks])
+
     def describe(self) -> dict:
         """Plain-data summary of the problem (JSON-serialisable)."""
         f = lambda a: [None if not math.isfinite(x) else float(x) for x in np.asarray(a, float).ravel()]

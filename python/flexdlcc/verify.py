@@ -21,15 +21,17 @@ _log = logging.getLogger("flexdlcc")
 REFINED_MODES = 2
 
 GROUPS = ("joint_position", "joint_velocity", "deflection", "deflection_rate")
-#: Units of the final-state groups (the deflections are the modal tip deflections).
+#: Units of the final-state groups (the deflections are each mode's peak deflection along its
+#: link, Problem.final_weights; for clamped-free shapes its tip deflection).
 UNITS = {"joint_position": "rad", "joint_velocity": "rad/s", "deflection": "m", "deflection_rate": "m/s"}
 D_MAX_ALLOWANCE = 1e-3
 
 
 def group_errors(problem: Problem, X_end: np.ndarray) -> dict:
-    """max |X(t_f) - X_f| per final-state group."""
+    """max w |X(t_f) - X_f| per final-state group, w = Problem.final_weights (a modal
+    coordinate's error as the peak deflection it leaves along its link)."""
     n, n1 = problem.arm.n_links, problem.arm.n_coordinates
-    e = np.abs(X_end - problem.X_final)
+    e = problem.final_weights() * np.abs(X_end - problem.X_final)
     parts = {"joint_position": e[:n], "joint_velocity": e[n1:n1 + n],
              "deflection": e[n:n1], "deflection_rate": e[n1 + n:]}
     return {k: float(v.max()) if v.size else 0.0 for k, v in parts.items()}

@@ -313,3 +313,55 @@ TEST(LpAssembly, DynamicsRowsLineariseTheNonlinearMap) {
     EXPECT_LT(b1 / b2, 1.5);
   }
 }
+
+// Final rows with weights w_q (LpSettings::final_weight): |w_q (X_q - X_f,q)| <= tol_q + scale zeta.
+// Each row is the unweighted one with its state part and its offset from the tolerance times w_q.
+TEST(LpAssembly, FinalRowsCarryTheirWeights) {
+  const ArmModel model(two_link_params());
+  const int ns = model.n_state(), m = 4;
+  std::mt19937 rng(41);
+  for (const DiscreteMap& map : maps()) {
+    SCOPED_TRACE(label(map));
+    const Linearisation lin = linearised_iterate(model, map, m, 3);
+    const Transition tr = transition_recursion(lin);
+    for (LpForm form : {LpForm::Sparse, LpForm::Condensed}) {
+      LpSettings plain = base_settings(model, form);
+      plain.X_final = random_vec(ns, rng, 0.3);
+      LpSettings weighted = plain;
+      weighted.final_weight = random_vec(ns, rng, 1.0).cwiseAbs() + Vec::Constant(ns, 0.5);
+      const LpData a = assemble_lp(model, lin, plain, &tr), b = assemble_lp(model, lin, weighted, &tr);
+      ASSERT_EQ(a.n_row, b.n_row);
+      for (RowGroup g : {RowGroup::FinalPosition, RowGroup::FinalVelocity, RowGroup::FinalDeflection,
+                         RowGroup::FinalDeflectionRate}) {
+        const std::vector<int> ra = rows_of(a, g), rb = rows_of(b, g);
+        ASSERT_EQ(ra.size(), rb.size());
+        ASSERT_FALSE(ra.empty());
+        for (std::size_t k = 0; k < ra.size(); ++k) {
+          // Rows come in pairs per component q, in the order of the state.
+          const int q = [&] {
+            const int n = model.n_links(), n1 = model.n_coordinates(), i = static_cast<int>(k / 2);
+            switch (g) {
+              case RowGroup::FinalPosition: return i;
+              case RowGroup::FinalDeflection: return n + i;
+              case RowGroup::FinalVelocity: return n1 + i;
+              default: return n1 + n + i;
+            }
+          }();
+          const double w = weighted.final_weight[q], tol = plain.final_tol[q];
+          const Eigen::RowVectorXd rowa = Mat(a.A).row(ra[k]), rowb = Mat(b.A).row(rb[k]);
+          for (int c = 0; c < a.n_col; ++c) {
+            const bool slack = c >= a.col_zeta && c < a.col_zeta + 4;
+            EXPECT_NEAR(rowb[c], slack ? rowa[c] : w * rowa[c], 1e-12 * (1 + std::abs(rowa[c]))) << "column " << c;
+          }
+          if (std::isfinite(a.row_upper[ra[k]]))
+            EXPECT_NEAR(b.row_upper[rb[k]] - tol, w * (a.row_upper[ra[k]] - tol), 1e-12 * (1 + std::abs(b.row_upper[rb[k]])));
+          if (std::isfinite(a.row_lower[ra[k]]))
+            EXPECT_NEAR(b.row_lower[rb[k]] + tol, w * (a.row_lower[ra[k]] + tol), 1e-12 * (1 + std::abs(b.row_lower[rb[k]])));
+        }
+      }
+      LpSettings bad = weighted;
+      bad.final_weight[0] = 0.0;
+      EXPECT_THROW(assemble_lp(model, lin, bad, &tr), std::invalid_argument);
+    }
+  }
+}

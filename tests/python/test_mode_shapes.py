@@ -168,3 +168,42 @@ def test_cli_case_mode_shapes(tmp_path):
     assert [l["mode_shapes"] for l in links] == ["clamped-mass"]
     p = run("case", "stiff-one-link", "--mode-shapes", "pinned", "--quiet")
     assert p.returncode == 2 and "--mode-shapes" in p.stderr
+
+
+def shape_peak(rm: float, k: int) -> float:
+    """max |phi_k| / |phi_k(L)| of the clamped-mass shape (tip mass ratio rm, no inertia) from
+    its closed form, phi = cosh - cos - s (sinh - sin), s from the tip's shear condition."""
+    x = tip_body_root(k, rm, 0.0)
+    b = rm * x
+    s = (math.sinh(x) - math.sin(x) + b * (math.cosh(x) - math.cos(x))) / (
+        math.cosh(x) + math.cos(x) + b * (math.sinh(x) - math.sin(x)))
+    u = np.linspace(0.0, x, 20001)
+    phi = np.cosh(u) - np.cos(u) - s * (np.sinh(u) - np.sin(u))
+    return float(np.abs(phi).max() / abs(phi[-1]))
+
+
+def test_final_rows_bound_the_peak_deflection_of_each_mode():
+    """Problem.final_weights: 1 for joints and clamped-free modes (which peak at the tip), the
+    shape's peak along the link for a clamped-mass mode; the verification measures the final
+    deflection the same way."""
+    from flexdlcc.verify import group_errors
+    free = cases.paper_two_link(modes=2, hub_inertia=0.01)
+    assert np.array_equal(free.final_weights(), np.ones(2 * free.arm.n_coordinates))
+    p = cases.paper_two_link(modes=2, hub_inertia=0.01, mode_shapes="clamped-mass")
+    arm = p.arm
+    peaks = arm.modal_peaks()
+    for i, (mass, _) in enumerate(arm.shape_tip_bodies()):
+        rm = mass / arm.links[i].mass
+        for k in (1, 2):
+            assert peaks[2 * i + k - 1] == pytest.approx(shape_peak(rm, k), rel=1e-5)
+    assert peaks[0] == 1.0 and 100 < peaks[1] < 110
+    n, n1 = arm.n_links, arm.n_coordinates
+    w = p.final_weights()
+    assert np.array_equal(w, np.concatenate([np.ones(n), peaks, np.ones(n), peaks]))
+    X = p.X_final.copy()
+    X[n + 1] += 1e-6       # link 1, mode 2: 1 um at the tip, ~0.1 mm inside the link
+    X[n1 + n + 3] += 2e-6  # link 2, mode 2 rate
+    e = group_errors(p, X)
+    assert e["deflection"] == pytest.approx(1e-6 * peaks[1])
+    assert e["deflection_rate"] == pytest.approx(2e-6 * peaks[3])
+    assert e["joint_position"] == 0.0

@@ -62,6 +62,9 @@ struct LpSettings {
   // deflection, deflection rate).
   Vec X_final;       // 2 n1
   Vec final_tol;     // 2 n1 (+inf: that component is not imposed)
+  // Weights w_q of the final rows, |w_q (X_q(m+1) - X_f,q)| <= tol_q + scale_g zeta_g, so that a
+  // modal coordinate is bounded by the peak deflection its shape leaves along the link (empty: 1).
+  Vec final_weight;  // 2 n1, > 0
   Eigen::Vector4d slack_scale = Eigen::Vector4d::Ones();
   double rho = 1e3;
   // Objective m_p + w_I I_p.

@@ -20,6 +20,7 @@ class Merit:
         n, n1 = problem.arm.n_links, problem.arm.n_coordinates
         self.n, self.n1 = n, n1
         self.tol = opt.lp_tolerance_fraction * problem.tolerance_vector()
+        self.weight = problem.final_weights()
         g = np.concatenate([np.zeros(n), np.full(n1 - n, 2), np.ones(n), np.full(n1 - n, 3)]).astype(int)
         self.group = g
         self.scale = np.asarray(opt.slack_scale)[g]
@@ -27,7 +28,7 @@ class Merit:
 
     def final_slacks(self, X: np.ndarray) -> np.ndarray:
         """The four scaled slacks the final state needs (zeta of the LP)."""
-        e = np.maximum(np.abs(X[-1] - self.p.X_final) - self.tol, 0.0) / self.scale
+        e = np.maximum(self.weight * np.abs(X[-1] - self.p.X_final) - self.tol, 0.0) / self.scale
         return np.array([e[self.group == k].max() if np.any(self.group == k) else 0.0 for k in range(4)])
 
     def substep_points(self, points: int) -> np.ndarray:

@@ -34,6 +34,7 @@ def lp_settings(problem: Problem, opt: SolverOptions) -> Any:
     # The LP aims inside the final-state tolerances (lp_tolerance_fraction of them) and leaves
     # the rest for the gap between the discrete map and the continuous model.
     s.final_tol = opt.lp_tolerance_fraction * problem.tolerance_vector()
+    s.final_weight = problem.final_weights()
     s.slack_scale = np.asarray(opt.slack_scale, dtype=float)
     s.rho = opt.rho
     s.optimise_inertia = problem.inertia_weight is not None
