@@ -3,21 +3,10 @@
 Iterative Linear Programming over the linearised, discretised nonlinear dynamics of a
 planar arm with flexible links (assumed modes), under motor and end-effector precision limits.
 """
+from ._version import __version__, _package_version
 from .model import Arm, Link, Motor, Simulation, StateJacobians
 from . import cases
 
-
-def _package_version() -> str:
-    """The installed distribution's version (its metadata, so that it cannot drift from
-    pyproject.toml); "0+unknown" when the package runs from a tree that was never installed."""
-    import importlib.metadata
-    try:
-        return importlib.metadata.version("flexdlcc")
-    except importlib.metadata.PackageNotFoundError:
-        return "0+unknown"
-
-
-__version__ = _package_version()
 __all__ = ["Arm", "Link", "Motor", "Simulation", "StateJacobians", "cases"]
 from .kinematics import TipPoint, inverse_kinematics
 from .problem import FinalTolerance, Problem, static_load_capacity

@@ -5,44 +5,22 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import asdict, dataclass, field, fields, is_dataclass
+from dataclasses import asdict, dataclass, field, fields
 from enum import Enum
 from typing import Any
 
 import numpy as np
 
+from ._version import _package_version
+from .serialise import plain_data  # the name result.json's writers have long imported
+from .status import Event, Status
+
 __all__ = ["IterationRecord", "Verification", "RefinedVerification", "Result", "Verdict", "plain_data"]
-
-
-def _package_version() -> str:
-    from . import __version__
-    return __version__
 
 
 def _shape(a: Any) -> str:
     """An array's shape for a repr ("None" for None)."""
     return str(tuple(np.shape(a))) if a is not None else "None"
-
-
-def plain_data(v: Any) -> Any:
-    """JSON-safe plain data: numpy arrays -> lists, non-finite floats -> None (JSON has no
-    NaN), dataclasses -> dicts, enums that are str -> their value."""
-    if is_dataclass(v) and not isinstance(v, type):
-        return plain_data(asdict(v))
-    if isinstance(v, np.ndarray):
-        return plain_data(v.tolist())
-    if isinstance(v, (list, tuple)):
-        return [plain_data(x) for x in v]
-    if isinstance(v, dict):
-        return {str(k): plain_data(x) for k, x in v.items()}
-    if isinstance(v, (np.floating, float)):
-        f = float(v)
-        return f if math.isfinite(f) else None
-    if isinstance(v, (np.integer,)):
-        return int(v)
-    if isinstance(v, np.bool_):
-        return bool(v)
-    return v
 
 
 class Verdict(str, Enum):
@@ -351,7 +329,6 @@ class Result:
                 d = json.load(f)
             arr = {k: np.asarray(d[k], dtype=float) for k in ("t", "states", "torques", "torque_lower",
                                                                "torque_upper", "tip_path", "rigid_tip_path")}
-        from .solver.status import Event, Status
         nan = lambda v: float("nan") if v is None else v  # noqa: E731
         ver = d.get("verification")
         if ver is not None:

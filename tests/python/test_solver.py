@@ -14,7 +14,7 @@ from flexdlcc.solver import (EVENT_KINDS, Event, GridSolver, Solver, SolverOptio
                              plan_stages)
 from flexdlcc.solver.subproblem import halving_weight, iterate_columns, proximal_cost, proximal_terms
 from flexdlcc.solver.recovery import ELASTIC_SHRINK, MAX_ELASTIC_SHRINKS, MAX_WIDENINGS, WIDEN, Recovery
-from flexdlcc.solver.status import is_outcome, render_message
+from flexdlcc.status import is_outcome, render_message
 from flexdlcc.solver.trust_region import (MIN_PROXIMAL_WEIGHT, PROXIMAL_DECREASE, PROXIMAL_FAST_DECREASE,
                                           PROXIMAL_INCREASE)
 

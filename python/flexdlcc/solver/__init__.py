@@ -10,8 +10,10 @@ Modules, in the order of the algorithm:
 - subproblem: the LP's settings and the proximal step's quadratic term;
 - trust_region, recovery: the step's globalisation and what is done when a subproblem fails;
 - merit, corrections: the l1 merit, and the projection of a step back onto the model;
-- status: the Status enum and the events a Result carries;
 - driver: solve(), the stages one after another, several starts, the retry, Ctrl-C.
+
+How a run ended, the Status enum and the events a Result carries, lives beside the Result
+(flexdlcc.status): a saved result reads it back without the solver.
 """
 from __future__ import annotations
 
@@ -24,7 +26,7 @@ from .guesses import initial_torques, rigid_counterpart, track_path
 from .iteration import GridSolver, RolloutError
 from .options import SolverOptions, solve_arguments
 from .stages import ProblemTooLargeError, Stage, auto_mesh, estimated_lp_seconds, plan_stages
-from .status import EVENT_KINDS, Event, Status
+from ..status import EVENT_KINDS, Event, Status
 from .trust_region import TrustRegion
 
 __all__ = ["Solver", "SolverOptions", "solve", "GridSolver", "TrustRegion", "Stage", "plan_stages", "Status",

@@ -21,7 +21,7 @@ from .merit import Merit
 from .options import SolverOptions, solve_arguments, start_label
 from .progress import Progress
 from .stages import plan_stages, refuse_hopeless_lps
-from .status import Event, Status, render_message
+from ..status import Event, Status, render_message
 from .scales import light_hubs
 
 __all__ = ["solve", "PENALTY_STAGE_CAP"]

@@ -13,7 +13,7 @@ SolverAbstract has them:
   settled, the first-order optimality test.
 
 Each iteration is recorded (IterationRecord) and passed to the callbacks; the run's outcome
-is a Status and the events that explain it (`flexdlcc.solver.status`).
+is a Status and the events that explain it (`flexdlcc.status`).
 """
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ from .options import SolverOptions
 from .progress import Progress
 from .recovery import Recovery
 from .scales import PAYLOAD_CAP_FACTOR, payload_cap, payload_scale
-from .status import Event, Status, render_message
+from ..status import Event, Status, render_message
 from .subproblem import (CRITICALITY_FRACTION, full_radius_gain, halving_weight, iterate_columns, lp_settings,
                          proximal_cost, proximal_smoothing, proximal_terms, step_cost_paid, takes_proximal_step)
 from .trust_region import ACCEPT_RATIO, AT_LIMIT, POOR_RATIO, TrustRegion

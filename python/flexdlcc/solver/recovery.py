@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from .status import Event
+from ..status import Event
 from .trust_region import TrustRegion
 
 __all__ = ["Recovery", "MAX_WIDENINGS", "WIDEN", "MAX_ELASTIC_SHRINKS", "ELASTIC_SHRINK"]
