@@ -3,7 +3,11 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+
+from .kinematics import TipPoint
 from .model import Arm, Link, Motor
+from .problem import Problem
 
 #: Appendix I of the paper: E = 2.06e11 N/m^2, I = 9.9e-12 m^4, L = 1.05 m, mu = 4.05e-3 kg/m.
 PAPER_E = 2.06e11
@@ -35,7 +39,6 @@ PAPER_SET_POINTS = 30
 def paper_tip_path(t, a: float = 1.0, b: float = 1.0, L: float = PAPER_L):
     """The paper's prescribed tip path (eq. 41) at times t [s] -> (len(t), 2) [m]: rest to rest
     on [0, 1] s from (L, L) to (L - a/6, L - b/12)."""
-    import numpy as np
     t = np.asarray(t, dtype=float)
     return np.column_stack([L + a * (-t ** 2 / 2 + t ** 3 / 3), L + b * (-t ** 3 / 3 + t ** 4 / 4)])
 
@@ -48,9 +51,6 @@ def paper_two_link(d_max: float | None = None, set_points: int = PAPER_SET_POINT
     [kg m^2]: a variant with motor rotor inertia (the paper's hubs are massless); modes:
     clamped-free modes per link (the paper's one). Further Problem fields may be given as
     keyword arguments."""
-    import numpy as np
-    from .kinematics import TipPoint
-    from .problem import Problem
     arm, motors = paper_two_link_arm(modes=modes, hub_inertia=hub_inertia)
     end = paper_tip_path([PAPER_T_FINAL])[0]
     kwargs.setdefault("name", "paper-two-link")
@@ -86,7 +86,6 @@ def stiff_one_link(d_max: float | None = None, set_points: int = 10, hub_inertia
     set_points intervals. Its rigid limit is `stiff_rigid_capacity()` (0.3667 kg); `flexdlcc
     converge` finds 0.3676 kg, holding on the refined model. Further Problem fields may be
     given as keyword arguments."""
-    from .problem import Problem
     arm = Arm([Link(STIFF_LENGTH, STIFF_MU, STIFF_EI, modes=modes, hub_inertia=hub_inertia)], tip_mass=STIFF_TIP_MASS)
     kwargs.setdefault("name", "stiff-one-link")
     return Problem(arm, [Motor(STIFF_STALL_TORQUE, math.inf)], start=[0.0], goal=[1.0], t_final=1.0,

@@ -31,11 +31,21 @@ import os
 import sys
 import warnings
 
+import numpy as np
+
 from . import cases
+from ._version import __version__
 from .convergence import converge
+from .minimum_time import minimum_t_final
 from .model import SCHEMES, TORQUE_SHAPES
+from .plotting import PlottingUnavailable, plot_result, require_matplotlib
+from .problem_file import ProblemFileError, load_problem_file
 from .result import Verdict
-from .solver import SolverOptions, solve
+from .serialise import plain_data
+from .solver import ProblemTooLargeError, SolverOptions, solve
+from .sweep import (INSTALL_HINT, SweepError, parse_goal_grid, parse_set, parse_values, plot_sweep,
+                    sweep as run_sweep)
+from .verify import UNITS, verify
 
 #: Built-in cases: name -> (the free task, the task along its prescribed path or None).
 CASES = {"paper-two-link": (cases.paper_two_link, cases.paper_two_link_path),
@@ -104,7 +114,6 @@ def _mode_list(text: str | None) -> list[int] | None:
 
 
 def _parser() -> argparse.ArgumentParser:
-    from . import __version__
     ap = _Parser(prog="flexdlcc", description="Dynamic load carrying capacity of flexible-link arms (ILP).")
     ap.add_argument("--version", action="version", version=f"flexdlcc {__version__}")
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -304,7 +313,6 @@ def _check_out(path: str | None) -> None:
 
 
 def _load(args: argparse.Namespace, solver_overrides: dict | None = None):
-    from .problem_file import ProblemFileError, load_problem_file
     over = {"set_points": args.set_points, "scheme": args.scheme, "n_sub": args.n_sub, "torque": args.torque}
     over.update({f"solver.{k}": v for k, v in (solver_overrides or {}).items()})
     try:
@@ -366,7 +374,6 @@ def _case(args: argparse.Namespace) -> int:
     if args.out:
         result.save(args.out)
         if args.plots:
-            from .plotting import plot_result
             figures = plot_result(args.out)
     bound = "no tip-deflection bound" if args.d_max is None else f"d_max = {args.d_max:g} m"
     title = f"case {args.name}{' (given path)' if args.path else ''}, {bound}"
@@ -395,7 +402,6 @@ def _solve(args: argparse.Namespace) -> int:
         _need_matplotlib()
     result = _run_solve(pf.problem, options)
     if args.min_t_final and result.status != "interrupted" and _goal_missed(result, options):
-        from .minimum_time import minimum_t_final
         if not args.quiet:
             print("flexdlcc: the goal is not reached; bisecting on t_final (payload 0) ...", file=sys.stderr)
         mt = minimum_t_final(pf.problem, 0.0, options=SolverOptions(**pf.solver))
@@ -405,7 +411,6 @@ def _solve(args: argparse.Namespace) -> int:
     if args.out:
         result.save(args.out)
         if plots:
-            from .plotting import plot_result
             figures = plot_result(args.out, formats=fmts)
     _report(args, result, pf.problem, f"problem {pf.path} ({pf.problem.name})", figures)
     return _exit_code(result)
@@ -413,7 +418,6 @@ def _solve(args: argparse.Namespace) -> int:
 
 def _run_solve(problem, options: SolverOptions):
     """solve(), with a problem too large for its LP engine reported as bad input (exit 2)."""
-    from .solver import ProblemTooLargeError
     try:
         options.check_problem(problem)
     except ValueError as exc:
@@ -526,7 +530,6 @@ def _report(args, result, problem, title: str, figures: list) -> None:
 
 
 def _verification_rows(v) -> list:
-    from .verify import UNITS
     rows = []
     for g, e in v.final_error.items():
         tol = v.final_tolerance.get(g)
@@ -566,7 +569,6 @@ def _table(rows: list) -> None:
 # ---- simulate -------------------------------------------------------------------------------
 def _read_torques(path: str):
     """(torques array or None for the CSV rows, payload dict) from a trajectory file."""
-    import numpy as np
     folder = path if os.path.isdir(path) else os.path.dirname(path)
     if os.path.isdir(path):
         path = os.path.join(path, "trajectory.npz")
@@ -633,7 +635,6 @@ def _problem_differs(stored, problem) -> list:
     """(field, description) for each field of the problem the torques were solved for (the
     `problem` of the result.json beside them) that differs from `problem`; [] when the same,
     or when there is no description to compare with."""
-    from .result import plain_data
     if not isinstance(stored, dict):
         return []
     now = plain_data(problem.describe())
@@ -650,9 +651,6 @@ def _problem_differs(stored, problem) -> list:
 
 
 def _simulate(args: argparse.Namespace) -> int:
-    import numpy as np
-    from .result import plain_data
-    from .verify import verify
     _check_out(args.out)
     if not 1e-14 <= args.rtol < 1:
         raise _BadInput(f"--rtol must be in [1e-14, 1), got {args.rtol}")
@@ -682,7 +680,6 @@ def _simulate(args: argparse.Namespace) -> int:
     arm = problem.arm
     X = problem.rollout(T, mp, Ip)
     v = verify(problem, T, mp, Ip, X, rtol=args.rtol)
-    from . import __version__
     summary = plain_data({"flexdlcc_version": __version__, "problem_file": pf.path, "name": problem.name,
                       "torques": args.torques, "problem_differs": [k for k, _ in differs],
                       "payload_mass": mp, "payload_inertia": Ip, "set_points": problem.set_points,
@@ -714,7 +711,6 @@ def _simulate(args: argparse.Namespace) -> int:
 
 # ---- plot -----------------------------------------------------------------------------------
 def _need_matplotlib() -> None:
-    from .plotting import PlottingUnavailable, require_matplotlib
     try:
         require_matplotlib()
     except PlottingUnavailable as exc:
@@ -728,7 +724,6 @@ def _plot(args: argparse.Namespace) -> int:
                         f"`flexdlcc solve --out` or Result.save)")
     _check_out(args.out)
     _need_matplotlib()
-    from .plotting import plot_result
     try:
         files = plot_result(args.result, args.out, formats=fmts)
     except (OSError, ValueError, KeyError) as exc:
@@ -743,23 +738,20 @@ def _plot(args: argparse.Namespace) -> int:
 
 # ---- sweep ----------------------------------------------------------------------------------
 def _sweep(args: argparse.Namespace) -> int:
-    import importlib
-    S = importlib.import_module("flexdlcc.sweep")  # the module (the package's flexdlcc.sweep is the function)
-    from .problem_file import ProblemFileError
     fmts = _formats(args.format)
     _check_out(args.out)
     if args.workers is not None and args.workers < 1:
         raise _BadInput(f"--workers must be >= 1, got {args.workers}")
     try:
-        grid = S.parse_goal_grid(args.goal_grid) if args.goal_grid is not None else {}
+        grid = parse_goal_grid(args.goal_grid) if args.goal_grid is not None else {}
         if args.t_final is not None:
-            grid["t_final"] = S.parse_values(args.t_final, "--t-final")
+            grid["t_final"] = parse_values(args.t_final, "--t-final")
         for text in args.set:
-            key, values = S.parse_set(text)
+            key, values = parse_set(text)
             if key in grid:
-                raise S.SweepError(f"--set {key}: the axis {key} is given twice")
+                raise SweepError(f"--set {key}: the axis {key} is given twice")
             grid[key] = values
-    except S.SweepError as exc:
+    except SweepError as exc:
         raise _BadInput(str(exc)) from None
     if not grid:
         raise _BadInput("sweep needs at least one axis: --goal-grid X0:X1:NX,Y0:Y1:NY, --t-final T1,T2,... or "
@@ -771,17 +763,17 @@ def _sweep(args: argparse.Namespace) -> int:
         try:
             from distributed import Client
         except ImportError:
-            raise _BadInput(f"--scheduler needs dask.distributed, which is not installed: {S.INSTALL_HINT}") from None
+            raise _BadInput(f"--scheduler needs dask.distributed, which is not installed: {INSTALL_HINT}") from None
         try:
             client = Client(args.scheduler)  # waits up to Dask's distributed.comm.timeouts.connect (30 s)
         except (OSError, TimeoutError, ValueError) as exc:
             raise _BadInput(f"--scheduler {args.scheduler}: cannot connect: {exc}") from None
     progress = _progress(args)
     try:
-        res = S.sweep(args.problem, grid, args.out, workers=args.workers, client=client, progress=progress)
+        res = run_sweep(args.problem, grid, args.out, workers=args.workers, client=client, progress=progress)
         if not args.no_plots:
-            res.files += S.plot_sweep(res, formats=fmts)
-    except (S.SweepError, ProblemFileError) as exc:
+            res.files += plot_sweep(res, formats=fmts)
+    except (SweepError, ProblemFileError) as exc:
         raise _BadInput(str(exc)) from None
     finally:
         if client is not None:
@@ -789,7 +781,7 @@ def _sweep(args: argparse.Namespace) -> int:
     counts = res.counts
     errors = counts.get("error", 0)
     if not args.quiet and not any(f.endswith("summary.parquet") for f in res.files):
-        print(f"flexdlcc: warning: summary.parquet not written: it needs pyarrow ({S.INSTALL_HINT}); "
+        print(f"flexdlcc: warning: summary.parquet not written: it needs pyarrow ({INSTALL_HINT}); "
               "summary.csv has the same table", file=sys.stderr)
     if args.json:
         print(json.dumps({"out": res.out, "points": len(res.rows), "counts": counts, "computed": res.computed,

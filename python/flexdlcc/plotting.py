@@ -21,13 +21,12 @@ from __future__ import annotations
 
 import math
 import os
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
-if TYPE_CHECKING:
-    from .model import Simulation
-    from .result import Result
+from .model import Arm, Simulation
+from .result import Result
 
 __all__ = ["PlottingUnavailable", "require_matplotlib", "plot_result", "make_figures", "resimulate", "save_figure",
            "FIGURES"]
@@ -91,7 +90,6 @@ def resimulate(res: "Result", samples_per_interval: int | None = None,
     rtol: integrator tolerance (None: the verification's, else 1e-9). The Result keeps only the
     verification's scalars, so the figures run this re-simulation again (milliseconds to a
     second)."""
-    from .model import Arm
     prob = res.problem or {}
     mp, Ip = res.payload_mass, res.payload_inertia
     if "arm" not in prob or not (math.isfinite(mp) and math.isfinite(Ip)) or res.t.size < 2:
@@ -166,7 +164,6 @@ def plot_result(folder: str, out: str | None = None, formats: Sequence[str] = ("
     """Write the figures of the result saved in `folder` into `out` (default: the same
     folder). Returns the list of files written."""
     plt = require_matplotlib()
-    from .result import Result
     res = Result.load(folder)
     out = folder if out is None else out
     os.makedirs(out, exist_ok=True)
@@ -265,7 +262,6 @@ def make_figures(res: "Result", name: str | None = None,
         tips.append(sim.tip_path)
     target = None
     try:
-        from .model import Arm
         arm = Arm.from_dict(prob["arm"])
         if prob.get("q_goal") is not None:
             z_goal = np.concatenate([np.asarray(prob["q_goal"], dtype=float), np.zeros(n1 - n)])

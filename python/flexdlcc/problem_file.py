@@ -55,9 +55,14 @@ import math
 import os
 import re
 import sys
+import warnings
 from dataclasses import dataclass, fields
 from typing import Any
 
+from . import _core
+from .kinematics import TipPoint, inverse_kinematics
+from .model import SCHEMES, TORQUE_SHAPES, Arm, Link, Motor
+from .problem import FinalTolerance, Problem
 from .solver import SolverOptions
 from .solver.options import MAX_LINE_SEARCH_HALVINGS, MAX_SUB_STEP_REFINEMENTS
 
@@ -100,7 +105,6 @@ _SECTIONS = (("", "the top level", TOP_KEYS), ("arm", "[arm]", ARM_KEYS),
              ("constraints", "[constraints]", CONSTRAINT_KEYS),
              ("constraints.final_tolerance", "[constraints.final_tolerance]", TOL_KEYS),
              ("objective", "[objective]", OBJECTIVE_KEYS), ("solver", "[solver]", SOLVER_KEYS))
-MAX_MODES = 4
 
 
 @dataclass
@@ -250,11 +254,6 @@ def load_problem_file(path: str, overrides: dict | None = None) -> ProblemFile:
 
 def parse_problem(data: dict, source: str = "<problem>") -> ProblemFile:
     """Validate a problem description (the parsed TOML) and build the Problem."""
-    import warnings
-    from .kinematics import TipPoint, inverse_kinematics
-    from .model import SCHEMES, TORQUE_SHAPES, Arm, Link, Motor
-    from .problem import FinalTolerance, Problem
-
     c = _Checker(source)
     c.table(data, "", TOP_KEYS, ("t_final", "arm", "motors", "start", "goal"))
     name = data.get("name", os.path.splitext(os.path.basename(source))[0])
@@ -386,11 +385,8 @@ def parse_problem(data: dict, source: str = "<problem>") -> ProblemFile:
 
 
 def _max_modes() -> int:
-    try:
-        from . import _core
-        return int(_core.MAX_MODES_PER_LINK)
-    except (ImportError, AttributeError):  # pragma: no cover
-        return MAX_MODES
+    """The most assumed modes a link may have (the C++ core's fixed-size limit)."""
+    return int(_core.MAX_MODES_PER_LINK)
 
 
 def _initial_guess(c: _Checker, v: Any, key: str) -> str:

@@ -37,6 +37,7 @@ pip install flexdlcc[sweep].
 """
 from __future__ import annotations
 
+import concurrent.futures as cf
 import copy
 import csv
 import hashlib
@@ -44,14 +45,27 @@ import itertools
 import json
 import logging
 import math
+import multiprocessing
 import os
 import re
 import shutil
+import signal
 import sys
 import time
 import uuid
+import warnings
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from typing import Any, Callable, Iterable, Mapping, Sequence
+
+import numpy as np
+
+from . import solver as solver_package
+from .plotting import require_matplotlib
+from .problem_file import ProblemFile, ProblemFileError, parse_problem, read_problem_data, tomllib
+from .serialise import plain_data, write_json_atomic
+from .solver import SolverOptions
+from .solver.progress import Progress, clock
 
 __all__ = ["sweep", "solve_point", "load_sweep", "plot_sweep", "goal_grid", "SweepResult", "SweepError",
            "SweepDefinitionError", "SUMMARY_COLUMNS", "GOAL_AXES", "binding_constraints",
@@ -203,7 +217,6 @@ VALUES_FORM = ("comma-separated values (numbers, true/false, TOML strings or arr
 
 
 def _scalar(text: str, option: str) -> Any:
-    from .problem_file import tomllib
     s = text.strip()
     if not s:
         raise SweepError(f"{option}: an empty value; expected {VALUES_FORM}")
@@ -364,7 +377,6 @@ def binding_constraints(problem: Any, result: Any) -> str:
     of the smallest stall torque), tip_deflection (peak tip deflection >= 99 % of d_max),
     joint_speed, joint_position (within 1 % of the bound, joint range or 1 rad), deflection
     (modal coordinates), payload_max and slcc (the payload at the bound). '' when none."""
-    import numpy as np
     if result.status == "lp_infeasible":
         return "+".join(result.infeasible_groups) or "combination"
     v = result.verification
@@ -402,7 +414,6 @@ def _row(key: str, point: Mapping[str, Any], status: str, message: str, seconds:
          "payload_mass": kw.get("payload_mass"), "payload_inertia": kw.get("payload_inertia"),
          "binding": kw.get("binding", ""), "iterations": kw.get("iterations", 0),
          "seconds": seconds, "message": message}
-    from .result import plain_data
     return plain_data(r)
 
 
@@ -413,16 +424,6 @@ def _read_row(folder: str) -> dict | None:
         return r if isinstance(r, dict) and "status" in r else None
     except (OSError, ValueError):
         return None
-
-
-def _write_json(path: str, obj: Any) -> None:
-    """Write JSON atomically: a temporary file beside `path`, then renamed onto it."""
-    tmp = f"{path}.{uuid.uuid4().hex[:8]}.tmp"
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=2)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def solve_point(data: dict, point: Mapping[str, Any], key: str, out: str, solver: Mapping[str, Any] | None = None,
@@ -441,8 +442,6 @@ def solve_point(data: dict, point: Mapping[str, Any], key: str, out: str, solver
     if done is not None:
         return done
     t0 = time.perf_counter()
-    from .problem_file import ProblemFileError, parse_problem
-    import warnings
     result = problem = None
     try:
         d = _point_data(data, point)
@@ -456,11 +455,10 @@ def solve_point(data: dict, point: Mapping[str, Any], key: str, out: str, solver
                 row = _row(key, point, status, msg, time.perf_counter() - t0)
                 pf = None
             if pf is not None:
-                from .solver import SolverOptions, solve
                 problem = pf.problem
                 opts = {"threads": 1, **pf.solver, **dict(solver or {})}
                 opts["progress"] = False
-                result = solve(problem, SolverOptions(**opts))
+                result = solver_package.solve(problem, SolverOptions(**opts))  # looked up when called
     except Exception as exc:  # noqa: BLE001 - any failure of one point is a row, not a hole
         row = _row(key, point, "error", f"{type(exc).__name__}: {exc}", time.perf_counter() - t0)
         result = None
@@ -483,7 +481,7 @@ def solve_point(data: dict, point: Mapping[str, Any], key: str, out: str, solver
         os.makedirs(tmp)
         if result is not None:
             result.save(tmp)
-        _write_json(os.path.join(tmp, "row.json"), row)
+        write_json_atomic(os.path.join(tmp, "row.json"), row)
         if os.path.isdir(folder) and _read_row(folder) is None:
             shutil.rmtree(folder, ignore_errors=True)  # a folder without its row: not a finished point
         try:
@@ -511,7 +509,6 @@ def _remove_half_written(points: str) -> None:
 # ---- definition, summary -----------------------------------------------------------------------
 def _load_data(problem: Any) -> tuple:
     """(data, source) from a problem file path, its parsed data (dict) or a ProblemFile."""
-    from .problem_file import ProblemFile, read_problem_data
     if isinstance(problem, ProblemFile):
         return copy.deepcopy(problem.data), problem.path
     if isinstance(problem, Mapping):
@@ -527,9 +524,6 @@ def _load_data(problem: Any) -> tuple:
 def _check(data: dict, source: str, axes: list, solver: dict) -> None:
     """Refuse, before anything runs, a base problem or an axis value the problem file refuses
     (an unreachable goal excepted: that is a row of the map)."""
-    import warnings
-    from .solver import SolverOptions
-    from .problem_file import ProblemFileError, parse_problem
     def parse(d: dict, what: str) -> Any:
         try:
             with warnings.catch_warnings():
@@ -553,7 +547,6 @@ def _check(data: dict, source: str, axes: list, solver: dict) -> None:
 
 
 def _definition(data: dict, source: str, axes: list, solver: dict) -> dict:
-    from .result import plain_data
     return json.loads(json.dumps(plain_data({"format": FORMAT, "problem": data, "axes": [[k, v] for k, v in axes],
                                          "solver": solver, "source": source}), default=str))
 
@@ -655,8 +648,7 @@ class _SweepProgress:
     start and end); nothing for setting False (see SolverOptions.progress)."""
 
     def __init__(self, setting: bool | None, total: int, rows: list, slots: int) -> None:
-        from .solver.progress import Progress as _Progress
-        self.mode = _Progress.display_mode(setting)
+        self.mode = Progress.display_mode(setting)
         self.total, self.slots = total, max(1, slots)
         self.ok = sum(_ok(r) for r in rows)
         self.failed = len(rows) - self.ok
@@ -706,11 +698,10 @@ class _SweepProgress:
                 self._line(f"{self.n}/{self.total} points ({self._state()}), {self._times(now)}")
 
     def _times(self, now: float, eta: bool = True) -> str:
-        from .solver.progress import clock as _clock
         spent = now - self.t0
         solved = self.n - self.n0
         left = spent / solved * (self.total - self.n) if solved and eta else math.nan
-        return f"{_clock(spent)} spent" + (f", about {_clock(left)} left" if math.isfinite(left) else "")
+        return f"{clock(spent)} spent" + (f", about {clock(left)} left" if math.isfinite(left) else "")
 
     def close(self, stopped: bool = False) -> None:
         text = f"{'stopped' if stopped else 'ended'}: {self.n}/{self.total} points ({self.ok} ok, {self.failed} failed)"
@@ -728,7 +719,6 @@ def _ok(row: dict) -> bool:
 # ---- execution -------------------------------------------------------------------------------
 def _ignore_sigint() -> None:
     """Pool processes leave Ctrl-C to the parent, which stops them."""
-    import signal
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
@@ -736,9 +726,6 @@ def _run_local(tasks: list, workers: int, on_row: Callable, mp_context: Any, sta
     """Run the tasks on a process pool; started() once its processes exist (with the fork
     start method they are forked at the first submit: before the progress display starts
     tqdm's monitor thread, so that no process forks with other threads running)."""
-    import concurrent.futures as cf
-    from concurrent.futures.process import BrokenProcessPool
-    import multiprocessing
     ctx = multiprocessing.get_context(mp_context) if isinstance(mp_context, str) else mp_context
     pending = {key: args for key, args in tasks}
     restarts = 0
@@ -873,7 +860,7 @@ def sweep(problem: Any, grid: Mapping[str, Sequence[Any]], out: str, *, solver: 
                                        f"{'; '.join(diff)}; use another output folder (or remove {out})")
     else:
         os.makedirs(out, exist_ok=True)
-        _write_json(spath, definition)
+        write_json_atomic(spath, definition)
     pdir = os.path.join(out, "points")
     os.makedirs(pdir, exist_ok=True)
     _remove_half_written(pdir)  # what a killed run left
@@ -1012,12 +999,10 @@ def plot_sweep(sweep_result: SweepResult | str, out: str | None = None, formats:
     payload_vs_<axis>: for each other axis of two or more values: the payload [kg] against the
       axis value; one line per combination of the remaining axes (up to 10), else their median
       and range; failed points as markers at 0."""
-    from .plotting import require_matplotlib
     plt = require_matplotlib()
     from matplotlib.colors import ListedColormap
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch, Rectangle
-    import numpy as np
     res = load_sweep(sweep_result) if isinstance(sweep_result, str) else sweep_result
     out = res.out if out is None else out
     os.makedirs(out, exist_ok=True)
@@ -1133,7 +1118,6 @@ def plot_sweep(sweep_result: SweepResult | str, out: str | None = None, formats:
         else:
             Y = np.array([ycurve(rs) for rs in groups.values()])
             with np.errstate(all="ignore"):
-                import warnings
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore", RuntimeWarning)
                     med, lo, hi = np.nanmedian(Y, 0), np.nanmin(Y, 0), np.nanmax(Y, 0)

@@ -9,6 +9,7 @@ import numpy as np
 
 from .. import _core
 from ..problem import Problem
+from .. import projection
 from .merit import Merit
 from .options import SolverOptions
 
@@ -47,7 +48,6 @@ def project(problem: Problem, opt: SolverOptions, tr: Any, settings: Any, lp: _c
     the corrections and the step they are measured against; rolled: (X, values) of x's own
     rollout when it was made already (`step_rollout`), for the first pass. The Projection's
     `values` are those of its rollout (None along a given path, whose rollout is re-made)."""
-    from ..projection import project_step
     core, n, m, ns = problem.arm.core, problem.arm.n_links, problem.set_points, problem.arm.n_state
     K = problem.torque_nodes
     c_T, c_mp, c_Ip, c_X, n_col = lp.col_T, lp.col_mp, lp.col_Ip, lp.col_X, lp.n_col
@@ -91,7 +91,7 @@ def project(problem: Problem, opt: SolverOptions, tr: Any, settings: Any, lp: _c
         T, X, mp, Ip = last["trajectory"]
         return assemble(problem.linearise(X, T, mp, Ip, opt.threads))
 
-    proj = project_step(lp, x, columns(*iterate), variable_scale=scale, step_scale=step_scale,
+    proj = projection.project_step(lp, x, columns(*iterate), variable_scale=scale, step_scale=step_scale,
                         state_scale=evaluator.scale, evaluate=evaluate, linearise=linearise,
                         max_passes=opt.projection_passes,
                         n_states=ns * m if c_X >= 0 else 0)

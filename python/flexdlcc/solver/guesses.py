@@ -8,6 +8,7 @@ from typing import Any
 import numpy as np
 
 from .. import _validate as V
+from ..model import Arm, Link
 from ..problem import Problem
 from ..result import Result
 
@@ -104,7 +105,6 @@ def track_path(problem: Problem, T_guess: np.ndarray, payload_mass: float = 0.0)
 def rigid_counterpart(problem: Problem) -> Problem:
     """The same task for the arm with every link rigid (modes = 0) and no deflection
     constraints."""
-    from ..model import Arm, Link
     arm = problem.arm
     links = [Link(l.length, l.mass_per_length, l.EI, 0, l.hub_mass, l.hub_inertia, 0.0) for l in arm.links]
     kw = {f: getattr(problem, f) for f in problem.__dataclass_fields__}

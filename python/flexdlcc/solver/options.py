@@ -9,6 +9,7 @@ import numpy as np
 
 from .. import _core
 from .. import _validate as V
+from ..problem import Problem
 from ..result import IterationRecord
 
 __all__ = ["SolverOptions", "START_NAMES", "CORRECTIONS", "STEPS", "MAX_ITERATIONS", "start_label", "solve_arguments"]
@@ -355,7 +356,6 @@ def start_label(how: Any) -> str:
 def solve_arguments(problem: Any, options: SolverOptions | None, kwargs: dict) -> SolverOptions:
     """The options of solve(problem, options, **kwargs) (SolverOptions, or its fields as keyword
     arguments, not both), after checking that problem is a flexdlcc.Problem."""
-    from ..problem import Problem
     if options is None:
         options = SolverOptions(**kwargs)
     elif kwargs:
