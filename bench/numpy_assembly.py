@@ -55,7 +55,7 @@ from flexdlcc.cases import paper_two_link
 from flexdlcc.solver import SolverOptions, initial_torques
 from flexdlcc.solver.subproblem import lp_settings
 from flexdlcc.solver.scales import payload_scale
-from flexdlcc.lp import LpSolver
+from flexdlcc.solver.engines import LpSolver
 
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))

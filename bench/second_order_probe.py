@@ -3,7 +3,7 @@
 n_sub = 136, motor bounds at every sub-step), with the building blocks in the core:
 multiple shooting (`shoot`), the Hessian of the Lagrangian's dynamics part
 (`lagrangian_hessian`, central differences of the exact Jacobians) and the rows' curvature
-map (`LpData.curvature`), solved by PIQP (`flexdlcc.lp.PiqpEngine`).
+map (`LpData.curvature`), solved by PIQP (`flexdlcc.solver.engines.PiqpEngine`).
 
 1. Cost per call of linearise, shoot and lagrangian_hessian.
 2. At the CasADi/IPOPT optimum (bench/results/peer_solutions.npz, 0.25327 kg): the LP with
@@ -37,7 +37,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 from flexdlcc import _core, cases  # noqa: E402
 from flexdlcc.solver import SolverOptions, initial_torques
 from flexdlcc.solver.subproblem import lp_settings  # noqa: E402
-from flexdlcc.lp import PiqpEngine  # noqa: E402
+from flexdlcc.solver.engines import PiqpEngine  # noqa: E402
 
 SCALE = np.array([1, 1, 1e-3, 1e-3, 1, 1, 1e-2, 1e-2])  # rad, m, rad/s, m/s (slack units)
 

@@ -370,9 +370,9 @@ def _points(axes: list) -> list:
 
 # ---- one point -------------------------------------------------------------------------------
 def binding_constraints(problem: Any, result: Any) -> str:
-    """The constraint families that bind at a result, '+'-joined in a fixed order (names of
-    flexdlcc.lp.ROW_GROUPS, and payload_max / slcc for the payload bounds): for an infeasible
-    LP, those blamed for it; otherwise those within BIND_RTOL (1 %) of their bound along the
+    """The constraint families that bind at a result, '+'-joined in a fixed order (names
+    of flexdlcc.solver.engines.ROW_GROUPS, and payload_max / slcc for the payload bounds): for
+    an infeasible LP, those blamed for it; otherwise those within BIND_RTOL (1 %) of their bound along the
     returned trajectory: torque_speed (worst motor-bound margin of the verification within 1 %
     of the smallest stall torque), tip_deflection (peak tip deflection >= 99 % of d_max),
     joint_speed, joint_position (within 1 % of the bound, joint range or 1 rad), deflection

@@ -9,7 +9,7 @@ import flexdlcc
 from flexdlcc import _core
 from flexdlcc.solver import SolverOptions
 from flexdlcc.solver.subproblem import lp_settings
-from flexdlcc.lp import LpSolver
+from flexdlcc.solver.engines import LpSolver
 
 L, MU, THETA_F, T_F = 1.0, 1.0, 1.0, 1.0
 J_ARM = MU * L ** 3 / 3

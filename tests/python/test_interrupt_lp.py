@@ -17,7 +17,7 @@ import flexdlcc
 from flexdlcc import _core, cases
 from flexdlcc.solver import SolverOptions, initial_torques
 from flexdlcc.solver.subproblem import lp_settings
-from flexdlcc.lp import LpSolver
+from flexdlcc.solver.engines import LpSolver
 
 
 def _sigint_after(seconds: float):

@@ -1,4 +1,4 @@
-"""The projection of an LP step back onto its constraints (flexdlcc.projection, docs/method.md
+"""The projection of an LP step back onto its constraints (flexdlcc.solver.projection, docs/method.md
 §5.3), and the first-order optimality of what the solver returns.
 
 The projection is a chord iteration with the Jacobian of the step's own rollout: it must
@@ -22,8 +22,8 @@ from flexdlcc.solver.merit import Merit
 from flexdlcc.solver.subproblem import lp_settings
 from flexdlcc.solver.scales import payload_scale
 from flexdlcc.solver.corrections import project
-from flexdlcc.lp import LpSolver
-from flexdlcc import projection
+from flexdlcc.solver.engines import LpSolver
+from flexdlcc.solver import projection
 
 
 def _short_paper_move():

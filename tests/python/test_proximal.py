@@ -14,7 +14,7 @@ import flexdlcc
 from flexdlcc import Problem, _core, cases
 from flexdlcc.solver import SolverOptions, initial_torques
 from flexdlcc.solver.subproblem import lp_settings, takes_proximal_step, proximal_terms
-from flexdlcc.lp import LpSolver
+from flexdlcc.solver.engines import LpSolver
 
 
 def _short_paper_move(set_points: int = 10):
@@ -129,7 +129,7 @@ def test_screened_rows_give_the_whole_qps_solution():
     Solving a sequence of QPs whose active rows change (weights from small to large, then a
     motor bound tightened so that rows inactive before become active) it returns the solution
     of the whole QP each time, from fewer rows once it has a solution to screen by."""
-    from flexdlcc.lp import PiqpEngine
+    from flexdlcc.solver.engines import PiqpEngine
     p = _short_paper_move()
     lp, T0 = _lp_at_smooth_start(p)
     whole, screened = PiqpEngine(), PiqpEngine(screen_rows=True)
@@ -160,7 +160,7 @@ def test_a_first_screened_qp_starts_from_the_rows_near_active_at_the_iterate():
     and returns the whole QP's solution. From the smooth start (inside every motor bound) no
     motor row is near-active, and a step weighted lightly enough to reach the bounds breaks
     some: at least two rounds, and the optimum of the whole QP."""
-    from flexdlcc.lp import PiqpEngine
+    from flexdlcc.solver.engines import PiqpEngine
     from flexdlcc.solver.subproblem import iterate_columns
     p = _short_paper_move()
     lp, T0 = _lp_at_smooth_start(p)
@@ -193,7 +193,7 @@ def test_a_screening_round_starts_at_the_setting_that_solved_the_round_before(mo
     every round the second then solved in about 20). With the first tight setting given one
     iteration, the first round runs both tight settings and every later round the second
     only; the next QP starts at the beginning of the chain again."""
-    from flexdlcc.lp import PiqpEngine
+    from flexdlcc.solver.engines import PiqpEngine
     from flexdlcc.solver.subproblem import iterate_columns
     p = _short_paper_move()
     lp, T0 = _lp_at_smooth_start(p)
@@ -228,7 +228,7 @@ def test_screening_ends_when_the_rows_left_out_hold_though_a_carried_row_is_miss
     the engine's solve returns the whole QP's solution, and the QP has one upper bound that
     solution holds lowered by 1e-6: a row the screened solve carries, missed by 1e-6, every
     row left out met. One round, that solution."""
-    from flexdlcc.lp import PiqpEngine
+    from flexdlcc.solver.engines import PiqpEngine
     p = _short_paper_move()
     lp, T0 = _lp_at_smooth_start(p)
     P, q = proximal_terms(lp, T0, 0.0, 0.0, (1e-3 / p.K1 ** 2, 1e-3, 0.0), 0.0)
@@ -258,7 +258,7 @@ def test_piqp_leaves_fixed_columns_out_and_solves_the_same_problem():
     into the row bounds. Fixed at a nonzero inertia, the LP solved by PIQP and by HiGHS has the
     same objective, the column keeps its value, the rows hold, and cost + A'y vanishes on the
     free columns off their bounds (the multipliers are the whole LP's)."""
-    from flexdlcc.lp import PiqpEngine
+    from flexdlcc.solver.engines import PiqpEngine
     p = _short_paper_move()
     lp, _ = _lp_at_smooth_start(p)
     lo, hi = np.array(lp.col_lower), np.array(lp.col_upper)
@@ -290,7 +290,7 @@ def test_the_smoothing_weight_is_capped_where_it_would_wreck_the_qp():
 def test_a_qp_the_engine_fails_on_is_solved_as_the_lp_and_timed_with_it():
     """The LP fallback of a failed QP reports the QP's time too (the iteration record's LP time
     hid 25 s a QP at m = 3000 before its smoothing was capped)."""
-    from flexdlcc.lp import QpSolution
+    from flexdlcc.solver.engines import QpSolution
     p = cases.paper_two_link(set_points=10)
     opt = SolverOptions()
     s = lp_settings(p, opt)
@@ -314,7 +314,7 @@ def test_a_qp_out_of_reach_of_the_tight_tolerance_is_solved_reduced_and_the_next
     solves nothing: the QP is solved reduced, to within the reduced tolerance of the tight
     solution (an engine with the tight settings intact), and the second solve runs the
     reduced settings only, from the one that solved the first."""
-    from flexdlcc.lp import PiqpEngine, REDUCED_EPS_REL
+    from flexdlcc.solver.engines import PiqpEngine, REDUCED_EPS_REL
     p = _short_paper_move()
     lp, T0 = _lp_at_smooth_start(p)
     P, q = proximal_terms(lp, T0, 0.0, 0.0, (1e-2 / p.K1 ** 2, 1e-2, 0.0), 0.0)
@@ -344,7 +344,7 @@ def test_a_qp_piqp_cannot_solve_is_solved_by_clarabel_and_the_next_starts_there(
     settings given one iteration, Clarabel solves the QP: the tight solution's objective, every
     row met, and multipliers for which cost + q + P x + A'y vanishes on the columns off their
     bounds (PIQP's sign convention); the next QP starts at Clarabel."""
-    from flexdlcc.lp import PiqpEngine, _symmetric
+    from flexdlcc.solver.engines import PiqpEngine, _symmetric
     p = _short_paper_move()
     lp, T0 = _lp_at_smooth_start(p)
     P, q = proximal_terms(lp, T0, 0.0, 0.0, (1e-2 / p.K1 ** 2, 1e-2, 0.0), 0.0)

@@ -14,7 +14,7 @@ import pytest
 from flexdlcc import _core, cases
 from flexdlcc.solver import SolverOptions, initial_torques
 from flexdlcc.solver.subproblem import lp_settings
-from flexdlcc.lp import PiqpEngine
+from flexdlcc.solver.engines import PiqpEngine
 from flexdlcc.problem import Problem
 
 # h w_max <= 0.8 for rk4 and euler on the paper arm (w_max ~ 300 rad/s) over 0.2 s

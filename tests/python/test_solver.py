@@ -421,7 +421,7 @@ def test_an_infeasible_lp_is_blamed_on_the_same_families_by_piqp_and_by_highs():
     diagnosis engine) and HiGHS (its fallback, here forced) blame the same families;
     move_limits_first stops at the move limits."""
     from flexdlcc import _core
-    from flexdlcc.lp import LpSolver
+    from flexdlcc.solver.engines import LpSolver
     from flexdlcc.solver import initial_torques
     from flexdlcc.solver.subproblem import lp_settings
     p = paper_two_link(set_points=8)

@@ -8,8 +8,10 @@ Modules, in the order of the algorithm:
 - iteration: one ILP run on one grid (`GridSolver`: linearise, compute_direction, try_step,
   stopping_criteria), and its Result;
 - subproblem: the LP's settings and the proximal step's quadratic term;
+- engines: the LP/QP engines (HiGHS, PIQP, Clarabel) and the diagnosis of an infeasible LP;
 - trust_region, recovery: the step's globalisation and what is done when a subproblem fails;
-- merit, corrections: the l1 merit, and the projection of a step back onto the model;
+- merit, corrections, projection: the l1 merit, the corrections of a step, and its
+  projection back onto the rows it relies on;
 - driver: solve(), the stages one after another, several starts, the retry, Ctrl-C.
 
 How a run ended, the Status enum and the events a Result carries, lives beside the Result

@@ -9,7 +9,7 @@ import numpy as np
 
 from .. import _core
 from ..problem import Problem
-from .. import projection
+from . import projection
 from .merit import Merit
 from .options import SolverOptions
 
@@ -43,7 +43,7 @@ def second_order_correction(problem: Problem, lin: Any, tr: Any, settings: Any, 
 
 def project(problem: Problem, opt: SolverOptions, tr: Any, settings: Any, lp: _core.LpData, x: np.ndarray,
             iterate: tuple, units: tuple, evaluator: Merit, rolled: tuple | None = None):
-    """The LP solution x projected back onto the rows it relies on (`flexdlcc.projection`):
+    """The LP solution x projected back onto the rows it relies on (`flexdlcc.solver.projection`):
     iterate is (T, X, m_p, I_p); units the initial move limits (N m per joint, kg), which scale
     the corrections and the step they are measured against; rolled: (X, values) of x's own
     rollout when it was made already (`step_rollout`), for the first pass. The Projection's

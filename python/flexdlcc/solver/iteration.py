@@ -25,7 +25,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from .. import _core
-from ..lp import LpSolver
+from .engines import LpSolver
 from ..problem import Problem
 from ..result import IterationRecord, Result
 from ..verify import verify

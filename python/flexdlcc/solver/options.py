@@ -78,7 +78,7 @@ class SolverOptions:
     correction: what is done with an LP step whose rollout gains less than expand_ratio of the
       merit it predicted: 'projection' (default): project it back onto the final state the LP
       predicted, the rows it held active and the rows the rollout breaks, by up to
-      projection_passes chord iterations (`flexdlcc.projection`); 'lp': solve the LP again
+      projection_passes chord iterations (`flexdlcc.solver.projection`); 'lp': solve the LP again
       aimed at the final state minus the step's final-state error (a step to another vertex,
       not a correction of this one); 'none': judge the step as it is (the paper's ILP).
       Measured on the paper case: at the 0.1928 kg trajectory where the ILP with 'lp' stops
@@ -107,8 +107,8 @@ class SolverOptions:
       (0.19) x the motion time on an arm with light hubs (see penalty_continuation), 0 on others
       (measurements at PROXIMAL_TIME_FRACTION).
       screen_rows: the proximal step's QP carries only the rows near-active at the last QP's
-      solution and those its solution breaks, solved again (`flexdlcc.lp.PiqpEngine`): the
-      same solution from a few hundred of the 8476 rows on the paper case, whose QPs then
+      solution and those its solution breaks, solved again
+      (`flexdlcc.solver.engines.PiqpEngine`): the same solution from a few hundred of the 8476 rows on the paper case, whose QPs then
       took 1.6 s of a 25 s solve instead of 11.1 s of 38.5 s (docs/design.md, LP solver).
       line_search_halvings: a proximal step the merit rejects is tried again at 1/2, 1/4, ...
       of its length, on its own line, this many times at most (rollout, projection and merit

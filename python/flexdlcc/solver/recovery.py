@@ -76,7 +76,7 @@ class Recovery:
             # The elastic LP is feasible by construction (the iterate itself, its violations
             # taken up by the slacks), so "infeasible" is the engine failing on it. (PIQP said so
             # of the paper arm with two modes per link while the dense fixed I_p column was in its
-            # QPs: flexdlcc.lp._without_fixed_columns.)
+            # QPs: flexdlcc.solver.engines._without_fixed_columns.)
             return self.after_failure(iteration, "infeasible (an elastic LP)", region)
         if "move_limits" in groups and self.may_widen:
             self.widenings += 1

@@ -9,7 +9,7 @@ from typing import Sequence
 import numpy as np
 
 from .. import _validate as V
-from ..lp import solved_by_piqp
+from .engines import solved_by_piqp
 from ..problem import FinalTolerance, Problem
 from .options import SolverOptions
 from .scales import light_hubs

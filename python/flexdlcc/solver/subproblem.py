@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from .. import _core
-from ..lp import LpSolver
+from .engines import LpSolver
 from ..problem import Problem
 from .options import SolverOptions
 from .scales import light_hubs, payload_cap, payload_scale

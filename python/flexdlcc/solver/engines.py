@@ -14,7 +14,7 @@ from typing import Any
 import highspy
 import numpy as np
 
-from . import _core
+from .. import _core
 
 __all__ = ["LpSolution", "LpSolver", "PiqpEngine", "QpSolution", "ROW_GROUPS", "AUTO_PIQP_COLUMNS",
            "solved_by_piqp"]

@@ -56,8 +56,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from . import _core
-from .lp import PiqpEngine
+from .. import _core
+from .engines import PiqpEngine
 
 __all__ = ["Projection", "project_step", "PROJECTION_TOLERANCE"]
 
