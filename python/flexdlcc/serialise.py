@@ -1,17 +1,19 @@
 """Plain data for JSON: the conversion every saved file goes through (result.json,
-simulation.json, a sweep's rows and definition), and the atomic write of a JSON file."""
+simulation.json, a sweep's rows and definition), and atomic writes: a file is replaced whole
+or not at all."""
 from __future__ import annotations
 
 import json
 import math
 import os
 import uuid
+from contextlib import contextmanager
 from dataclasses import asdict, is_dataclass
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
-__all__ = ["plain_data", "write_json_atomic"]
+__all__ = ["plain_data", "atomic_file", "write_json_atomic"]
 
 
 def plain_data(v: Any) -> Any:
@@ -35,13 +37,20 @@ def plain_data(v: Any) -> Any:
     return v
 
 
-def write_json_atomic(path: str, obj: Any) -> None:
-    """Write `obj` (plain data) as JSON at `path` atomically: a temporary file beside `path`,
-    flushed to disk, then renamed onto it, so that a reader finds the old file or the new one,
-    never half of one."""
+@contextmanager
+def atomic_file(path: str) -> Iterator[str]:
+    """A temporary path beside `path` to write the file into; renamed onto `path` when the
+    block ends without an exception (then a reader finds the old file or the new one, never
+    half of one)."""
     tmp = f"{path}.{uuid.uuid4().hex[:8]}.tmp"
-    with open(tmp, "w") as f:
+    yield tmp
+    os.replace(tmp, path)
+
+
+def write_json_atomic(path: str, obj: Any) -> None:
+    """Write `obj` (plain data) as JSON at `path` atomically (`atomic_file`), flushed to disk
+    before the rename."""
+    with atomic_file(path) as tmp, open(tmp, "w") as f:
         json.dump(obj, f, indent=2)
         f.flush()
         os.fsync(f.fileno())
-    os.replace(tmp, path)

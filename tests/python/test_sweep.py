@@ -14,8 +14,9 @@ import pytest
 
 from flexdlcc.solver import SolverOptions, solve
 from flexdlcc.problem_file import ProblemFileError, parse_problem, tomllib
-from flexdlcc.sweep import (SweepDefinitionError, SweepError, _point_data, _points, goal_grid, load_sweep,
-                            parse_goal_grid, parse_set, parse_values, solve_point, sweep)
+from flexdlcc.sweep import (SweepDefinitionError, SweepError, goal_grid, load_sweep, parse_goal_grid, parse_set,
+                            parse_values, solve_point, sweep)
+from flexdlcc.sweep.grid import grid_points as _points, point_data as _point_data
 
 # A rigid two-link arm in the plane: each point solves in 0.02 to 1 s. Over the grid below
 # some points converge and verify, some stop at max_iterations or are infeasible, some goals
@@ -179,13 +180,13 @@ def test_local_pool_equals_serial_and_a_rerun_recomputes_nothing_finished(tmp_pa
         f.write("{half")
     kept = {k: v for k, v in before.items() if k not in gone}
     # ... and what a worker killed mid-write during this run leaves (its point runs again)
-    module = sys.modules["flexdlcc.sweep"]  # the package's name `sweep` is the function
-    run_local = module._run_local
+    module = sys.modules["flexdlcc.sweep.schedulers"]
+    run_local = module.run_local
 
     def killed_mid_write(todo, *args):
         run_local(todo, *args)
         os.makedirs(os.path.join(out, "points", f".tmp-{todo[0][0]}-9876543210"))
-    monkeypatch.setattr(module, "_run_local", killed_mid_write)
+    monkeypatch.setattr(module, "run_local", killed_mid_write)
     res3 = sweep(DATA, GRID, out, workers=1, progress=False)
     assert res3.computed == 4 and res3.skipped == 14
     assert {k: v for k, v in _mtimes(out).items() if k not in gone} == kept
