@@ -191,24 +191,25 @@ def make_figures(res: "Result", name: str | None = None,
     name when the problem has none; simulation: a dense re-simulation to draw from (None:
     `resimulate(res)`). Lengths in m (the deflection in mm), times in s, torques in N m."""
     plt = require_matplotlib()
-    from matplotlib.lines import Line2D
-    from matplotlib.patches import Rectangle
-    t, X, T = res.t, res.states, res.torques
-    n1 = X.shape[1] // 2
-    n = T.shape[1]
     prob = res.problem or {}
     name = prob.get("name") or name or "result"
-    d_max = prob.get("d_max")
-    title = f"{name}: {res.status}, payload {res.payload_mass:.4g} kg, {_bound_text(d_max)}"
+    title = f"{name}: {res.status}, payload {res.payload_mass:.4g} kg, {_bound_text(prob.get('d_max'))}"
     sim = resimulate(res) if simulation is None else simulation
-    figs = {}
-
-    def save(fig, stem):
+    figs = {"joints": _joints_figure(plt, res, sim), "torques": _torques_figure(plt, res),
+            "tip_path": _tip_path_figure(plt, res, sim), "payload": _payload_figure(plt, res),
+            "deflection": _deflection_figure(plt, res, sim)}
+    for fig in figs.values():
         fig.suptitle(title, fontsize=10)
         fig.tight_layout()
-        figs[stem] = fig
+    return figs
 
-    # Joint angles and velocities (Fig. 4): the continuous model between the grid points.
+
+def _joints_figure(plt: Any, res: Result, sim: Simulation | None) -> Any:
+    """Joint angles [rad] and velocities [rad/s] against time [s] (the paper's Fig. 4): the
+    continuous model between the grid points."""
+    from matplotlib.lines import Line2D
+    t, X, n = res.t, res.states, res.torques.shape[1]
+    n1 = X.shape[1] // 2
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6.5), sharex=True)
     for i in range(n):
         c = f"C{i}"
@@ -234,9 +235,13 @@ def make_figures(res: "Result", name: str | None = None,
         h, _ = a.get_legend_handles_labels()
         a.legend(handles=h + ([grid_key] if sim is not None else []), loc="upper left",
                  bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8)
-    save(fig, "joints")
+    return fig
 
-    # Torques against their speed-dependent bounds (Fig. 5).
+
+def _torques_figure(plt: Any, res: Result) -> Any:
+    """Each joint's torque [N m] against its speed-dependent motor bounds (Fig. 5)."""
+    t, T = res.t, res.torques
+    n = T.shape[1]
     lo, hi = res.torque_bounds
     fig, axes = plt.subplots(n, 1, figsize=(8.5, 2.6 * n + 0.6), sharex=True, squeeze=False)
     for i in range(n):
@@ -252,10 +257,17 @@ def make_figures(res: "Result", name: str | None = None,
         # outside the axes, right: inside, any corner covers a bound (they span the plot)
         a.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8)
     axes[-1, 0].set_xlabel("time [s]")
-    save(fig, "torques")
+    return fig
 
-    # Tip path in the plane, rigid and deflected (Fig. 6): an overview of the whole arm at the
-    # start and the goal (left) and the motion itself, zoomed (right; equal aspect both).
+
+def _tip_path_figure(plt: Any, res: Result, sim: Simulation | None) -> Any:
+    """The tip path in the plane [m], rigid and deflected (Fig. 6): an overview of the whole
+    arm at the start and the goal (left) and the motion itself, zoomed (right; equal aspect
+    both)."""
+    from matplotlib.patches import Rectangle
+    X, n = res.states, res.torques.shape[1]
+    n1 = X.shape[1] // 2
+    prob = res.problem or {}
     fig, (ov, a) = plt.subplots(1, 2, figsize=(11.5, 5.2), gridspec_kw={"width_ratios": [1.0, 1.5]})
     tips = [res.rigid_tip_path, res.tip_path]
     if sim is not None:
@@ -303,10 +315,14 @@ def make_figures(res: "Result", name: str | None = None,
     a.set_label("motion")
     a.set_title("the motion (zoom)", fontsize=9)
     a.legend(loc="upper left", bbox_to_anchor=(1.02, 1.0), borderaxespad=0.0, fontsize=8)
-    save(fig, "tip_path")
+    return fig
 
-    # Payload per iteration (Fig. 7), in solve order: one line per phase, the boundaries
-    # labelled; a run discarded for a retry (or a retry discarded) shaded and drawn faint.
+
+def _payload_figure(plt: Any, res: Result) -> Any:
+    """The payload [kg] per ILP iteration (Fig. 7), in solve order: one line per phase, the
+    boundaries labelled; a run discarded for a retry (or a retry discarded) shaded and drawn
+    faint."""
+    from matplotlib.lines import Line2D
     fig, a = plt.subplots(figsize=(10, 4.8))
     h = res.history
     marker_keys = []
@@ -316,18 +332,7 @@ def make_figures(res: "Result", name: str | None = None,
         mp = np.array([np.nan if r.payload_mass is None else r.payload_mass for r in h], dtype=float)
         acc = np.array([bool(r.accepted) for r in h])
         phases = [str(r.phase) for r in h]
-        discarded = range(0)
-        retry_from = next((i for i, p in enumerate(phases) if p.startswith("retry: ")), None)
-        if retry_from:
-            # The retry's iterations are numbered after the first run's (solver.driver._retry_without_penalty_stages).
-            if res.returned_iteration is not None:
-                retry_kept = res.returned_iteration > retry_from
-            else:
-                retry_kept = "solved again without the penalty stages" in (res.message or "")
-            discarded = range(0, retry_from) if retry_kept else range(retry_from, N)
-            a.axvspan(discarded.start + 0.5, discarded.stop + 0.5, color="0.88", zorder=0,
-                      label=("discarded run (with the penalty\nstages; the retry is kept)"
-                             if retry_kept else "discarded retry (without\nthe penalty stages)"))
+        discarded = _shade_discarded_run(a, res, phases)
         labelled = set()
         colours = _phase_colours(phases)
         for k, (i0, i1, ph) in enumerate(_segments(phases)):
@@ -362,9 +367,30 @@ def make_figures(res: "Result", name: str | None = None,
     a.grid(True, alpha=0.3)
     hd, _ = a.get_legend_handles_labels()
     a.legend(handles=hd + marker_keys, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8)
-    save(fig, "payload")
+    return fig
 
-    # Tip deflection over time against d_max.
+
+def _shade_discarded_run(a: Any, res: Result, phases: list) -> range:
+    """The iterations (indices into res.history) of a run discarded for a retry, or of a
+    retry discarded, shaded on the axes a; an empty range when the solve had no retry."""
+    retry_from = next((i for i, p in enumerate(phases) if p.startswith("retry: ")), None)
+    if not retry_from:
+        return range(0)
+    # The retry's iterations are numbered after the first run's (solver.driver._retry_without_penalty_stages).
+    if res.returned_iteration is not None:
+        retry_kept = res.returned_iteration > retry_from
+    else:
+        retry_kept = "solved again without the penalty stages" in (res.message or "")
+    discarded = range(0, retry_from) if retry_kept else range(retry_from, len(phases))
+    a.axvspan(discarded.start + 0.5, discarded.stop + 0.5, color="0.88", zorder=0,
+              label=("discarded run (with the penalty\nstages; the retry is kept)"
+                     if retry_kept else "discarded retry (without\nthe penalty stages)"))
+    return discarded
+
+
+def _deflection_figure(plt: Any, res: Result, sim: Simulation | None) -> Any:
+    """The tip deflection [mm] against time [s], and its bound d_max."""
+    t, d_max = res.t, (res.problem or {}).get("d_max")
     fig, a = plt.subplots(figsize=(8.5, 4))
     dev = np.linalg.norm(res.tip_path - res.rigid_tip_path, axis=1)
     v = res.verification
@@ -384,5 +410,4 @@ def make_figures(res: "Result", name: str | None = None,
     a.set_ylim(bottom=0)
     a.grid(True, alpha=0.3)
     a.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0, fontsize=8)
-    save(fig, "deflection")
-    return figs
+    return fig
