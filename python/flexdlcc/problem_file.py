@@ -265,8 +265,29 @@ def parse_problem(data: dict, source: str = "<problem>") -> ProblemFile:
     n_sub = c.integer(data["n_sub"], "n_sub", 1, 100000) if "n_sub" in data else None
     torque = c.choice(data["torque"], "torque", TORQUE_SHAPES) if "torque" in data else None
 
-    # --- arm ------------------------------------------------------------------------------
-    arm_d = c.table(data["arm"], "arm", ARM_KEYS, ("links",))
+    arm = _arm(c, data["arm"])
+    n = arm.n_links
+    motors = _motors(c, data["motors"], n)
+    ends = _ends(c, data, arm, source)
+    kw = _constraints(c, data.get("constraints", {}), n)
+    _objective(c, data.get("objective", {}), kw)
+    solver = _solver(c, data.get("solver", {}))
+
+    # Everything checked: build the problem (the step-size warning is left to the caller).
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            problem = Problem(arm, motors, start=ends["start"], goal=ends["goal"], t_final=t_final,
+                              set_points=set_points, scheme=scheme, n_sub=n_sub, torque=torque, name=name, **kw)
+    except ValueError as exc:
+        raise ProblemFileError(f"{source}: {exc}") from None
+    return ProblemFile(source, problem, solver, data)
+
+
+def _arm(c: _Checker, data: Any) -> Arm:
+    """The [arm] table and its [[arm.links]]: lengths [m], masses per length [kg/m], EI
+    [N m^2], modes, hubs [kg, kg m^2], the tip [kg, kg m^2] and gravity [m/s^2]."""
+    arm_d = c.table(data, "arm", ARM_KEYS, ("links",))
     links_d = arm_d["links"]
     if not isinstance(links_d, list) or not links_d:
         c.fail("arm.links", links_d, "expected one or more [[arm.links]] tables")
@@ -282,14 +303,15 @@ def parse_problem(data: dict, source: str = "<problem>") -> ProblemFile:
                   hub_inertia=c.real(ld.get("hub_inertia", 0.0), f"{key}.hub_inertia", 0.0, unit="kg m^2"),
                   damping_ratio=c.real(ld.get("damping_ratio", 0.0), f"{key}.damping_ratio", 0.0, hi=10.0))
         links.append(Link(**kw))
-    n = len(links)
     tip_mass = c.real(arm_d.get("tip_mass", 0.0), "arm.tip_mass", 0.0, unit="kg")
     tip_inertia = c.real(arm_d.get("tip_inertia", 0.0), "arm.tip_inertia", 0.0, unit="kg m^2")
     gravity = c.reals(arm_d.get("gravity", [0.0, 0.0]), "arm.gravity", 2, unit="m/s^2")
-    arm = Arm(links, tip_mass=tip_mass, tip_inertia=tip_inertia, gravity=gravity)
+    return Arm(links, tip_mass=tip_mass, tip_inertia=tip_inertia, gravity=gravity)
 
-    # --- motors ---------------------------------------------------------------------------
-    md = data["motors"]
+
+def _motors(c: _Checker, md: Any, n: int) -> list:
+    """The motors of the n joints: one [motors] table for all, or [[motors]] tables (1 or n);
+    stall torque [N m], no-load speed [rad/s] (inf: no speed limit)."""
     if isinstance(md, dict):
         md_list, one = [md], True
     elif isinstance(md, list) and md:
@@ -308,8 +330,13 @@ def parse_problem(data: dict, source: str = "<problem>") -> ProblemFile:
                                    allow_inf=True)))  # inf: K2 = 0, a pure stall-torque bound
     if len(motors) == 1:
         motors = motors * n
+    return motors
 
-    # --- end points -----------------------------------------------------------------------
+
+def _ends(c: _Checker, data: dict, arm: Arm, source: str) -> dict:
+    """The [start] and [goal] of the motion, each joint angles q [rad] or a tip point [m]
+    (the inverse kinematics' branch from elbow; the goal's nearest the start)."""
+    n = arm.n_links
     ends = {}
     q_ref = None
     for which in ("start", "goal"):
@@ -333,9 +360,13 @@ def parse_problem(data: dict, source: str = "<problem>") -> ProblemFile:
                 raise ProblemFileError(f"{source}: {exc}") from None
             ends[which] = TipPoint(xy[0], xy[1], elbow)
             q_ref = list(q) if q_ref is None else q_ref
+    return ends
 
-    # --- constraints ----------------------------------------------------------------------
-    cd = c.table(data.get("constraints", {}), "constraints", CONSTRAINT_KEYS)
+
+def _constraints(c: _Checker, data: Any, n: int) -> dict:
+    """The Problem's keyword arguments from [constraints]: torque bounds on or off, d_max [m],
+    joint ranges [rad] and speeds [rad/s], deflections [m], the final tolerances."""
+    cd = c.table(data, "constraints", CONSTRAINT_KEYS)
     kw: dict = {}
     kw["torque_limits"] = c.boolean(cd.get("torque", True), "constraints.torque")
     if "d_max" in cd:
@@ -357,9 +388,13 @@ def parse_problem(data: dict, source: str = "<problem>") -> ProblemFile:
         units = {"joint_position": "rad", "joint_velocity": "rad/s", "deflection": "m", "deflection_rate": "m/s"}
         kw["final_tolerance"] = FinalTolerance(**{k: c.real(v, f"constraints.final_tolerance.{k}", 0.0, True,
                                                             unit=units[k]) for k, v in td.items()})
+    return kw
 
-    # --- objective ------------------------------------------------------------------------
-    od = c.table(data.get("objective", {}), "objective", OBJECTIVE_KEYS)
+
+def _objective(c: _Checker, data: Any, kw: dict) -> None:
+    """The Problem's keyword arguments from [objective] into kw: payload_max [kg],
+    payload_inertia [kg m^2], inertia_weight [1/m^2]; refused when nothing bounds the payload."""
+    od = c.table(data, "objective", OBJECTIVE_KEYS)
     if "payload_max" in od:
         kw["payload_max"] = c.real(od["payload_max"], "objective.payload_max", 0.0, unit="kg")
     if "payload_inertia" in od:
@@ -369,19 +404,6 @@ def parse_problem(data: dict, source: str = "<problem>") -> ProblemFile:
     if not kw["torque_limits"] and "d_max" not in kw and "payload_max" not in kw:
         c.fail("constraints.torque", False, "with the torque bounds off, set constraints.d_max or "
                "objective.payload_max (nothing else bounds the payload)")
-
-    # --- solver ---------------------------------------------------------------------------
-    solver = _solver(c, data.get("solver", {}))
-
-    # Everything checked: build the problem (the step-size warning is left to the caller).
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            problem = Problem(arm, motors, start=ends["start"], goal=ends["goal"], t_final=t_final,
-                              set_points=set_points, scheme=scheme, n_sub=n_sub, torque=torque, name=name, **kw)
-    except ValueError as exc:
-        raise ProblemFileError(f"{source}: {exc}") from None
-    return ProblemFile(source, problem, solver, data)
 
 
 def _max_modes() -> int:
