@@ -123,14 +123,7 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
 
     Returns None when a correction is longer than the step or a rollout fails."""
     final_state = lp.predicted_final_state(x)
-    lo, hi = lp.row_lower, lp.row_upper
-    group = lp.row_group
-    dyn = np.flatnonzero(group == _DYNAMICS)
-    target_rows = ~np.isin(group, list(_NOT_TARGETS)) & (lo != hi)
-    value = lp.A @ x
-    tol = PROJECTION_TOLERANCE * (1 + np.abs(value))
-    active = target_rows & ((np.abs(value - lo) <= tol) | (np.abs(value - hi) <= tol))
-
+    rows = _Rows.of(lp, x)
     moved = variable_scale > 0
     states = np.zeros(len(x), dtype=bool)
     if lp.col_X >= 0:
@@ -150,54 +143,25 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
             (T, X, mp, Ip), lp_t = evaluate(xc)
         except (RuntimeError, ValueError):
             return None
-        lo_t, hi_t = lp_t.row_lower, lp_t.row_upper
-        with np.errstate(invalid="ignore"):  # inf - inf where a row has no bound on that side
-            shift = np.where(np.isfinite(lo), lo_t - lo, hi_t - hi)  # the rows' constants sit in the bounds
         x_t = xc.copy()
         if states.any():
             x_t[states] = X[1:].ravel()
-        c = lp_t.A @ x_t - np.where(np.isfinite(shift), shift, 0.0)
-        tol = PROJECTION_TOLERANCE * (1 + np.abs(c))
-        broken = target_rows & ((c < lo - tol) | (c > hi + tol))
+        c = rows.values_at(lp_t, x_t)
+        broken = rows.broken(c)
         final_error = (X[-1] - final_state) / state_scale
         if np.abs(final_error).max() <= PROJECTION_TOLERANCE and not broken.any():
             return Projection(T, mp, Ip, X, passes=k, converged=True)
         if k == max_passes:
             break
         if k == 0:  # the chord's Jacobian: the rows linearised about the step's rollout
-            lp_step = linearise()
-            A_free = lp_step.A.tocsr()[:, cols]
-            A_dyn = A_free[dyn]
-            J_final = sp.diags(1.0 / state_scale) @ lp_step.final_state.tocsr()[:, cols]
-
-            held_last: dict = {}
-
-            def stacked(rows: np.ndarray) -> tuple[Any, np.ndarray]:
-                # [dynamics; the rows, scaled to unit size; final state], and the rows' scales
-                A_rows = A_free[rows]
-                scale = 1.0 / np.maximum(abs(A_rows).max(axis=1).toarray().ravel(), 1e-300)
-                return sp.vstack([A_dyn, sp.diags(scale) @ A_rows, J_final]).tocsr(), scale
-
-            def held_system(rows: np.ndarray) -> tuple[Any, np.ndarray, _MinNorm]:
-                # the chord's Jacobian is fixed, so passes that hold the same rows solve with
-                # the same KKT matrix: its factorisation is kept (rigid counterpart at
-                # m = 3000: 24 of its 54 solves reuse one)
-                key = rows.tobytes()
-                if held_last.get("key") != key:
-                    E, scale = stacked(rows)
-                    held_last.update(key=key, system=(E, scale, _MinNorm(weight, E)))
-                return held_last["system"]
+            chord = _Chord(linearise(), cols, rows.dyn, state_scale, weight)
         # min 1/2 |dx|_W^2 s.t. the linearised dynamics (A_dyn dx = 0), the final state on the
         # LP's (J_f dx = -error) and the rows on their targets: first as equalities, the LP's
         # active rows at their values and the broken ones at their bounds (one KKT solve);
         # when that correction is longer than the step or misses its own rows, the rows the
         # correction may reach as inequalities (a QP).
-        held = np.flatnonzero(active | broken)
-        target = np.where(active, value, np.clip(c, lo, hi))[held]
-        E, scale_H, min_norm = held_system(held)
-        b = np.r_[np.zeros(len(dyn)), (target - c[held]) * scale_H, -final_error]
         dx = np.zeros(len(x))
-        dx[cols] = min_norm(b)
+        dx[cols], E, b = chord.equality_correction(rows, c, broken, final_error)
         if (not np.isfinite(dx).all() or np.abs(E @ dx[cols] - b).max() > CONSISTENT * (1 + np.abs(b).max())
                 or longer_than_step(dx)):
             # Held as equalities the rows may ask more than the torques can give (on the paper
@@ -205,20 +169,105 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
             # on the polygon, and 42 active ones for 60 torques; the correction came out 17x
             # the step, or it misses its own rows): inside their bounds, the arc need not stay
             # on the polygon.
-            margin = PROJECTION_MARGIN * (1 + np.abs(c))
-            reach = np.flatnonzero(target_rows & ((c < lo + margin) | (c > hi - margin)))
-            E, scale_R = stacked(reach)
-            lower = np.r_[np.zeros(len(dyn)), (lo - c)[reach] * scale_R, -final_error]
-            upper = np.r_[np.zeros(len(dyn)), (hi - c)[reach] * scale_R, -final_error]
-            sol = engine.solve_sparse(sp.diags(weight, format="csc"), np.zeros(len(cols)), E, lower, upper,
-                                      max_iter=PROJECTION_QP_ITERATIONS)
-            if sol.status != "optimal" or not np.all(np.isfinite(sol.x)):
+            v = chord.inequality_correction(engine, rows, c, final_error)
+            if v is None:
                 return None  # no correction meets the linearised rows
-            dx[cols] = _polished(sol.x, weight, E, lower, upper)
+            dx[cols] = v
         if longer_than_step(dx):
             return None  # outside the radius where the linearisation describes the arm
         xc = xc + dx
     return Projection(T, mp, Ip, X, passes=max_passes, converged=False)
+
+
+@dataclass
+class _Rows:
+    """The LP's rows as the projection sees them: bounds lo, hi; the dynamics rows; targets,
+    the rows a correction may hold (two-sided or one-sided inequalities, not the move limits
+    or the final state's); the LP solution's row values and the targets active there."""
+    lo: np.ndarray
+    hi: np.ndarray
+    dyn: np.ndarray
+    targets: np.ndarray
+    value: np.ndarray
+    active: np.ndarray
+
+    @classmethod
+    def of(cls, lp: Any, x: np.ndarray) -> "_Rows":
+        lo, hi = lp.row_lower, lp.row_upper
+        group = lp.row_group
+        dyn = np.flatnonzero(group == _DYNAMICS)
+        targets = ~np.isin(group, list(_NOT_TARGETS)) & (lo != hi)
+        value = lp.A @ x
+        tol = PROJECTION_TOLERANCE * (1 + np.abs(value))
+        active = targets & ((np.abs(value - lo) <= tol) | (np.abs(value - hi) <= tol))
+        return cls(lo, hi, dyn, targets, value, active)
+
+    def values_at(self, lp_t: Any, x_t: np.ndarray) -> np.ndarray:
+        """The rows' values at a rollout: lp_t, the LP assembled about it, at its columns x_t,
+        less the change of the rows' constants (which sit in the bounds)."""
+        with np.errstate(invalid="ignore"):  # inf - inf where a row has no bound on that side
+            shift = np.where(np.isfinite(self.lo), lp_t.row_lower - self.lo, lp_t.row_upper - self.hi)
+        return lp_t.A @ x_t - np.where(np.isfinite(shift), shift, 0.0)
+
+    def broken(self, c: np.ndarray) -> np.ndarray:
+        """The targets whose values c are outside their bounds."""
+        tol = PROJECTION_TOLERANCE * (1 + np.abs(c))
+        return self.targets & ((c < self.lo - tol) | (c > self.hi + tol))
+
+
+class _Chord:
+    """The chord's Jacobian, fixed for every pass: the rows linearised about the step's
+    rollout (lp_step), on the columns cols a correction moves, with the final state scaled to
+    slack units; and the corrections it gives, weighted by weight (the columns' 1/unit^2)."""
+
+    def __init__(self, lp_step: Any, cols: np.ndarray, dyn: np.ndarray, state_scale: np.ndarray,
+                 weight: np.ndarray) -> None:
+        self.A_free = lp_step.A.tocsr()[:, cols]
+        self.A_dyn = self.A_free[dyn]
+        self.J_final = sp.diags(1.0 / state_scale) @ lp_step.final_state.tocsr()[:, cols]
+        self.weight = weight
+        self._held: dict = {}
+
+    def stacked(self, rows: np.ndarray) -> tuple[Any, np.ndarray]:
+        """[dynamics; the rows, scaled to unit size; final state], and the rows' scales."""
+        A_rows = self.A_free[rows]
+        scale = 1.0 / np.maximum(abs(A_rows).max(axis=1).toarray().ravel(), 1e-300)
+        return sp.vstack([self.A_dyn, sp.diags(scale) @ A_rows, self.J_final]).tocsr(), scale
+
+    def held_system(self, rows: np.ndarray) -> tuple[Any, np.ndarray, _MinNorm]:
+        """stacked(rows) and its minimum-norm solve. Passes that hold the same rows solve with
+        the same KKT matrix: its factorisation is kept (rigid counterpart at m = 3000: 24 of
+        its 54 solves reuse one)."""
+        key = rows.tobytes()
+        if self._held.get("key") != key:
+            E, scale = self.stacked(rows)
+            self._held.update(key=key, system=(E, scale, _MinNorm(self.weight, E)))
+        return self._held["system"]
+
+    def equality_correction(self, rows: _Rows, c: np.ndarray, broken: np.ndarray,
+                            final_error: np.ndarray) -> tuple[np.ndarray, Any, np.ndarray]:
+        """The correction holding the LP's active rows at their values and the broken ones at
+        their bounds, as equalities (one KKT solve): (its columns, the system E, its b)."""
+        held = np.flatnonzero(rows.active | broken)
+        target = np.where(rows.active, rows.value, np.clip(c, rows.lo, rows.hi))[held]
+        E, scale_H, min_norm = self.held_system(held)
+        b = np.r_[np.zeros(len(rows.dyn)), (target - c[held]) * scale_H, -final_error]
+        return min_norm(b), E, b
+
+    def inequality_correction(self, engine: PiqpEngine, rows: _Rows, c: np.ndarray,
+                              final_error: np.ndarray) -> np.ndarray | None:
+        """The correction keeping the rows it may reach (within PROJECTION_MARGIN of a bound)
+        inside their bounds (a QP); None when the QP finds none."""
+        margin = PROJECTION_MARGIN * (1 + np.abs(c))
+        reach = np.flatnonzero(rows.targets & ((c < rows.lo + margin) | (c > rows.hi - margin)))
+        E, scale_R = self.stacked(reach)
+        lower = np.r_[np.zeros(len(rows.dyn)), (rows.lo - c)[reach] * scale_R, -final_error]
+        upper = np.r_[np.zeros(len(rows.dyn)), (rows.hi - c)[reach] * scale_R, -final_error]
+        sol = engine.solve_sparse(sp.diags(self.weight, format="csc"), np.zeros(len(self.weight)), E, lower, upper,
+                                  max_iter=PROJECTION_QP_ITERATIONS)
+        if sol.status != "optimal" or not np.all(np.isfinite(sol.x)):
+            return None
+        return _polished(sol.x, self.weight, E, lower, upper)
 
 
 class _MinNorm:
