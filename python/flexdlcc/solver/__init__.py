@@ -2,7 +2,8 @@
 
 Modules, in the order of the algorithm:
 
-- options: SolverOptions, every setting and the measurement behind its default;
+- options: SolverOptions, every setting and the measurement behind its default, in groups
+  by concern (StoppingOptions, SubproblemOptions, ..., OPTION_GROUPS);
 - stages: the continuation plan of a solve (`plan_stages`) and the grids too large to solve;
 - guesses: the initial torques, and the moves between grids;
 - iteration: one ILP run on one grid (`GridSolver`: linearise, compute_direction, try_step,
@@ -26,14 +27,17 @@ from ..result import Result
 from .driver import solve
 from .guesses import initial_torques, rigid_counterpart, track_path
 from .iteration import GridSolver, RolloutError
-from .options import SolverOptions, solve_arguments
+from .options import (OPTION_GROUPS, EngineOptions, OutputOptions, SolverOptions, StageOptions, StartOptions,
+                      StoppingOptions, SubproblemOptions, TrustRegionOptions, VerificationOptions, solve_arguments)
 from .stages import ProblemTooLargeError, Stage, auto_mesh, estimated_lp_seconds, plan_stages
 from ..status import EVENT_KINDS, Event, Status
 from .trust_region import TrustRegion
 
-__all__ = ["Solver", "SolverOptions", "solve", "GridSolver", "TrustRegion", "Stage", "plan_stages", "Status",
-           "Event", "EVENT_KINDS", "initial_torques", "rigid_counterpart", "track_path", "auto_mesh",
-           "estimated_lp_seconds", "RolloutError", "ProblemTooLargeError"]
+__all__ = ["Solver", "SolverOptions", "StoppingOptions", "SubproblemOptions", "EngineOptions", "TrustRegionOptions",
+           "StartOptions", "StageOptions", "VerificationOptions", "OutputOptions", "OPTION_GROUPS", "solve",
+           "GridSolver", "TrustRegion", "Stage", "plan_stages", "Status", "Event", "EVENT_KINDS", "initial_torques",
+           "rigid_counterpart", "track_path", "auto_mesh", "estimated_lp_seconds", "RolloutError",
+           "ProblemTooLargeError"]
 
 
 class Solver:
