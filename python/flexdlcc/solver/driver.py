@@ -27,15 +27,6 @@ from .scales import light_hubs
 __all__ = ["solve", "PENALTY_STAGE_CAP"]
 
 
-def _run(problem: Problem, options: SolverOptions, T: np.ndarray, mp: float, dT: float | None, dm: float | None,
-         first_iteration: int = 0, final_level: bool = False, Ip: float | None = None,
-         iterates: Iterates | None = None, elastic_rho: float | None = None) -> Result:
-    """One ILP run (GridSolver) from torques T [N m] and payload mp [kg]."""
-    solver = GridSolver(problem, options, iterates=iterates, first_iteration=first_iteration,
-                        final_level=final_level, elastic_rho=elastic_rho)
-    return solver.solve(T, mp, dT, dm, Ip)
-
-
 class _Interrupted(Exception):
     """Ctrl-C inside a run that cannot return a result of the user's problem itself."""
 
@@ -90,7 +81,9 @@ def _solve(problem: Problem, options: SolverOptions) -> Result:
 
             def run(T0: np.ndarray, mp0: float, dT: float | None, dm: float | None, Ip0: float | None = None) -> Result:
                 with Progress.stage(label):
-                    return _run(prob, stage_opt, T0, mp0, dT, dm, len(history), last, Ip0, iterates, elastic_rho)
+                    run = GridSolver(prob, stage_opt, iterates=iterates, first_iteration=len(history),
+                                     final_level=last, elastic_rho=elastic_rho)
+                    return run.solve(T0, mp0, dT, dm, Ip0)
 
             if result is None:
                 dT, dm = options.torque_move_limit, options.payload_move_limit
@@ -209,8 +202,8 @@ def _refine_sub_steps(problem: Problem, options: SolverOptions, result: Result, 
         iterates.feasible = []  # the fallbacks of the finer run are its own iterates
         dT, dm = _near_move_limits(fine, opt, result.payload_mass)
         with Progress.stage(said[1]):
-            refined = _run(fine, opt, result.torques, result.payload_mass, dT, dm, len(history), True,
-                           result.payload_inertia, iterates)
+            run = GridSolver(fine, opt, iterates=iterates, first_iteration=len(history), final_level=True)
+            refined = run.solve(result.torques, result.payload_mass, dT, dm, result.payload_inertia)
         history.extend(refined.history)
         if refined.status == Status.INTERRUPTED:
             raise _Interrupted
@@ -398,7 +391,7 @@ def _initial_guess(prob: Problem, options: SolverOptions, history: list,
     for start, (T_c, mp_c) in zip(("zero", "smooth", "rigid"), candidates):
         try:
             with Progress.stage(f"probe ({start} start)"):
-                r = _run(prob, probe_opt, T_c, mp_c, dT, dm, 0, False, None, iterates)
+                r = GridSolver(prob, probe_opt, iterates=iterates).solve(T_c, mp_c, dT, dm)
         except RolloutError:
             continue
         for h in r.history:
@@ -428,8 +421,9 @@ def _rigid_start(problem: Problem, options: SolverOptions,
     rigid = rigid_counterpart(problem)
     opt = replace(options, initial_torque="zero", mesh=[], verify=False, callback=options.callback)
     with Progress.stage("rigid counterpart"):
-        r = _run(rigid, opt, np.zeros((rigid.torque_nodes, rigid.arm.n_links)), options.initial_payload,
-                        options.torque_move_limit, options.payload_move_limit, 0, False, None, iterates)
+        r = GridSolver(rigid, opt, iterates=iterates).solve(np.zeros((rigid.torque_nodes, rigid.arm.n_links)),
+                                                            options.initial_payload, options.torque_move_limit,
+                                                            options.payload_move_limit)
     for h in r.history:
         h.phase = "rigid"
     if r.status != "converged":
