@@ -2,16 +2,21 @@
 
 Modules, in the order of the algorithm:
 
-- options: SolverOptions, every setting and the measurement behind its default;
+- options: SolverOptions, every setting and the measurement behind its default, in groups
+  by concern (StoppingOptions, SubproblemOptions, ..., OPTION_GROUPS);
 - stages: the continuation plan of a solve (`plan_stages`) and the grids too large to solve;
 - guesses: the initial torques, and the moves between grids;
 - iteration: one ILP run on one grid (`GridSolver`: linearise, compute_direction, try_step,
   stopping_criteria), and its Result;
 - subproblem: the LP's settings and the proximal step's quadratic term;
+- engines: the LP/QP engines (HiGHS, PIQP, Clarabel) and the diagnosis of an infeasible LP;
 - trust_region, recovery: the step's globalisation and what is done when a subproblem fails;
-- merit, corrections: the l1 merit, and the projection of a step back onto the model;
-- status: the Status enum and the events a Result carries;
+- merit, corrections, projection: the l1 merit, the corrections of a step, and its
+  projection back onto the rows it relies on;
 - driver: solve(), the stages one after another, several starts, the retry, Ctrl-C.
+
+How a run ended, the Status enum and the events a Result carries, lives beside the Result
+(flexdlcc.status): a saved result reads it back without the solver.
 """
 from __future__ import annotations
 
@@ -22,14 +27,17 @@ from ..result import Result
 from .driver import solve
 from .guesses import initial_torques, rigid_counterpart, track_path
 from .iteration import GridSolver, RolloutError
-from .options import SolverOptions, solve_arguments
+from .options import (OPTION_GROUPS, EngineOptions, OutputOptions, SolverOptions, StageOptions, StartOptions,
+                      StoppingOptions, SubproblemOptions, TrustRegionOptions, VerificationOptions, solve_arguments)
 from .stages import ProblemTooLargeError, Stage, auto_mesh, estimated_lp_seconds, plan_stages
-from .status import EVENT_KINDS, Event, Status
+from ..status import EVENT_KINDS, Event, Status
 from .trust_region import TrustRegion
 
-__all__ = ["Solver", "SolverOptions", "solve", "GridSolver", "TrustRegion", "Stage", "plan_stages", "Status",
-           "Event", "EVENT_KINDS", "initial_torques", "rigid_counterpart", "track_path", "auto_mesh",
-           "estimated_lp_seconds", "RolloutError", "ProblemTooLargeError"]
+__all__ = ["Solver", "SolverOptions", "StoppingOptions", "SubproblemOptions", "EngineOptions", "TrustRegionOptions",
+           "StartOptions", "StageOptions", "VerificationOptions", "OutputOptions", "OPTION_GROUPS", "solve",
+           "GridSolver", "TrustRegion", "Stage", "plan_stages", "Status", "Event", "EVENT_KINDS", "initial_torques",
+           "rigid_counterpart", "track_path", "auto_mesh", "estimated_lp_seconds", "RolloutError",
+           "ProblemTooLargeError"]
 
 
 class Solver:
