@@ -281,7 +281,7 @@ def test_unverified_last_iterate_falls_back_to_best_verified():
     that met the discrete tolerances and verifies is returned, and the message says so."""
     import time
     from flexdlcc.solver import Event, Status
-    from flexdlcc.solver.iteration import finish_run
+    from flexdlcc.solver.iteration import RunEnd, finish_run
     p = rigid_problem(4.0, 3.0, 20)
     good = flexdlcc.solve(p)
     assert good.verified
@@ -289,16 +289,16 @@ def test_unverified_last_iterate_falls_back_to_best_verified():
     bad_X = _core.rollout(p.arm.core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), p.X_initial, bad_T, good.payload_mass * 1.1, 0.0)
     opt = SolverOptions()
     stopped = [Event("max_iterations", data={"max_iterations": 12})]
-    r = finish_run(p, opt, Status.MAX_ITERATIONS, stopped, bad_T, good.payload_mass * 1.1, 0.0, bad_X, [], [],
-                time.perf_counter(), True, 12,
-                [(good.payload_mass, 0.0, good.torques, good.states, 7)])
+    end = RunEnd(Status.MAX_ITERATIONS, stopped, bad_T, good.payload_mass * 1.1, 0.0, bad_X, 12,
+                 fallbacks=[(good.payload_mass, 0.0, good.torques, good.states, 7)])
+    r = finish_run(p, opt, end, [], time.perf_counter())
     assert r.verified and r.returned_iteration == 7
     assert r.payload_mass == good.payload_mass and np.array_equal(r.torques, good.torques)
     assert "iterate 7" in r.message and "does not verify" in r.message
     # without a verified candidate, the last iterate stays, flagged unverified
     stopped = [Event("max_iterations", data={"max_iterations": 12})]
-    r = finish_run(p, opt, Status.MAX_ITERATIONS, stopped, bad_T, good.payload_mass * 1.1, 0.0, bad_X, [], [],
-                time.perf_counter(), True, 12, [])
+    r = finish_run(p, opt, RunEnd(Status.MAX_ITERATIONS, stopped, bad_T, good.payload_mass * 1.1, 0.0, bad_X, 12),
+                   [], time.perf_counter())
     assert not r.verified and r.returned_iteration == 12
 
 

@@ -16,7 +16,7 @@ from ..problem import Problem
 from ..result import IterationRecord, Result
 from ..verify import verify_refined, warn_refined
 from .guesses import initial_torques, interpolate_torques, rigid_counterpart, torques_on_grid, track_path
-from .iteration import GridSolver, Iterates, RolloutError, finish_run
+from .iteration import GridSolver, Iterates, RolloutError, RunEnd, finish_run
 from .merit import Merit
 from .options import SolverOptions, solve_arguments, start_label
 from .progress import Progress
@@ -464,4 +464,5 @@ def _interrupted_result(problem: Problem, opt: SolverOptions, iterates: Iterates
     _, T, mp, Ip, X, it = best
     event = Event("interrupted", history[-1].iteration if history else None,
                   {"returned_iteration": it, "payload_mass": float(mp)})
-    return finish_run(problem, opt, Status.INTERRUPTED, [event], T, mp, Ip, X, history, [], t_start, opt.verify, it)
+    return finish_run(problem, opt, RunEnd(Status.INTERRUPTED, [event], T, mp, Ip, X, it, final_level=opt.verify),
+                      history, t_start)

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
 import numpy as np
@@ -40,7 +40,8 @@ from .subproblem import (CRITICALITY_FRACTION, full_radius_gain, halving_weight,
                          proximal_cost, proximal_smoothing, proximal_terms, step_cost_paid, takes_proximal_step)
 from .trust_region import ACCEPT_RATIO, AT_LIMIT, POOR_RATIO, TrustRegion
 
-__all__ = ["GridSolver", "Iterate", "Direction", "Trial", "RolloutError", "finish_run", "MAX_FALLBACK_VERIFICATIONS"]
+__all__ = ["GridSolver", "Iterate", "Direction", "Trial", "RolloutError", "RunEnd", "finish_run",
+           "MAX_FALLBACK_VERIFICATIONS"]
 
 
 class RolloutError(RuntimeError):
@@ -502,20 +503,40 @@ class GridSolver:
             groups = ["final_" + name.replace(" ", "_") for name in self.outcome.data["slack"]] + (
                 list(self.recovery.elastic_groups) if self.recovery.elastic else [])
         final_level = self.final_level and self.status is not Status.INTERRUPTED  # verified by solve()
-        return finish_run(self.problem, self.opt, self.status, [self.outcome] + events, it.T, it.mp, it.Ip, it.X,
-                          self.history, groups, t_start, final_level, self.iterates.runs[-1][4],
-                          self.iterates.feasible if final_level else [])
+        end = RunEnd(self.status, [self.outcome] + events, it.T, it.mp, it.Ip, it.X, self.iterates.runs[-1][4],
+                     groups, final_level, self.iterates.feasible if final_level else [])
+        return finish_run(self.problem, self.opt, end, self.history, t_start)
 
 
-def finish_run(problem: Problem, opt: SolverOptions, status: Status, events: list, T: np.ndarray, mp: float,
-               Ip: float, X: np.ndarray, history: list, groups: list, t_start: float, final_level: bool,
-               returned: int | None, fallbacks: Sequence[tuple] = ()) -> Result:
-    """The Result of a run: verification by the continuous model on the final level and, when
-    the last iterate does not verify, the best verified of the earlier iterates that met the
-    discrete final-state tolerances (up to MAX_FALLBACK_VERIFICATIONS re-simulations); the
+@dataclass
+class RunEnd:
+    """How a run ended, as finish_run takes it: the status and the events that say why, the
+    iterate it returns (torques T [N m], payload mp [kg] and Ip [kg m^2], states X) and its
+    iteration number (returned), the row families to blame (groups), whether this is the
+    final level (verified by the continuous model), and the earlier iterates that met the
+    discrete final tolerances, (mp, Ip, T, X, iteration), to fall back on."""
+
+    status: Status
+    events: list
+    T: np.ndarray
+    mp: float
+    Ip: float
+    X: np.ndarray
+    returned: int | None
+    groups: list = field(default_factory=list)
+    final_level: bool = True
+    fallbacks: Sequence[tuple] = ()
+
+
+def finish_run(problem: Problem, opt: SolverOptions, end: RunEnd, history: list, t_start: float) -> Result:
+    """The Result of a run that ended as `end` says (history: its IterationRecords; t_start:
+    its perf_counter start [s]): verification by the continuous model on the final level and,
+    when the last iterate does not verify, the best verified of the earlier iterates that met
+    the discrete final-state tolerances (up to MAX_FALLBACK_VERIFICATIONS re-simulations); the
     message rendered from the events."""
     arm, n = problem.arm, problem.arm.n_links
-    events = list(events)
+    status, T, mp, Ip, X, returned = end.status, end.T, end.mp, end.Ip, end.X, end.returned
+    events, groups, final_level, fallbacks = list(end.events), end.groups, end.final_level, end.fallbacks
     verification = None
     if opt.verify and final_level:
         # The refined-model check is solve()'s, of the result it returns.
