@@ -261,8 +261,9 @@ class StartOptions:
     starts: several initial guesses (each an initial_torque value: 'zero', 'smooth',
       'rigid', 'best', 'random', 'random:SEED', an array), solved independently; the best
       result is returned (verified first, then converged, then the higher merit on the
-      problem) and `Result.starts` lists every start's outcome. The ILP's answer depends on
-      its start (paper case: 0.053 kg from zero torque, 0.193 kg from the default start).
+      problem) and `Result.starts` lists every start's outcome. The ILP's answer can depend
+      on its start (paper case: 0.253271 kg in 34 iterations from zero torque, 0.253265 kg in
+      26 from the default; from the rigid solution the run ends lp_infeasible).
       start_workers: processes that solve them (None: one per start up to the number of
       cores; 1: one after another in this process).
     """
