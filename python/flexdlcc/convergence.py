@@ -58,9 +58,10 @@ MODE_SCHEME = "radau3"
 @dataclass
 class Level:
     """One solve of the study: its discretisation (set_points m, torque 'hold' or 'linear',
-    modes per link, n_sub sub-steps per interval) and outcome: payload_mass [kg], status,
-    verified (continuous re-simulation on its own model), refined_verified (the verdict on the
-    refined model, `RefinedVerification.holds`; None when not checked), iterations, seconds
+    modes per link, n_sub sub-steps per interval its result was solved on, after any
+    sub-step refinement) and outcome: payload_mass [kg], status, verified (continuous
+    re-simulation on its own model), refined_verified (the verdict on the refined model,
+    `RefinedVerification.holds`; None when not checked), iterations, seconds
     [s]; refines: the direction that made it from level `parent` ('start' for the first);
     change: |payload - parent's payload| / max of the two (None for the first); start: where
     its solve started ('previous': the parent's torques and payload; 'options': the options'
@@ -327,7 +328,8 @@ def converge(problem: Problem, rtol: float = 0.01, options: SolverOptions | None
                     r, start = cold, f"options (the previous level's start ended {r.status})"
         idx = len(levels)
         lv = Level(index=idx, set_points=prob.set_points, torque="linear" if prob.linear_torque else "hold",
-                   modes=[l.modes for l in prob.arm.links], n_sub=prob.n_sub_used, payload_mass=float(r.payload_mass),
+                   modes=[l.modes for l in prob.arm.links], n_sub=int((r.problem or {}).get("n_sub", prob.n_sub_used)),
+                   payload_mass=float(r.payload_mass),
                    status=str(r.status), verified=bool(r.verified), refined_verified=_holds(r),
                    iterations=int(r.iterations), seconds=time.perf_counter() - t, refines=refines, parent=parent,
                    start=start, refined_reasons=_refined_reasons(r),

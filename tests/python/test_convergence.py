@@ -86,6 +86,8 @@ def test_levels_start_from_their_parent(study):
                                           / max(lv.payload_mass, parent.payload_mass))
         same = (lv.set_points == parent.set_points, lv.torque == parent.torque, lv.modes == parent.modes)
         assert sum(same) == 2, (lv, parent)  # one direction at a time
+    # Each level names the sub-steps its result was solved on (after any refinement).
+    assert [lv.n_sub for lv in s.levels] == [r.problem["n_sub"] for r in s.results]
 
 
 def test_study_is_saved_as_open_files(study, tmp_path):
