@@ -10,30 +10,13 @@ import flexdlcc
 from flexdlcc.cli import main
 from flexdlcc.convergence import Level, _refine, richardson_error
 
+from _problems import one_link_toml
+
 # cases.stiff_one_link: a stiff link on a heavy hub, motor without speed limit (K2 = 0). As EI
 # grows it tends to the rigid arm, whose rest-to-rest capacity over an angle th in t_f is
 # closed form (bang-bang, switching at t_f / 2): J = K1 t_f^2 / (4 th) = hub + mu L^3 / 3 + (m_e + m_p) L^2.
 RIGID_CAPACITY = (4.0 * 1.0 / 4 - 0.2 - 1.0 / 3) - 0.1  # 0.3667 kg, by hand
-STIFF_TOML = """
-name = "stiff-one-link"
-t_final = 1.0
-set_points = 10
-[arm]
-tip_mass = 0.1
-[[arm.links]]
-length = 1.0
-mass_per_length = 1.0
-EI = 2000.0
-modes = 1
-hub_inertia = 0.2
-[motors]
-stall_torque = 4.0
-no_load_speed = inf
-[start]
-q = [0.0]
-[goal]
-q = [1.0]
-"""
+STIFF_TOML = one_link_toml(2000.0, name="stiff-one-link", hub_inertia=0.2, no_load_speed="inf")
 
 
 def stiff_problem(set_points=10):

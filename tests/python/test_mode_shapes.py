@@ -24,6 +24,8 @@ from flexdlcc import Arm, Link, cases
 from flexdlcc import _core
 from flexdlcc.problem_file import ProblemFileError, parse_problem
 
+from _problems import one_link_toml
+
 
 def tip_body_root(k: int, rm: float, rj: float) -> float:
     """k-th root of the clamped-mass frequency equation in its textbook form, divided by
@@ -124,26 +126,8 @@ def test_mode_shapes_survive_copies_and_files():
     assert dataclasses.replace(arm.links[0], modes=3).mode_shapes == "clamped-mass"
 
 
-PROBLEM = """
-t_final = 1.0
-set_points = 10
-[arm]
-tip_mass = 0.1
-[[arm.links]]
-length = 1.0
-mass_per_length = 0.5
-EI = 50.0
-modes = 1
-hub_inertia = 0.05
-mode_shapes = "clamped-mass"
-[motors]
-stall_torque = 1.0
-no_load_speed = 10.0
-[start]
-q = [0.0]
-[goal]
-q = [0.5]
-"""
+PROBLEM = one_link_toml(50.0, mass_per_length=0.5, hub_inertia=0.05, link_extra='mode_shapes = "clamped-mass"',
+                        stall_torque=1.0, no_load_speed="10.0", goal=0.5)
 
 
 def test_problem_file_key_and_errors():

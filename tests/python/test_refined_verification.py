@@ -12,30 +12,12 @@ from flexdlcc import Arm, FinalTolerance, Link, Motor, Problem, Result
 from flexdlcc.cli import main
 from flexdlcc.verify import refined_arm, verify_refined
 
+from _problems import one_link_toml
+
 # A light one-link arm: no hub, EI 30 N m^2, a 0.1 kg end effector. Its one-mode result
 # (0.39 kg, 10 set points) verifies; on three modes the held torque steps ring the link's
 # pivoting mode and the joint ends at ~5 rad/s instead of rest.
-LIGHT_TOML = """
-name = "light-one-link"
-t_final = 1.0
-set_points = 10
-[arm]
-tip_mass = 0.1
-[[arm.links]]
-length = 1.0
-mass_per_length = 1.0
-EI = 30.0
-modes = 1
-[motors]
-stall_torque = 4.0
-no_load_speed = 20.0
-[start]
-q = [0.0]
-[goal]
-q = [1.0]
-[solver]
-max_iterations = 150
-"""
+LIGHT_TOML = one_link_toml(30.0, name="light-one-link", solver="max_iterations = 150")
 
 
 def light_problem():
