@@ -463,8 +463,9 @@ def _verdict_row(result) -> tuple:
         text = f"{result.payload_mass:.6g} kg, {v.describe()}"
     r = result.verification.refined if result.verification is not None else None
     if r is not None:
-        text += f" ({'/'.join(map(str, r.modes))} modes per link" + (
-            ": holds)" if r.holds and v == Verdict.LOWER_BOUND else ")" if r.holds else ": " + "; ".join(r.holds_reasons) + ")")
+        # What the refined model says, where the verdict does not say it already.
+        detail = ("holds" if v == Verdict.LOWER_BOUND else "") if r.holds else "; ".join(r.holds_reasons)
+        text += f" ({'/'.join(map(str, r.modes))} modes per link" + (f": {detail})" if detail else ")")
     elif v == Verdict.NOT_VERIFIED:
         text += f" ({result.status})"
     return ("capacity", text)

@@ -31,8 +31,8 @@ class Link:
     (0 = rigid link), hub_mass [kg] and hub_inertia [kg m^2] of the actuator at the joint,
     damping_ratio: modal damping ratio (dimensionless), mode_shapes: "clamped-free" (the
     paper's) or "clamped-mass" (the link clamped at its hub with the outboard arm as a rigid
-    body at its tip, Arm.shape_tip_bodies: the first mode is then the arm's own, and
-    fewer modes reach the same frequencies and payload; docs/method.md §1.2).
+    body at its tip, Arm.shape_tip_bodies: the first mode is then close to the arm's own,
+    and fewer modes reach the same frequencies; docs/method.md §1.1).
     """
 
     length: float

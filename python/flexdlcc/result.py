@@ -25,7 +25,7 @@ def _shape(a: Any) -> str:
 
 class Verdict(str, Enum):
     """What a result is worth for the arm (Result.verdict), the first line of its summary and
-    the command line's exit code (0, 3, 1)."""
+    the command line's exit code (0, 3, 1, 1)."""
 
     HOLDS = "holds"  # converged, verified, and it holds on the refined model (or the arm is rigid)
     OPTIMISED_MODEL_ONLY = "optimised_model_only"  # verified on its own model; the refined one disagrees or was not run
