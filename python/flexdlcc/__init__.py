@@ -5,9 +5,9 @@ planar arm with flexible links (assumed modes), under motor and end-effector pre
 """
 from ._version import __version__, _package_version
 from .model import Arm, Link, Motor, Simulation, StateJacobians
-from . import cases
+from . import cases, sub_steps
 
-__all__ = ["Arm", "Link", "Motor", "Simulation", "StateJacobians", "cases"]
+__all__ = ["Arm", "Link", "Motor", "Simulation", "StateJacobians", "cases", "sub_steps"]
 from .kinematics import TipPoint, inverse_kinematics
 from .problem import FinalTolerance, Problem, static_load_capacity
 from .solver import Solver, SolverOptions, Status, solve

@@ -32,6 +32,7 @@ import math
 import os
 import sys
 import warnings
+from typing import Any
 
 import numpy as np
 
@@ -45,6 +46,7 @@ from .problem_file import ProblemFileError, load_problem_file
 from .result import Verdict
 from .serialise import plain_data
 from .solver import ProblemTooLargeError, SolverOptions, solve
+from .sub_steps import SUB_STEP_RULES
 from .sweep import (INSTALL_HINT, SweepError, parse_goal_grid, parse_set, parse_values, plot_sweep,
                     sweep as run_sweep)
 from .verify import UNITS, verify
@@ -78,7 +80,12 @@ def _add_grid(p: argparse.ArgumentParser, default_note: str) -> None:
     p.add_argument("--set-points", type=int, default=None, help=f"number of intervals m (default: {default_note})")
     p.add_argument("--scheme", choices=SCHEMES, default=None,
                    help="discrete map (default rk4; gauss2, radau3: implicit, A-stable)")
-    p.add_argument("--n-sub", type=int, default=None, help="sub-steps per interval (default: from the highest frequency)")
+    p.add_argument("--n-sub", type=int, default=None, help="sub-steps per interval (default: by --sub-steps)")
+    p.add_argument("--sub-steps", choices=SUB_STEP_RULES, default=None,
+                   help="how n_sub is chosen when not given: phase (the fastest mode's phase error), error "
+                        "(the fewest whose map stays within 5%% of the tolerances of the continuous model under a "
+                        "smooth probe), both (the larger), auto (default: phase on a flexible arm, error on a "
+                        "rigid one)")
     p.add_argument("--torque", choices=TORQUE_SHAPES, default=None,
                    help="torque held over each interval or linear between nodes (default: the scheme's, hold for rk4)")
 
@@ -318,7 +325,8 @@ def _check_out(path: str | None) -> None:
 
 
 def _load(args: argparse.Namespace, solver_overrides: dict | None = None):
-    over = {"set_points": args.set_points, "scheme": args.scheme, "n_sub": args.n_sub, "torque": args.torque}
+    over = {"set_points": args.set_points, "scheme": args.scheme, "n_sub": args.n_sub, "sub_steps": args.sub_steps,
+            "torque": args.torque}
     over.update({f"solver.{k}": v for k, v in (solver_overrides or {}).items()})
     try:
         with warnings.catch_warnings():  # the step-size warning is printed below, once
@@ -331,6 +339,17 @@ def _load(args: argparse.Namespace, solver_overrides: dict | None = None):
     return pf
 
 
+def _sub_step_note(problem: Any) -> str:
+    """How the problem's n_sub was chosen, for the summary's grid line."""
+    c = problem.sub_step_choice
+    if c.rule == "given":
+        return "given"
+    if c.rule == "phase":
+        return "phase rule" + (f"; {c.note}" if c.note else "")
+    err = "" if c.error is None else f", map error {c.error:.2g} of the tolerances"
+    return f"{c.rule} rule{err}; phase rule {c.phase_n_sub}" + (f"; {c.note}" if c.note else "")
+
+
 # ---- case -----------------------------------------------------------------------------------
 def _case(args: argparse.Namespace) -> int:
     free, path = CASES[args.name]
@@ -341,6 +360,8 @@ def _case(args: argparse.Namespace) -> int:
         kw["scheme"] = args.scheme
     if args.n_sub is not None:
         kw["n_sub"] = args.n_sub
+    if args.sub_steps is not None:
+        kw["sub_steps"] = args.sub_steps
     if args.torque is not None:
         kw["torque"] = args.torque
     if args.modes is not None:
@@ -525,8 +546,8 @@ def _report(args, result, problem, title: str, figures: list) -> None:
         return
     v = result.verification
     rows = [_verdict_row(result), ("problem", title),
-            ("grid", f"m = {problem.set_points}, scheme {problem.scheme_used}, n_sub {problem.n_sub_used}, "
-                     f"w_max {problem.w_max:.4g} rad/s"),
+            ("grid", f"m = {problem.set_points}, scheme {problem.scheme_used}, n_sub {problem.n_sub_used} "
+                     f"({_sub_step_note(problem)}), w_max {problem.w_max:.4g} rad/s"),
             ("status", f"{result.status}: {result.message}"),
             ("payload", f"{result.payload_mass:.6g} kg" + (f", I_p {result.payload_inertia:.4g} kg m^2"
                                                           if problem.inertia_weight is not None else "")),

@@ -12,17 +12,10 @@ from . import _core
 from . import _validate as V
 from .kinematics import TipPoint, inverse_kinematics, joint_path
 from .model import SCHEMES, TORQUE_SHAPES, Arm, Motor
+from .sub_steps import (SUB_STEP_RULES, SubStepChoice, by_error, choose_sub_steps, probe_torques,
+                        stable_minimum)
 
 __all__ = ["Problem", "FinalTolerance", "static_load_capacity", "holding_torque", "unheld_joints", "choose_sub_steps"]
-
-#: h * w_max bounds of docs/method.md §2.3: accurate (rk4, trapezoid) and stable (rk4) step sizes.
-#: The implicit collocation schemes (gauss2, radau3) are A-stable: no h * w_max bound, only
-#: their phase / amplitude error limits n_sub.
-ACCURATE_H_OMEGA = 0.5
-RK4_STABLE_H_OMEGA = 2.8
-#: Accumulated phase error [rad] of the fastest mode allowed by the default n_sub.
-PHASE_TOL = 1e-4
-
 
 @dataclass(frozen=True)
 class FinalTolerance:
@@ -125,86 +118,9 @@ def unheld_joints(problem: "Problem") -> list[str]:
     return out
 
 
-#: Schemes stable at any h w (implicit collocation Runge-Kutta).
-A_STABLE_SCHEMES = ("gauss2", "radau3")
-
-
-def _phase_error(scheme: str, hw: float, steps: int) -> float:
-    """Accumulated phase error [rad] of an undamped mode over `steps` steps of h w = hw
-    (leading term; for radau3 also its amplitude loss, relative to the mode's amplitude).
-
-    A Runge-Kutta step maps a mode y' = i w y by its stability function R(i x), x = h w;
-    per step the error against e^(i x) is that of R as a Pade approximant of exp:
-    gauss2 ((2,2) Pade, order 4): |R(ix)| = 1 and the phase lags by x^5 / 720;
-    radau3 ((2,3) Pade, order 5): the amplitude falls by x^6 / 7200 and the phase lags by
-    x^7 / 42000 (constants k! j! / ((k+j)! (k+j+1)!) of the (k, j) Pade error, and measured
-    on R(ix) from the Butcher tableau, tests/python/test_discretisation.py)."""
-    if scheme == "rk4":
-        return steps * hw ** 5 / 120
-    if scheme == "trapezoid":
-        return steps * hw ** 3 / 12
-    if scheme == "gauss2":
-        return steps * hw ** 5 / 720
-    if scheme == "radau3":
-        return steps * (hw ** 6 / 7200 + hw ** 7 / 42000)
-    return math.inf
-
-
-def stability_function(scheme: str, z: complex) -> complex:
-    """R(z) of one step of an implicit collocation scheme on y' = lambda y, z = h lambda:
-    gauss2 the (2,2) Pade approximant of exp(z), radau3 the (2,3) one."""
-    if scheme == "gauss2":
-        return (1 + z / 2 + z * z / 12) / (1 - z / 2 + z * z / 12)
-    if scheme == "radau3":
-        return (1 + 2 * z / 5 + z * z / 20) / (1 - 3 * z / 5 + 3 * z * z / 20 - z ** 3 / 60)
-    raise ValueError(f"no stability function for scheme {scheme!r}")
-
-
-def choose_sub_steps(scheme: str, interval: float, w_max: float, n_sub: int | None,
-                     intervals: int = 1, phase_tol: float = PHASE_TOL) -> tuple[int, str | None]:
-    """n_sub for a scheme at the model's highest frequency w_max [rad/s] (docs/method.md §2.3), and a
-    warning text when an explicit n_sub is unstable or inaccurate.
-
-    Default: the smallest n_sub with h w_max <= 0.5 whose accumulated phase error of the
-    w_max mode over the `intervals` intervals stays below phase_tol [rad] (the fast mode of a
-    light arm is excited by every torque step, so its phase decides the final state).
-    gauss2 and radau3 are A-stable: no h w_max bound, the smallest n_sub whose phase error
-    (radau3: and amplitude loss) stays below phase_tol (see _phase_error); an explicit smaller
-    n_sub is stable, and the warning says how far the w_max mode drifts (gauss2) or is damped
-    (radau3)."""
-    a_stable = scheme in A_STABLE_SCHEMES
-    need = 1 if a_stable else max(1, math.ceil(interval * w_max / ACCURATE_H_OMEGA))
-    if scheme in ("rk4", "trapezoid", *A_STABLE_SCHEMES) and w_max > 0:
-        while _phase_error(scheme, interval * w_max / need, intervals * need) > phase_tol:
-            need = max(need + 1, int(need * 1.1))
-    if n_sub is None:
-        return need, None
-    hw = interval / n_sub * w_max
-    msg = None
-    if scheme == "euler" and hw > 0:
-        growth = (1 + hw * hw) ** 0.5
-        msg = (f"explicit Euler amplifies the {w_max:.4g} rad/s mode by {growth:.4g} per sub-step "
-               f"(h w_max = {hw:.3g}); it is never stable for undamped modes, and accurate only for "
-               f"h w_max <= {ACCURATE_H_OMEGA} (n_sub >= {need} with rk4)")
-    elif scheme == "rk4" and hw > RK4_STABLE_H_OMEGA:
-        msg = (f"rk4 is unstable at h w_max = {hw:.3g} > {RK4_STABLE_H_OMEGA} (w_max = {w_max:.4g} rad/s); "
-               f"use n_sub >= {math.ceil(interval * w_max / RK4_STABLE_H_OMEGA)} for stability, "
-               f">= {need} for accuracy")
-    elif n_sub < need and a_stable:
-        steps = intervals * n_sub
-        R = stability_function(scheme, 1j * hw)
-        if scheme == "gauss2":
-            drift = abs(math.remainder(steps * (hw - math.atan2(R.imag, R.real)), 2 * math.pi))
-            what = f"drifts by {drift:.3g} rad of phase over the motion (amplitude kept)"
-        else:
-            what = f"is damped to {abs(R) ** steps:.3g} of its amplitude over the motion"
-        msg = (f"{scheme} is stable but inaccurate at h w_max = {hw:.3g}: the {w_max:.4g} rad/s mode {what}; "
-               f"the minimum n_sub for {phase_tol} rad is {need}")
-    elif n_sub < need:
-        msg = (f"{scheme} is inaccurate at h w_max = {hw:.3g}: the {w_max:.4g} rad/s mode drifts by "
-               f"{_phase_error(scheme, hw, intervals * n_sub):.3g} rad of phase over the motion; "
-               f"the minimum n_sub for h w_max <= {ACCURATE_H_OMEGA} and {phase_tol} rad is {need}")
-    return n_sub, msg
+#: Fields whose change keeps a problem's sub-step choice (Problem.replace): the solver's stages
+#: loosen them and must stay on one discretisation.
+KEEPS_SUB_STEPS = frozenset({"final_tolerance", "eps_path", "d_max", "payload_max", "name", "sub_step_choice"})
 
 
 @dataclass
@@ -222,9 +138,16 @@ class Problem:
       ILP then trades payload for a smaller end-state error: 0 kg on the paper case).
     scheme: 'euler', 'trapezoid', 'rk4', or the implicit A-stable collocation schemes 'gauss2'
       (Gauss-Legendre, order 4) and 'radau3' (Radau IIA, order 5, damps unresolved modes)
-      (None: rk4); n_sub: sub-steps per interval (None: chosen so that h w_max <= 0.5 (explicit)
-      and the w_max mode's phase error stays below PHASE_TOL, w_max the highest linearised
-      frequency).
+      (None: rk4); n_sub: sub-steps per interval (None: chosen by the sub_steps rule).
+    sub_steps: how n_sub is chosen when it is None (flexdlcc.sub_steps): 'error' the fewest
+      sub-steps whose map stays within ERROR_TARGET of the continuous model, in units of the
+      problem's tolerances, under a smooth rest-to-rest probe torque; 'phase' the fewest whose
+      fastest linearised mode (w_max) keeps its phase within PHASE_TOL over the motion
+      (h w_max <= 0.5 for the explicit schemes); 'both' the larger of the two; 'auto'
+      (default) 'phase' on a flexible arm, 'error' on a rigid one; explicit Euler always uses
+      'phase'.
+      sub_step_choice records how (a SubStepChoice); given, it is kept (replace() passes it
+      on when only stage fields change: KEEPS_SUB_STEPS).
     torque: 'hold' (m torques, each held over its interval) or 'linear' (m + 1 node torques,
       linear in between: continuous, so a change of torque does not step every mode into
       ringing); None: the scheme's own ('linear' for trapezoid, else 'hold').
@@ -262,6 +185,8 @@ class Problem:
     path_end: str = "report"
     t_start: float = 0.0
     name: str = ""
+    sub_steps: str = "auto"
+    sub_step_choice: SubStepChoice | None = field(default=None, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         if not isinstance(self.arm, Arm):
@@ -278,7 +203,12 @@ class Problem:
         if self.scheme is not None and self.scheme not in SCHEMES:
             raise ValueError(f"scheme must be one of {SCHEMES} or None, got {self.scheme!r}")
         if self.n_sub is not None:
-            self.n_sub = V.integer(self.n_sub, "n_sub", 1)
+            self.n_sub = V.integer(self.n_sub, "n_sub", 1, 100000)
+        if self.sub_steps not in SUB_STEP_RULES:
+            raise ValueError(f"sub_steps must be one of {', '.join(repr(r) for r in SUB_STEP_RULES)}, "
+                             f"got {self.sub_steps!r}")
+        if self.sub_step_choice is not None and not isinstance(self.sub_step_choice, SubStepChoice):
+            raise ValueError("sub_step_choice must be a flexdlcc.sub_steps.SubStepChoice or None")
         if self.torque is not None and self.torque not in TORQUE_SHAPES:
             raise ValueError(f"torque must be 'hold', 'linear' or None, got {self.torque!r}")
         if self.torque == "hold" and self.scheme == "trapezoid":
@@ -359,10 +289,33 @@ class Problem:
                 w = max(w, self.arm.max_natural_frequency(z, mp, self.payload_inertia))
         self.w_max = w
         self.scheme_used = self.scheme or "rk4"
-        self.n_sub_used, msg = choose_sub_steps(self.scheme_used, self.interval, w, self.n_sub, self.set_points)
+        self.phase_n_sub = choose_sub_steps(self.scheme_used, self.interval, w, None, self.set_points)[0]
+        # (the warning is about a given n_sub only)
+        msg = None if self.n_sub is None else choose_sub_steps(self.scheme_used, self.interval, w, self.n_sub,
+                                                               self.set_points)[1]
+        self.sub_step_choice = self._choose_sub_steps()
+        self.n_sub_used = self.sub_step_choice.n_sub
         self.step_warning = msg
         if msg:
             warnings.warn(msg, stacklevel=3)
+
+    def _choose_sub_steps(self) -> SubStepChoice:
+        """n_sub by the problem's rule (docs/method.md §2.3): given, 'phase', or 'error' on the
+        smooth probe at 0 kg from the scheme's stable minimum ('both': from the phase rule's
+        n_sub; 'auto': 'phase' on a flexible arm, else 'error'); a choice passed in is kept."""
+        if self.n_sub is not None:
+            return SubStepChoice("given", self.n_sub, self.phase_n_sub)
+        if self.sub_step_choice is not None:  # passed on by replace(), or a refinement's
+            return self.sub_step_choice
+        rule = self.sub_steps
+        if rule == "auto":
+            rule = "phase" if self.arm.flexible else "error"
+        if rule == "phase" or self.scheme_used == "euler":
+            return SubStepChoice("phase", self.phase_n_sub, self.phase_n_sub)
+        low = stable_minimum(self.scheme_used, self.interval, self.w_max)
+        if rule == "both":
+            low = max(low, self.phase_n_sub)
+        return by_error(self, probe_torques(self), 0.0, n_min=low, rule=rule)
 
     def _end_point(self, value: Any, name: str, q_ref: np.ndarray | None) -> np.ndarray:
         n = self.arm.n_links
@@ -433,8 +386,12 @@ class Problem:
         return self.replace(set_points=m, **changes)
 
     def replace(self, **changes: Any) -> "Problem":
-        """The same problem with some fields changed (start and goal kept as joint angles)."""
+        """The same problem with some fields changed (start and goal kept as joint angles); the
+        sub-step choice is kept when only KEEPS_SUB_STEPS fields change (a solver stage's
+        loosened tolerances keep its discretisation), else made again."""
         kw = {f: getattr(self, f) for f in self.__dataclass_fields__}
+        if not set(changes) <= KEEPS_SUB_STEPS:
+            kw["sub_step_choice"] = None  # another discretisation or dynamics: choose again
         kw.update(start=self.q_start, goal=self.q_goal, **changes)
         return Problem(**kw)
 
@@ -473,6 +430,7 @@ class Problem:
             "q_start": self.q_start.tolist(), "q_goal": self.q_goal.tolist(),
             "t_start": self.t_start, "t_final": self.t_final, "set_points": self.set_points,
             "scheme": self.scheme_used, "n_sub": self.n_sub_used, "w_max": self.w_max,
+            "sub_steps": self.sub_step_choice.to_dict(),
             "torque": "linear" if self.linear_torque else "hold",
             "given_path": self.q_path is not None, "eps_path": self.eps_path, "path_end": self.path_end,
             "torque_limits": bool(self.torque_limits), "d_max": self.d_max, "polygon_sides": self.polygon_sides,

@@ -7,7 +7,8 @@ Layout (SI units; every key optional unless marked *):
     t_final* = 1.0                 # [s]
     set_points = 30                # intervals m
     scheme = "rk4"                 # euler | trapezoid | rk4 | gauss2 | radau3
-    n_sub = 42                     # sub-steps per interval (default: from w_max)
+    n_sub = 42                     # sub-steps per interval (default: by the sub_steps rule)
+    sub_steps = "auto"             # auto | both | error | phase: how n_sub is chosen when not given
 
     [arm]
     tip_mass = 0.1                 # [kg]
@@ -66,6 +67,7 @@ from .model import MODE_SHAPES, SCHEMES, TORQUE_SHAPES, Arm, Link, Motor
 from .problem import FinalTolerance, Problem
 from .solver import SolverOptions
 from .solver.options import MAX_LINE_SEARCH_HALVINGS, MAX_SUB_STEP_REFINEMENTS
+from .sub_steps import SUB_STEP_RULES
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -80,7 +82,7 @@ class ProblemFileError(ValueError):
     value and what is allowed."""
 
 
-TOP_KEYS = ("name", "t_final", "set_points", "scheme", "n_sub", "torque", "arm", "motors", "start", "goal",
+TOP_KEYS = ("name", "t_final", "set_points", "scheme", "n_sub", "sub_steps", "torque", "arm", "motors", "start", "goal",
             "constraints", "objective", "solver")
 ARM_KEYS = ("links", "tip_mass", "tip_inertia", "gravity")
 LINK_KEYS = ("length", "mass_per_length", "EI", "modes", "hub_mass", "hub_inertia", "damping_ratio", "mode_shapes")
@@ -264,6 +266,7 @@ def parse_problem(data: dict, source: str = "<problem>") -> ProblemFile:
     set_points = c.integer(data.get("set_points", 30), "set_points", 2, 100000)
     scheme = c.choice(data["scheme"], "scheme", SCHEMES) if "scheme" in data else None
     n_sub = c.integer(data["n_sub"], "n_sub", 1, 100000) if "n_sub" in data else None
+    sub_steps = c.choice(data.get("sub_steps", SUB_STEP_RULES[0]), "sub_steps", SUB_STEP_RULES)
     torque = c.choice(data["torque"], "torque", TORQUE_SHAPES) if "torque" in data else None
 
     arm = _arm(c, data["arm"])
@@ -279,7 +282,8 @@ def parse_problem(data: dict, source: str = "<problem>") -> ProblemFile:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             problem = Problem(arm, motors, start=ends["start"], goal=ends["goal"], t_final=t_final,
-                              set_points=set_points, scheme=scheme, n_sub=n_sub, torque=torque, name=name, **kw)
+                              set_points=set_points, scheme=scheme, n_sub=n_sub, sub_steps=sub_steps, torque=torque,
+                              name=name, **kw)
     except ValueError as exc:
         raise ProblemFileError(f"{source}: {exc}") from None
     return ProblemFile(source, problem, solver, data)

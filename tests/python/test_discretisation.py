@@ -320,11 +320,11 @@ def test_collocation_maps_are_a_stable_on_the_stiff_arm():
 
 @pytest.mark.parametrize("scheme", ["gauss2", "radau3"])
 def test_stability_function_and_phase_error_constants(scheme):
-    """problem.stability_function is R(z) = 1 + z b^T (I - z A)^-1 1 of the C++ tableau, and the
+    """sub_steps.stability_function is R(z) = 1 + z b^T (I - z A)^-1 1 of the C++ tableau, and the
     leading phase / amplitude errors that choose_sub_steps uses (_phase_error) are R's: gauss2
     |R(ix)| = 1, phase lag x^5 / 720; radau3 amplitude loss x^6 / 7200, phase lag x^7 / 42000."""
     from flexdlcc import _core
-    from flexdlcc.problem import _phase_error, stability_function
+    from flexdlcc.sub_steps import _phase_error, stability_function
     A, b, c = _core.butcher_tableau(scheme)
     np.testing.assert_allclose(A.sum(axis=1), c, atol=1e-15)
     for z in (0.3j, 2j, 50j, -1.0, -200.0 + 3j, 0.5 + 0.5j):
@@ -353,7 +353,7 @@ def test_choose_sub_steps_for_the_a_stable_schemes():
     """gauss2 / radau3: the default n_sub is set by the phase-error tolerance alone (no h w_max
     bound, fewer than rk4's); an explicit n_sub = 1 far past rk4's limit is stable and warns of
     the phase drift (gauss2) or the damping (radau3); rk4's rule is unchanged."""
-    from flexdlcc.problem import PHASE_TOL, _phase_error, choose_sub_steps
+    from flexdlcc.sub_steps import PHASE_TOL, _phase_error, choose_sub_steps
     Omega, w, m = 1 / 30, 1044.7, 30
     rk4, msg = choose_sub_steps("rk4", Omega, w, None, m)
     assert msg is None

@@ -11,6 +11,7 @@ from .. import _validate as V
 from ..model import Arm, Link
 from ..problem import Problem
 from ..result import Result
+from ..sub_steps import path_torques, quintic_torques
 
 __all__ = ["initial_torques", "track_path", "rigid_counterpart", "interpolate_torques", "torques_on_grid",
            "RANDOM_TORQUE_FRACTION"]
@@ -21,7 +22,7 @@ def initial_torques(problem: Problem, how: Any, payload_mass: float = 0.0) -> np
     angles hit the path at every grid point); 'smooth': rigid-pose inverse dynamics
     (deflections zero) of a quintic rest-to-rest joint motion from start to goal, at the
     interval midpoints (held torque) or at the nodes (linear torque); or a given array."""
-    n, n1, K = problem.arm.n_links, problem.arm.n_coordinates, problem.torque_nodes
+    n, K = problem.arm.n_links, problem.torque_nodes
     if isinstance(how, str):
         if how == "auto":
             how = "path" if problem.q_path is not None else "zero"
@@ -29,36 +30,14 @@ def initial_torques(problem: Problem, how: Any, payload_mass: float = 0.0) -> np
             return np.zeros((K, n))
         if how == "random" or how.startswith("random:"):
             return _random_torques(problem, how)
-        t = problem.t
-        tt = t if problem.linear_torque else 0.5 * (t[:-1] + t[1:])
         if how == "smooth":
-            # Quintic rest-to-rest joint motion from start to goal (zero end speeds and accelerations).
-            T = problem.t_final - problem.t_start
-            s = (tt - problem.t_start) / T
-            dq = problem.q_goal - problem.q_start
-            h = 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
-            hd = (30 * s ** 2 - 60 * s ** 3 + 30 * s ** 4) / T
-            hdd = (60 * s - 180 * s ** 2 + 120 * s ** 3) / T ** 2
-            q = problem.q_start + np.outer(h, dq)
-            qd, qdd = np.outer(hd, dq), np.outer(hdd, dq)
-        elif how == "path":
-            if problem.q_path is None:
-                raise ValueError("initial_torque='path' needs a problem with a prescribed path")
-            # Joint path derivatives by a cubic spline through the grid points.
-            from scipy.interpolate import CubicSpline
-            sp = CubicSpline(t, problem.q_path, axis=0, bc_type="clamped")
-            q, qd, qdd = sp(tt), sp(tt, 1), sp(tt, 2)
-        else:
+            return quintic_torques(problem, payload_mass)
+        if how != "path":
             raise ValueError(f"initial_torque must be 'auto', 'zero', 'smooth', 'path', 'rigid', 'best', "
                              f"'random' ('random:SEED'), or an array (K, n) [N m], got {how!r}")
-        out = np.empty((K, n))
-        z, zd, zdd = (np.zeros(n1) for _ in range(3))
-        for k in range(K):  # once per solve, not per iteration
-            z[:n], zd[:n], zdd[:n] = q[k], qd[k], qdd[k]
-            out[k] = problem.arm.inverse_dynamics(z, zd, zdd, payload_mass, problem.payload_inertia)[:n]
-        if how == "path":
-            out = track_path(problem, out, payload_mass)
-        return out
+        if problem.q_path is None:
+            raise ValueError("initial_torque='path' needs a problem with a prescribed path")
+        return track_path(problem, path_torques(problem, payload_mass), payload_mass)
     return V.array(how, "initial_torque", (K, n))
 
 
@@ -107,12 +86,10 @@ def rigid_counterpart(problem: Problem) -> Problem:
     constraints."""
     arm = problem.arm
     links = [Link(l.length, l.mass_per_length, l.EI, 0, l.hub_mass, l.hub_inertia, 0.0) for l in arm.links]
-    kw = {f: getattr(problem, f) for f in problem.__dataclass_fields__}
-    kw.update(arm=Arm(links, arm.tip_mass, arm.tip_inertia, arm.gravity), d_max=None, deflection_max=None,
-              scheme=None if problem.scheme_used == "rk4" else problem.scheme_used, n_sub=None,
-              start=problem.q_start, goal=problem.q_goal)
-    kw["name"] = (problem.name or "problem") + " (rigid counterpart)"
-    return Problem(**kw)
+    # (another arm: replace() chooses its sub-steps again, for its own dynamics)
+    return problem.replace(arm=Arm(links, arm.tip_mass, arm.tip_inertia, arm.gravity), d_max=None,
+                           deflection_max=None, scheme=None if problem.scheme_used == "rk4" else problem.scheme_used,
+                           n_sub=None, name=(problem.name or "problem") + " (rigid counterpart)")
 
 
 def interpolate_torques(coarse: Result, fine: Problem) -> np.ndarray:
