@@ -22,7 +22,7 @@ class Status(str, Enum):
     the CLI print the value."""
 
     CONVERGED = "converged"
-    NOT_VERIFIED = "not_verified"            # converged, but the continuous re-simulation breaks a tolerance
+    NOT_VERIFIED = "not_verified"            # converged (or stopped on an outgrown discretisation), but the continuous re-simulation breaks a tolerance
     MAX_ITERATIONS = "max_iterations"
     TRUST_REGION_COLLAPSED = "trust_region_collapsed"
     LP_INFEASIBLE = "lp_infeasible"
@@ -101,6 +101,13 @@ _RENDER: dict[str, tuple[str, Any]] = {
            f"violation {e.data['violation']:.3g}): no feasible trajectory near this one" if e.data["ended"] == "converged"
            else f"; elastic mode from there on ended ({e.data['ended']}: {e.data['ended_message']}) with the "
                 f"constraints still broken (scaled violation {e.data['violation']:.3g})"))),
+    "discretisation_outgrown": ("", lambda e: (
+        f"stopped at iteration {e.iteration} ({e.data['payload_mass']:.6g} kg): the discrete map's error on its "
+        f"trajectory is {e.data['error']:.3g} of the tolerances on n_sub = {e.data['n_sub']} (more than "
+        f"{e.data['limit']:g}, the part the LP leaves to the discretisation)")),
+    "tip_bound_infeasible": ("(", lambda e: (
+        f"the feasibility stage: not even 0 kg meets d_max = {e.data['d_max']:g} m from rest, found in "
+        f"{e.data['iterations']} iterations before any tip-bound stage")),
     "verification_failed": ("; ", lambda e: "but the continuous re-simulation breaks: " + "; ".join(e.data["reasons"])),
     "earlier_iterate_returned": ("; ", lambda e: (
         f"the last iterate ({e.data['last_payload_mass']:.6g} kg) does not verify (" + "; ".join(e.data["reasons"])

@@ -22,6 +22,7 @@ from .options import SolverOptions, solve_arguments, start_label
 from .progress import Progress
 from .stages import plan_stages, refuse_hopeless_lps
 from ..status import Event, Status, render_message
+from ..sub_steps import SubStepChoice, at_torques
 from .scales import light_hubs
 
 __all__ = ["solve", "PENALTY_STAGE_CAP"]
@@ -152,12 +153,15 @@ def _near_move_limits(problem: Problem, options: SolverOptions, mp0: float) -> t
             max(0.05 * mp0, 1e-3) if dm is None else dm)
 
 
-def _refinement(problem: Problem, options: SolverOptions, failed: list) -> dict:
+def _refinement(problem: Problem, options: SolverOptions, failed: list, result: Result) -> dict:
     """What to refine for a result whose re-simulation fails the checks `failed`
     (verify.CHECKS): a motor bound or the tip deflection broken between the sub-step points
     where the LP holds it, while those points are sparser than the sub-steps, doubles the
     points (substep_points, tip_substep_points); anything else (the final state, a bound held
-    at every sub-step) doubles n_sub. {name: (old, new)} for n_sub and the options."""
+    at every sub-step) refines n_sub: to what the 'error' rule measures on the result's own
+    torques (sub_steps.at_torques), or twice n_sub where the map already meets its target at
+    the grid points (the error is then between them) or meets it nowhere up to
+    sub_steps.MAX_TRIAL. {name: (old, new)} for n_sub and the options."""
     held_at = {"tip_deflection": "tip_substep_points", "torque_bound": "substep_points"}
     change: dict = {}
     for check in failed:
@@ -165,7 +169,9 @@ def _refinement(problem: Problem, options: SolverOptions, failed: list) -> dict:
         if points is not None and points < problem.n_sub_used - 1:  # sparser than the interior sub-steps
             change[held_at[check]] = (points, max(1, 2 * points))
     if not failed or any(held_at.get(check) not in change for check in failed):
-        change["n_sub"] = (problem.n_sub_used, 2 * problem.n_sub_used)  # the points per interval stay
+        n = problem.n_sub_used
+        measured = at_torques(problem, result.torques, result.payload_mass, n_min=n)
+        change["n_sub"] = (n, measured.n_sub if measured.met and measured.n_sub > n else 2 * n)  # points per interval stay
     return change
 
 
@@ -173,26 +179,34 @@ def _refine_sub_steps(problem: Problem, options: SolverOptions, result: Result, 
                       iterates: Iterates) -> Result:
     """SolverOptions.refine_sub_steps: a result that converged on the discrete problem but that
     the continuous model does not verify is the optimum of a discrete problem too coarse for
-    the constraints active at it. With n_sub chosen automatically, solve again from it on the
-    refined discretisation (`_refinement`: twice the sub-steps, or twice the points where the
-    broken rows are held), and keep the better result (`_ranking`: verified first); up to
+    the constraints active at it (or a run stopped on it, GridSolver.discretisation_outgrown).
+    With n_sub chosen automatically, solve again from it on the refined discretisation
+    (`_refinement`: the sub-steps its torques need, twice the sub-steps, or twice the points
+    where the broken rows are held), and keep the better result (`_ranking`: verified first); up to
     refine_sub_steps times while the result stays unverified. The history holds every run (the
     earlier ones as phase 'n_sub N')."""
     if problem.n_sub is not None or not options.verify:
         return result
     rank = _ranking(problem, options)
     current, opt = problem, options
-    for _ in range(options.refine_sub_steps):
+    for done in range(options.refine_sub_steps):
         if result.status != Status.NOT_VERIFIED:
             break
         # why the converged iterate does not verify (the result may be an earlier iterate that does)
         failure = next((e.data for e in result.events if e.kind == "verification_failed"),
                        {"reasons": result.verification.reasons, "failed": result.verification.failed})
         reasons = list(failure["reasons"])
-        change = _refinement(current, opt, list(failure["failed"]))
+        outgrown = next((e for e in result.events if e.kind == "discretisation_outgrown"), None)
+        if outgrown is not None:
+            reasons.insert(0, outgrown.text())
+        change = _refinement(current, opt, list(failure["failed"]), result)
         n_sub = current.n_sub_used
-        fine = current.replace(n_sub=change["n_sub"][1]) if "n_sub" in change else current
-        opt = replace(opt, **{k: v[1] for k, v in change.items() if k != "n_sub"})
+        fine = current if "n_sub" not in change else current.replace(sub_step_choice=SubStepChoice(
+            "error", change["n_sub"][1], current.phase_n_sub, "result", note=f"refined from {n_sub} sub-steps"))
+        # (the finer run is still on the 'error' rule: it watches its own iterates, while
+        # refinements remain)
+        opt = replace(opt, **{k: v[1] for k, v in change.items() if k != "n_sub"},
+                      refine_sub_steps=options.refine_sub_steps - done - 1)
         said = [", ".join(f"{k} = {v[i]}" for k, v in change.items()) for i in (0, 1)]
         Progress.announce(options.progress, f"the result on {said[0]} does not verify ({'; '.join(reasons)}); "
                           f"solving again on {said[1]}")

@@ -36,6 +36,7 @@ from .progress import Progress
 from .recovery import Recovery
 from .scales import PAYLOAD_CAP_FACTOR, payload_cap, payload_scale
 from ..status import Event, Status, render_message
+from ..sub_steps import CHECK_EVERY, MEASURED_RULES, OUTGROWN, iterate_error
 from .subproblem import (CRITICALITY_FRACTION, full_radius_gain, halving_weight, iterate_columns, lp_settings,
                          proximal_cost, proximal_smoothing, proximal_terms, step_cost_paid, takes_proximal_step)
 from .trust_region import ACCEPT_RATIO, AT_LIMIT, POOR_RATIO, TrustRegion
@@ -169,6 +170,7 @@ class GridSolver:
         self.outcome: Event | None = None
         self.assembled_at = 0.0                    # when the last subproblem was assembled [s]
         self._progress: Callable[[IterationRecord], None] = lambda record: None
+        self._checked = (0.0, 0)  # payload [kg] and iteration of the last discretisation_outgrown check
 
     # -- set-up --------------------------------------------------------------------------
     def start(self, T: np.ndarray, mp: float, dT: float | None = None, dm: float | None = None,
@@ -234,7 +236,7 @@ class GridSolver:
                                              if self.iterate_feasible() else 0.0)
                 if not trial.accepted:
                     self.recovery.rejected()
-                elif self.accept(k, direction, trial, relative):
+                elif self.accept(k, direction, trial, relative) or self.discretisation_outgrown(k):
                     break
                 collapse = self.trust_region.collapsed()
                 if collapse is not None:
@@ -436,6 +438,30 @@ class GridSolver:
         if self.final_level and self.iterate_feasible():
             self.iterates.feasible.append((it.mp, it.Ip, it.T, it.X, self.first_iteration + k))
         return stop
+
+    def discretisation_outgrown(self, k: int) -> bool:
+        """On the user's problem with n_sub measured on a probe (choices 'error', 'both'): whether
+        the map's error on the accepted iterate itself, against the continuous model, is above
+        sub_steps.OUTGROWN, measured on iterates that meet the rows (candidates for the answer;
+        the early ones that do not can be far from any optimum) at a positive payload, each time
+        the payload has doubled and every CHECK_EVERY iterations (see there). True ends the run
+        as not_verified, and the solve goes on from the iterate on the sub-steps it needs
+        (driver._refine_sub_steps)."""
+        p, it = self.problem, self.iterate
+        if not (self.final_level and self.opt.verify and self.opt.refine_sub_steps > 0
+                and p.sub_step_choice.rule in MEASURED_RULES and it.mp > 0 and self.iterate_feasible()):
+            return False
+        mp_checked, k_checked = self._checked
+        if it.mp < 2 * mp_checked and k - k_checked < CHECK_EVERY:
+            return False
+        self._checked = (it.mp, k)
+        error = iterate_error(p, it.X, it.T, it.mp, it.Ip)
+        if error is None or error <= OUTGROWN:
+            return False
+        self.status = Status.NOT_VERIFIED
+        self.outcome = Event("discretisation_outgrown", k, {"error": error, "limit": OUTGROWN, "n_sub": p.n_sub_used,
+                                                            "payload_mass": float(it.mp)})
+        return True
 
     def iterate_feasible(self) -> bool:
         """The iterate meets every row the merit penalises (`feasible`)."""

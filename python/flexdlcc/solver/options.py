@@ -34,7 +34,7 @@ START_NAMES = ("auto", "zero", "smooth", "path", "rigid", "best", "random")
 CORRECTIONS = ("projection", "lp", "none")
 
 
-#: Most refinements of SolverOptions.refine_sub_steps (each doubles n_sub: 64 times the sub-steps).
+#: Most refinements of SolverOptions.refine_sub_steps (each at least doubles n_sub or the points).
 MAX_SUB_STEP_REFINEMENTS = 6
 #: Most halvings of SolverOptions.line_search_halvings (a step of 2^-30 of the QP's is none).
 MAX_LINE_SEARCH_HALVINGS = 30
@@ -372,12 +372,16 @@ class VerificationOptions:
 
     verify: re-simulate the result with the continuous model (rtol verify_rtol).
     refine_sub_steps: with n_sub chosen automatically, a result that converged on the discrete
-      problem but that the continuous model does not verify is solved again from there on a
-      finer discretisation of what failed, up to this many times (0: never), keeping the best
-      result (verified first): twice the points per interval of a motor bound or the tip
+      problem but that the continuous model does not verify (or a run stopped on an outgrown
+      discretisation) is solved again from there on a finer discretisation of what failed, up
+      to this many times (0: never), keeping the best result (verified first): twice the points per interval of a motor bound or the tip
       polygon broken between the sub-step points where the LP holds it (substep_points,
-      tip_substep_points, while fewer than the sub-steps), else twice the sub-steps. n_sub is
-      chosen for the fastest mode's phase error, but at the optimum the motor bounds are
+      tip_substep_points, while fewer than the sub-steps), else the sub-steps the result's own
+      torques need by the 'error' rule (flexdlcc.sub_steps.at_torques), or twice n_sub where
+      the map already follows those torques within its target at the grid points.
+      The same count bounds the runs a solve on the 'error' rule stops when its iterate's map
+      error outgrows the discretisation (GridSolver.discretisation_outgrown). n_sub is chosen
+      on a probe (or the fastest mode's phase), but at the optimum the motor bounds are
       active and take the discrete map's joint speeds at their word: hubs 0.01 kg m^2 on
       n_sub = 6 broke a bound by 6.6e-4 N m (allowed 6.3e-4) at every sample density (8 to 256
       per interval); solved on from there on n_sub = 12 it converges and verifies after 9 more
