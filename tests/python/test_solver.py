@@ -51,21 +51,25 @@ def test_baseline_plan_has_penalty_and_tolerance_stages_before_the_problem():
 
 
 def test_plan_of_a_tip_bound_loosens_it_first_on_light_hubs():
-    """A tip bound on the light-hubbed paper arm: solved without it, then at 1.4 d_max, then
-    the problem; a heavy-hubbed arm, a given path or no d_max get no tip stages; the option
-    sets them (inf: no bound) or removes them, and refuses factors below 1."""
+    """A tip bound on the light-hubbed paper arm: first the feasibility check (the problem at
+    0 kg on its own grid), then solved without the bound, then at 1.4 d_max, then the problem;
+    a heavy-hubbed arm, a given path or no d_max get no tip stages; the option sets them (inf:
+    no bound) or removes them, and refuses factors below 1."""
     p = paper_two_link(d_max=0.05)
-    stages = plan_stages(p, SolverOptions())
+    check, *stages = plan_stages(p, SolverOptions())
+    assert check == Stage(30, feasibility=True) and not check.grid_only
+    assert check.problem(p).payload_max == 0.0 and check.problem(p).d_max == 0.05
+    assert check.label(0, 4, p) == "stage 1/4 (d_max 0.05 m at 0 kg, from rest)"
     assert [s.d_max for s in stages] == [math.inf, pytest.approx(0.07), None] and stages[-1].final
     assert stages[0].problem(p).d_max is None and stages[1].problem(p).d_max == pytest.approx(0.07)
-    assert stages[0].label(0, 3, p) == "stage 1/3 (no tip bound)"
-    assert stages[1].label(1, 3, p) == "stage 2/3 (d_max 0.07 m)"
+    assert stages[0].label(1, 4, p) == "stage 2/4 (no tip bound)"
+    assert stages[1].label(2, 4, p) == "stage 3/4 (d_max 0.07 m)"
     assert not stages[0].grid_only
     assert plan_stages(paper_two_link(d_max=0.05, hub_inertia=0.01), SolverOptions()) == [Stage(30, final=True)]
     assert plan_stages(paper_two_link_path(d_max=0.05), SolverOptions()) == [Stage(30, final=True)]
     assert plan_stages(paper_two_link(), SolverOptions()) == [Stage(30, final=True)]
     assert plan_stages(p, SolverOptions(tip_continuation=())) == [Stage(30, final=True)]
-    assert [s.d_max for s in plan_stages(p, SolverOptions(tip_continuation=[2.0, 1.0]))] == [pytest.approx(0.1), None]
+    assert [s.d_max for s in plan_stages(p, SolverOptions(tip_continuation=[2.0, 1.0]))] == [None, pytest.approx(0.1), None]
     for bad, match in (([0.5], "tip_continuation entries must be >= 1"), (2.0, "must be a list"),
                        ([math.nan], r"tip_continuation\[0\]")):
         with pytest.raises(ValueError, match=match):
@@ -514,16 +518,33 @@ def test_a_tip_broken_between_its_points_is_solved_on_twice_the_points():
     assert "solved again on tip_substep_points = 2" in r.message
 
 
+def test_an_infeasible_tip_bound_is_said_by_the_feasibility_stage():
+    """d_max 0.02 m on the paper arm: no trajectory near rest meets it even at 0 kg. The
+    feasibility stage says so in 18 iterations (the tip stages took 333): lp_infeasible at 0 kg,
+    the tip polygon blamed first, the least miss the final joint angle's 0.0188 rad that IPOPT
+    finds too (bench/results/peer_dmax.md), and no other stage run."""
+    r = flexdlcc.solve(paper_two_link(d_max=0.02), progress=False)
+    assert r.status == "lp_infeasible" and r.payload_mass == 0.0 and not r.verified
+    assert r.infeasible_groups[0] == "tip_deflection" and "final_joint_position" in r.infeasible_groups
+    assert {h.phase for h in r.history} == {"stage 1/4"} and r.iterations < 40
+    miss = next(e for e in r.events if e.kind == "locally_infeasible").data["slack"]
+    assert miss["joint position"] == pytest.approx(0.0188, abs=2e-4), miss
+    assert "not even 0 kg meets d_max = 0.02 m" in r.message and r.problem["payload_max"] is None
+
+
 def test_what_a_failed_check_refines():
     """The refinement plan: a bound broken between sparser points than the sub-steps doubles
-    those points; the final state, or a bound already held at every sub-step, doubles n_sub."""
+    those points; the final state, or a bound already held at every sub-step, refines n_sub
+    (doubles it here: the map follows these torques within its target at the grid points)."""
     from flexdlcc.solver.driver import _refinement
-    p = paper_two_link(d_max=0.05)  # n_sub 136: 135 interior sub-steps
+    from flexdlcc.sub_steps import probe_torques
+    p = paper_two_link(d_max=0.05, sub_steps="phase")  # n_sub 136: 135 interior sub-steps
+    r = types.SimpleNamespace(torques=probe_torques(p), payload_mass=0.0)
     opt = SolverOptions()
-    assert _refinement(p, opt, ["tip_deflection"]) == {"tip_substep_points": (16, 32)}
-    assert _refinement(p, opt, ["torque_bound"]) == {"n_sub": (136, 272)}  # held at every sub-step
-    assert _refinement(p, SolverOptions(substep_points=0), ["torque_bound"]) == {"substep_points": (0, 1)}
-    assert _refinement(p, opt, ["final_state", "tip_deflection"]) == {"tip_substep_points": (16, 32),
-                                                                      "n_sub": (136, 272)}
-    assert _refinement(p, SolverOptions(tip_substep_points=135), ["tip_deflection"]) == {"n_sub": (136, 272)}
-    assert _refinement(p, opt, []) == {"n_sub": (136, 272)}
+    assert _refinement(p, opt, ["tip_deflection"], r) == {"tip_substep_points": (16, 32)}
+    assert _refinement(p, opt, ["torque_bound"], r) == {"n_sub": (136, 272)}  # held at every sub-step
+    assert _refinement(p, SolverOptions(substep_points=0), ["torque_bound"], r) == {"substep_points": (0, 1)}
+    assert _refinement(p, opt, ["final_state", "tip_deflection"], r) == {"tip_substep_points": (16, 32),
+                                                                         "n_sub": (136, 272)}
+    assert _refinement(p, SolverOptions(tip_substep_points=135), ["tip_deflection"], r) == {"n_sub": (136, 272)}
+    assert _refinement(p, opt, [], r) == {"n_sub": (136, 272)}

@@ -79,6 +79,12 @@ def _solve(problem: Problem, options: SolverOptions) -> Result:
                     cap = penalty_cap
             prob = stage.problem(problem, payload_max=cap)
             label = stage.label(level, len(stages), problem)
+            if stage.feasibility:
+                check = _tip_feasibility(problem, prob, options, label, f"stage {level + 1}/{len(stages)}", history)
+                if check is not None:  # the bound cannot be met: that is the answer
+                    result = check
+                    break
+                continue
 
             def run(T0: np.ndarray, mp0: float, dT: float | None, dm: float | None, Ip0: float | None = None) -> Result:
                 with Progress.stage(label):
@@ -141,6 +147,32 @@ def _solve(problem: Problem, options: SolverOptions) -> Result:
             and problem.arm.flexible
             and result.status not in (Status.CONVERGED, Status.NOT_VERIFIED, Status.INTERRUPTED)):
         result = _retry_from_rigid(problem, options, result)
+    return result
+
+
+def _tip_feasibility(problem: Problem, check: Problem, options: SolverOptions, label: str, phase: str,
+                     history: list) -> Result | None:
+    """The plan's feasibility stage (stages.TIP_FEASIBILITY_CHECK): the problem at 0 kg (check)
+    with its tip bound from the first iteration, from zero torque, verified on the problem's own
+    grid and not refined. None when it finds a trajectory that meets the bound (the plan goes on
+    from its own start); else its result, lp_infeasible, the tip polygon blamed beside the
+    families it still breaks, as the solve's answer. Its iterations join the history as `phase`."""
+    opt = replace(options, refine_sub_steps=0)
+    with Progress.stage(label):
+        run = GridSolver(check, opt, iterates=Iterates(), first_iteration=len(history), final_level=True)
+        result = run.solve(initial_torques(check, "zero"), 0.0, options.torque_move_limit, options.payload_move_limit)
+    for h in result.history:
+        h.phase = phase
+    history.extend(result.history)
+    if result.status == Status.INTERRUPTED:
+        raise _Interrupted
+    if result.status != Status.LP_INFEASIBLE:
+        return None
+    result.events = list(result.events) + [Event("tip_bound_infeasible", data={
+        "d_max": problem.d_max, "iterations": len(result.history)})]
+    result.message = render_message(result.events)
+    result.infeasible_groups = ["tip_deflection"] + [g for g in result.infeasible_groups if g != "tip_deflection"]
+    result.problem = problem.describe()
     return result
 
 

@@ -107,7 +107,9 @@ class Stage:
     """One ILP run of a solve: on set_points intervals, with (None: the problem's own) the
     penalty rho, the path tolerance eps_path [rad], the final-state tolerances, at most
     `modes` modes per flexible link or the tip bound d_max [m] (inf: none); final: the
-    problem itself (the last stage, whose result is verified and returned)."""
+    problem itself (the last stage, whose result is verified and returned); feasibility: the
+    tip-bound check (`plan_stages`): the problem at 0 kg from zero torque, whose solution is not
+    carried on, and whose local infeasibility ends the solve."""
 
     set_points: int
     rho: float | None = None
@@ -116,12 +118,13 @@ class Stage:
     modes: int | None = None
     d_max: float | None = None
     final: bool = False
+    feasibility: bool = False
 
     @property
     def grid_only(self) -> bool:
         """A coarse-grid stage of the mesh: it changes nothing but the grid."""
         return (not self.final and self.rho is None and self.eps_path is None and self.final_tolerance is None
-                and self.modes is None and self.d_max is None)
+                and self.modes is None and self.d_max is None and not self.feasibility)
 
     def problem(self, problem: Problem, payload_max: float | None = None) -> Problem:
         """The stage's problem: the user's, on the stage's grid with its tolerances (and the
@@ -131,6 +134,8 @@ class Stage:
         changes: dict = {"set_points": self.set_points}
         if payload_max is not None:
             changes["payload_max"] = payload_max
+        if self.feasibility:
+            changes["payload_max"] = 0.0
         if self.eps_path is not None:
             changes["eps_path"] = self.eps_path
         if self.final_tolerance is not None:
@@ -145,6 +150,8 @@ class Stage:
         """'main' for the final stage, else 'stage k/N (what it changes)' (index from 0)."""
         if self.final:
             return "main"
+        if self.feasibility:
+            return f"stage {index + 1}/{count} (d_max {problem.d_max:g} m at 0 kg, from rest)"
         notes = []
         if self.rho is not None:
             notes.append(f"rho {self.rho:g}")
@@ -172,6 +179,13 @@ class Stage:
 #: 0.1 m 0.061763, through 0.07 m 0.061806, through both 0.061781, straight to 0.05 m 0.061363.
 #: d_max 0.02 / 0.01 m end locally infeasible either way (211 / 346 iterations against 41 / 10).
 AUTO_TIP_CONTINUATION = (math.inf, 1.4)
+#: A plan with tip-bound stages first checks that the bound can be met at all: the problem at
+#: 0 kg with the bound from the first iteration, from zero torque (at rest inside the polygon).
+#: The tip stages reach the same verdict on an infeasible bound, slowly; measured on the paper
+#: case (one thread): d_max 0.02 m locally infeasible in 18 iterations, 15.5 s (least miss
+#: 0.0188 rad, IPOPT's too) against 333 iterations, 240 s through the stages; 0.01 m in 10,
+#: 8.3 s; a feasible 0.05 m converges as before, 279 iterations in all, 158 s (275 without).
+TIP_FEASIBILITY_CHECK = True
 
 
 def tip_continuation(problem: Problem, options: SolverOptions) -> tuple:
@@ -201,7 +215,8 @@ def plan_stages(problem: Problem, options: SolverOptions) -> list[Stage]:
        vibration state limits the ILP's steps, and a loose end condition lets it find the
        payload first;
     4b. a tip bound d_max: d_max x each factor of SolverOptions.tip_continuation above 1
-       (inf: no tip bound), loosest first (`tip_continuation`);
+       (inf: no tip bound), loosest first (`tip_continuation`); a plan with such stages
+       begins with the feasibility check (TIP_FEASIBILITY_CHECK), on the problem's own grid;
     (all on the first grid) then 5. each coarse grid of SolverOptions.mesh (None: `auto_mesh`,
     unless initial_torque is an array) and last the problem itself."""
     # An initial_torque array is a guess on the problem's own grid: no automatic coarse grid
@@ -229,6 +244,9 @@ def plan_stages(problem: Problem, options: SolverOptions) -> list[Stage]:
     for f in (factors if end_vibration else ()):
         if f > 1:
             stages.append(Stage(grids[0], final_tolerance=FinalTolerance(*(f * base))))
-    stages += [Stage(grids[0], d_max=f * problem.d_max) for f in tip_continuation(problem, options)]
+    tip = tip_continuation(problem, options)
+    if tip and TIP_FEASIBILITY_CHECK:
+        stages.insert(0, Stage(problem.set_points, feasibility=True))
+    stages += [Stage(grids[0], d_max=f * problem.d_max) for f in tip]
     stages += [Stage(m) for m in grids[:-1]] + [Stage(problem.set_points, final=True)]
     return stages
