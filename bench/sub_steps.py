@@ -48,7 +48,7 @@ import flexdlcc
 from flexdlcc import cases, sub_steps
 from flexdlcc.problem_file import load_problem_file
 from flexdlcc.solver import SolverOptions
-from flexdlcc.solver.guesses import rigid_counterpart
+from flexdlcc.problem import rigid_counterpart
 ROOT = pathlib.Path(sys.argv[3])
 rule = sys.argv[2]
 t0 = time.perf_counter()

@@ -11,11 +11,11 @@ import numpy as np
 from . import _core
 from . import _validate as V
 from .kinematics import TipPoint, inverse_kinematics, joint_path
-from .model import SCHEMES, TORQUE_SHAPES, Arm, Motor
+from .model import SCHEMES, TORQUE_SHAPES, Arm, Link, Motor
 from .sub_steps import (SUB_STEP_RULES, SubStepChoice, by_error, choose_sub_steps, probe_torques,
                         stable_minimum)
 
-__all__ = ["Problem", "FinalTolerance", "static_load_capacity", "holding_torque", "unheld_joints", "choose_sub_steps"]
+__all__ = ["Problem", "FinalTolerance", "static_load_capacity", "rigid_counterpart", "holding_torque", "unheld_joints", "choose_sub_steps"]
 
 @dataclass(frozen=True)
 class FinalTolerance:
@@ -441,3 +441,14 @@ class Problem:
             "payload_max": self.payload_max, "slcc": None if not math.isfinite(self.slcc) else self.slcc,
             "inertia_weight": self.inertia_weight, "payload_inertia": self.payload_inertia,
         }
+
+
+def rigid_counterpart(problem: Problem) -> Problem:
+    """The same task for the arm with every link rigid (modes = 0) and no deflection
+    constraints."""
+    arm = problem.arm
+    links = [Link(l.length, l.mass_per_length, l.EI, 0, l.hub_mass, l.hub_inertia, 0.0) for l in arm.links]
+    # (another arm: replace() chooses its sub-steps again, for its own dynamics)
+    return problem.replace(arm=Arm(links, arm.tip_mass, arm.tip_inertia, arm.gravity), d_max=None,
+                           deflection_max=None, scheme=None if problem.scheme_used == "rk4" else problem.scheme_used,
+                           n_sub=None, name=(problem.name or "problem") + " (rigid counterpart)")

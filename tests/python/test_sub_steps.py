@@ -168,7 +168,7 @@ def test_a_run_whose_iterate_outgrows_the_probes_sub_steps_goes_on_finer():
     that iterate needs (measured on it, more than one)."""
     import pathlib
     from flexdlcc.problem_file import load_problem_file
-    from flexdlcc.solver.guesses import rigid_counterpart
+    from flexdlcc.problem import rigid_counterpart
     root = pathlib.Path(__file__).resolve().parents[2]
     p = rigid_counterpart(load_problem_file(str(root / "examples" / "three_link_two_modes.toml")).problem)
     assert p.sub_step_choice.rule == "error" and p.n_sub_used == 1 and p.sub_step_choice.error < 0.01

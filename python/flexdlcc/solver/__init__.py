@@ -25,7 +25,8 @@ from typing import Any
 from ..problem import Problem
 from ..result import Result
 from .driver import solve
-from .guesses import initial_torques, rigid_counterpart, track_path
+from .guesses import initial_torques, track_path
+from ..problem import rigid_counterpart
 from .iteration import GridSolver, RolloutError
 from .options import (OPTION_GROUPS, EngineOptions, OutputOptions, SolverOptions, StageOptions, StartOptions,
                       StoppingOptions, SubproblemOptions, TrustRegionOptions, VerificationOptions, solve_arguments)

@@ -12,10 +12,10 @@ from typing import Any
 
 import numpy as np
 
-from ..problem import Problem
 from ..result import IterationRecord, Result
 from ..verify import verify_refined, warn_refined
-from .guesses import initial_torques, interpolate_torques, rigid_counterpart, torques_on_grid, track_path
+from .guesses import initial_torques, interpolate_torques, torques_on_grid, track_path
+from ..problem import Problem, rigid_counterpart
 from .iteration import GridSolver, Iterates, RolloutError, RunEnd, finish_run
 from .merit import Merit
 from .options import SolverOptions, solve_arguments, start_label

@@ -8,12 +8,11 @@ from typing import Any
 import numpy as np
 
 from .. import _validate as V
-from ..model import Arm, Link
 from ..problem import Problem
 from ..result import Result
 from ..sub_steps import path_torques, quintic_torques
 
-__all__ = ["initial_torques", "track_path", "rigid_counterpart", "interpolate_torques", "torques_on_grid",
+__all__ = ["initial_torques", "track_path", "interpolate_torques", "torques_on_grid",
            "RANDOM_TORQUE_FRACTION"]
 
 def initial_torques(problem: Problem, how: Any, payload_mass: float = 0.0) -> np.ndarray:
@@ -79,17 +78,6 @@ def track_path(problem: Problem, T_guess: np.ndarray, payload_mass: float = 0.0)
                       "(Newton failed there); the rigid-pose inverse dynamics from there on",
                       RuntimeWarning, stacklevel=3)
     return np.asarray(T)
-
-
-def rigid_counterpart(problem: Problem) -> Problem:
-    """The same task for the arm with every link rigid (modes = 0) and no deflection
-    constraints."""
-    arm = problem.arm
-    links = [Link(l.length, l.mass_per_length, l.EI, 0, l.hub_mass, l.hub_inertia, 0.0) for l in arm.links]
-    # (another arm: replace() chooses its sub-steps again, for its own dynamics)
-    return problem.replace(arm=Arm(links, arm.tip_mass, arm.tip_inertia, arm.gravity), d_max=None,
-                           deflection_max=None, scheme=None if problem.scheme_used == "rk4" else problem.scheme_used,
-                           n_sub=None, name=(problem.name or "problem") + " (rigid counterpart)")
 
 
 def interpolate_torques(coarse: Result, fine: Problem) -> np.ndarray:
