@@ -554,6 +554,10 @@ def _report(args, result, problem, title: str, figures: list) -> None:
             ("iterations", f"{result.iterations} in {result.solve_seconds:.2f} s")]
     if math.isfinite(problem.slcc):
         rows.append(("SLCC bound", f"{problem.slcc:.6g} kg (static capacity at the end points)"))
+    along = next((e for e in result.events if e.kind == "path_capacity"), None)
+    if along is not None and along.data["feasible"]:
+        rows.append(("path, continuous time", f"{along.data['payload_mass']:.6g} kg with the joints exactly on the "
+                                              "path and smooth torques (flexdlcc.path_capacity: no grid, no eps_path)"))
     if v is not None:
         rows.append(("verified", f"{v.verified}" + ("" if v.verified else " (" + "; ".join(v.reasons) + ")")))
         rows += _verification_rows(v)

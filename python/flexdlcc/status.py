@@ -122,6 +122,14 @@ _RENDER: dict[str, tuple[str, Any]] = {
         f"the payload is at the ILP's cap of {e.data['cap']:.4g} kg (PAYLOAD_CAP_FACTOR = {e.data['factor']:g} x "
         "a rigid bang-bang estimate): the iterates are far from feasible (a Problem.payload_max replaces "
         "the cap if a payload that heavy is meant)")),
+    "path_capacity": ("; ", lambda e: (
+        f"along the path in continuous time (exact tracking, smooth torques) the arm carries "
+        f"{e.data['payload_mass']:.6g} kg, bound by the {e.data['binding']['family'].replace('_', ' ')}"
+        + (f" of joint {e.data['binding']['joint'] + 1}" if e.data['binding'].get('joint') is not None else "")
+        + (f" at t = {e.data['binding']['t']:.4g} s" if e.data['binding'].get('t') is not None else "")
+        + "; the solve started there" if e.data["feasible"] else
+        "not even 0 kg follows the path in continuous time (" + e.data["binding"]["family"].replace("_", " ")
+        + "), so the solve started from 0 kg")),
     "start_diverged": ("; ", lambda e: (f"the automatic initial guess diverged ({e.data['error']}), so the solve "
                                         "started from zero torque")),
     "sub_steps_refined": ("(", lambda e: (

@@ -461,16 +461,19 @@ def test_penalty_stages_are_capped_at_twice_the_rigid_capacity():
 
 def test_path_start_is_the_discrete_inverse_dynamics_of_the_flexible_arm(monkeypatch):
     """initial_torque='path' on the paper arm: the rollout of its torques passes through the
-    path at every grid point, within the motor bounds. The rigid-pose inverse dynamics alone
-    (what it starts Newton from) leaves the path by 0.04 rad, 400 x eps_path."""
+    path at every grid point, within the motor bounds. What Newton starts from, the interval
+    means of the continuous-time path torques (the modes following the path), leaves it by
+    3.5 eps_path; the rigid-pose inverse dynamics would leave it by 0.04 rad, 400 x eps_path."""
     from flexdlcc.solver import guesses
+    from flexdlcc.sub_steps import path_torques
     p = flexdlcc.cases.paper_two_link_path()
     roll = lambda T: _core.rollout(p.arm.core, _core.DiscreteMap(p.scheme_used, p.n_sub_used, p.interval), p.X_initial, T, 0.0, 0.0)  # noqa: E731
     T = flexdlcc.solver.initial_torques(p, "path")
     assert np.abs(roll(T)[:, :2] - p.q_path).max() < 1e-9
     assert np.abs(T).max() < 0.5 * p.K1.min()
     monkeypatch.setattr(guesses, "track_path", lambda problem, T_guess, payload_mass=0.0: T_guess)
-    assert np.abs(roll(flexdlcc.solver.initial_torques(p, "path"))[:, :2] - p.q_path).max() > 100 * p.eps_path
+    assert np.abs(roll(flexdlcc.solver.initial_torques(p, "path"))[:, :2] - p.q_path).max() < 5 * p.eps_path
+    assert np.abs(roll(path_torques(p, 0.0))[:, :2] - p.q_path).max() > 100 * p.eps_path
 
 
 def test_given_path_end_state_is_reported_or_imposed():

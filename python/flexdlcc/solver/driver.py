@@ -15,6 +15,7 @@ import numpy as np
 from ..result import IterationRecord, Result
 from ..verify import verify_refined, warn_refined
 from .guesses import initial_torques, interpolate_torques, torques_on_grid, track_path
+from ..path_capacity import path_capacity
 from ..problem import Problem, rigid_counterpart
 from .iteration import GridSolver, Iterates, RolloutError, RunEnd, finish_run
 from .merit import Merit
@@ -65,7 +66,7 @@ def _solve(problem: Problem, options: SolverOptions) -> Result:
     history: list[IterationRecord] = []
     iterates = Iterates()
     penalty_cap = None
-    start_event = None
+    start_events: list[Event] = []
     try:
         for level, stage in enumerate(stages):
             last = stage.final
@@ -95,13 +96,13 @@ def _solve(problem: Problem, options: SolverOptions) -> Result:
             if result is None:
                 dT, dm = options.torque_move_limit, options.payload_move_limit
                 try:
-                    result = run(*_initial_guess(prob, options, history, iterates), dT, dm)
+                    result = run(*_initial_guess(prob, options, history, iterates, start_events), dT, dm)
                 except RolloutError as exc:
                     if not (isinstance(options.initial_torque, str) and options.initial_torque == "auto"):
                         raise
                     # The automatic guess diverged (e.g. explicit Euler with n_sub = 1 rings up a
                     # torque step); zero torque keeps the arm at rest, which every map rolls out.
-                    start_event = Event("start_diverged", data={"error": str(exc)})
+                    start_events.append(Event("start_diverged", data={"error": str(exc)}))
                     result = run(initial_torques(prob, "zero"), options.initial_payload, dT, dm)
             else:
                 T0 = interpolate_torques(result, prob)
@@ -132,8 +133,8 @@ def _solve(problem: Problem, options: SolverOptions) -> Result:
         result = _interrupted_result(problem, options, iterates, history)
     result.history = history
     result.iterations = len(history)
-    if start_event is not None:
-        result.events.append(start_event)
+    if start_events:
+        result.events.extend(start_events)
         result.message = render_message(result.events)
     result.solve_seconds = time.perf_counter() - t0
     result.settings = options.describe()
@@ -409,12 +410,29 @@ def _auto_start(problem: Problem) -> str:
     return "smooth" if problem.arm.flexible and light_hubs(problem) else "zero"
 
 
+def _path_start(prob: Problem, events: list) -> tuple[np.ndarray, float]:
+    """initial_torque 'path' at initial_payload 0: from the path's capacity in continuous time
+    (path_capacity: exact tracking, smooth torques), its torques on the grid (initial_torques
+    'path'), the event 'path_capacity' saying it. Measured on the paper's path (m = 30, held
+    torques): 0.902520 kg in 16 iterations, where the start at 0 kg converged to 0.520582 kg
+    in 17; the same optimum from half the capacity; m = 60: 1.346164 kg in 9 (the continuous
+    capacity 1.48735 kg). Where not even 0 kg follows the path in continuous time, from 0 kg."""
+    cap = path_capacity(prob)
+    events.append(Event("path_capacity", data={"payload_mass": cap.payload_mass, "feasible": cap.feasible,
+                                                "binding": cap.binding, "seconds": cap.seconds}))
+    mp0 = cap.payload_mass if cap.feasible else 0.0
+    return initial_torques(prob, "path", mp0), mp0
+
+
 def _initial_guess(prob: Problem, options: SolverOptions, history: list,
-                   iterates: Iterates | None = None) -> tuple[np.ndarray, float]:
-    """Torques (K, n) and payload to start the ILP from (SolverOptions.initial_torque)."""
+                   iterates: Iterates | None = None, events: list | None = None) -> tuple[np.ndarray, float]:
+    """Torques (K, n) and payload to start the ILP from (SolverOptions.initial_torque); events
+    (when given) collects what the start found out (`_path_start`)."""
     how = options.initial_torque
     if isinstance(how, str) and how == "auto":
         how = _auto_start(prob)
+    if isinstance(how, str) and how == "path" and options.initial_payload == 0.0 and events is not None:
+        return _path_start(prob, events)
     if not (isinstance(how, str) and how in ("rigid", "best")):
         return initial_torques(prob, how, options.initial_payload), options.initial_payload
     dT, dm = options.torque_move_limit, options.payload_move_limit

@@ -10,15 +10,17 @@ import numpy as np
 from .. import _validate as V
 from ..problem import Problem
 from ..result import Result
-from ..sub_steps import path_torques, quintic_torques
+from ..path_capacity import PathMotion
+from ..sub_steps import quintic_torques
 
 __all__ = ["initial_torques", "track_path", "interpolate_torques", "torques_on_grid",
            "RANDOM_TORQUE_FRACTION"]
 
 def initial_torques(problem: Problem, how: Any, payload_mass: float = 0.0) -> np.ndarray:
-    """Initial torque guess (K, n) [N m]: 'zero'; 'path': the discrete inverse dynamics of
-    the flexible arm along the prescribed joint path (`track_path`: the discrete map's joint
-    angles hit the path at every grid point); 'smooth': rigid-pose inverse dynamics
+    """Initial torque guess (K, n) [N m]: 'zero'; 'path': the torques that move the arm along
+    the prescribed joint path in continuous time (path_capacity.PathMotion: the modes follow
+    the path's excitation), as their interval means (or node values), then corrected so that
+    the discrete map's joint angles hit the path at every grid point (`track_path`); 'smooth': rigid-pose inverse dynamics
     (deflections zero) of a quintic rest-to-rest joint motion from start to goal, at the
     interval midpoints (held torque) or at the nodes (linear torque); or a given array."""
     n, K = problem.arm.n_links, problem.torque_nodes
@@ -36,7 +38,7 @@ def initial_torques(problem: Problem, how: Any, payload_mass: float = 0.0) -> np
                              f"'random' ('random:SEED'), or an array (K, n) [N m], got {how!r}")
         if problem.q_path is None:
             raise ValueError("initial_torque='path' needs a problem with a prescribed path")
-        return track_path(problem, path_torques(problem, payload_mass), payload_mass)
+        return track_path(problem, PathMotion(problem, payload_mass).grid_torques(), payload_mass)
     return V.array(how, "initial_torque", (K, n))
 
 
