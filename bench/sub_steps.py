@@ -19,11 +19,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import pathlib
 import subprocess
 import sys
 import time
+
+from _child import fmt, run_child
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results"
@@ -68,22 +69,7 @@ print("ROW " + json.dumps(dict(n_sub=p.n_sub_used, phase_n_sub=p.phase_n_sub, ch
 
 def run(case: str, rule: str, timeout: float) -> dict:
     """One case and rule in its own interpreter: the row, or its failure."""
-    env = dict(os.environ, PYTHONWARNINGS="ignore", OMP_NUM_THREADS="1")
-    row = dict(case=case, rule=rule)
-    t0 = time.perf_counter()
-    try:
-        p = subprocess.run([sys.executable, "-c", _RUN, CASES[case][1], rule, str(ROOT)], env=env,
-                           capture_output=True, text=True, timeout=timeout)
-    except subprocess.TimeoutExpired:
-        return {**row, "status": "timeout", "seconds": time.perf_counter() - t0}
-    lines = [l for l in p.stdout.splitlines() if l.startswith("ROW ")]
-    if p.returncode != 0 or not lines:
-        return {**row, "status": "error", "error": (p.stderr.strip().splitlines() or ["?"])[-1]}
-    return {**row, **json.loads(lines[-1][4:])}
-
-
-def _f(x, fmt: str) -> str:
-    return "-" if x is None else format(x, fmt)
+    return run_child(_RUN, [CASES[case][1], rule, str(ROOT)], dict(case=case, rule=rule), timeout)
 
 
 def markdown(rows: list[dict], meta: dict) -> str:
@@ -101,10 +87,10 @@ def markdown(rows: list[dict], meta: dict) -> str:
     for r in rows:
         it = r.get("iterations")
         per = r["seconds"] / it if it else None
-        L.append(f"| {CASES[r['case']][0]} | {r['rule']} | {r.get('n_sub', '-')} | {_f(r.get('choose_seconds'), '.2f')} | "
-                 f"{_f(r.get('probe_error'), '.2g')} | {r['status']} | {_f(r.get('payload'), '.6f')} | {it or '-'} | "
-                 f"{_f(r.get('seconds'), '.1f')} | {_f(per, '.3f')} | {r.get('verified', '-')} | {r.get('holds', '-')} | "
-                 f"{r.get('solved_n_sub', '-')} | {_f(r.get('result_error'), '.2g')} |")
+        L.append(f"| {CASES[r['case']][0]} | {r['rule']} | {r.get('n_sub', '-')} | {fmt(r.get('choose_seconds'), '.2f')} | "
+                 f"{fmt(r.get('probe_error'), '.2g')} | {r['status']} | {fmt(r.get('payload'), '.6f')} | {it or '-'} | "
+                 f"{fmt(r.get('seconds'), '.1f')} | {fmt(per, '.3f')} | {r.get('verified', '-')} | {r.get('holds', '-')} | "
+                 f"{r.get('solved_n_sub', '-')} | {fmt(r.get('result_error'), '.2g')} |")
     return "\n".join(L) + "\n"
 
 
