@@ -86,7 +86,8 @@ class PathCapacity:
             where += f" of joint {b['joint'] + 1}"
         if b.get("t") is not None:
             where += f" at t = {b['t']:.4g} s"
-        how = "closed form (rigid arm)" if self.rigid else f"{self.simulations} re-simulations"
+        how = ("closed form (rigid arm)" if self.rigid
+               else f"{self.simulations} re-simulation{'s' if self.simulations != 1 else ''}")
         if not self.feasible:
             return f"no payload follows the path: {where} is broken even at 0 kg ({how})"
         return f"capacity along the path {self.payload_mass:.6g} kg, bound by the {where} ({how}, {self.seconds:.2g} s)"

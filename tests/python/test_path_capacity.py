@@ -85,6 +85,17 @@ def test_the_flexible_path_torques_drive_the_model_along_the_path():
     assert (K1 - np.abs(over["torques"] + K2 * over["joint_speeds"])).min() < 0
 
 
+def test_a_tip_bound_along_the_path_binds_or_refuses():
+    """d_max 0.05 m on the paper path: the tip touches the bound at the capacity (far below the
+    motors' 1.487 kg); 0.04 m is broken at 0 kg already, the path leaving no choice."""
+    c = path_capacity(cases.paper_two_link_path(d_max=0.05))
+    assert c.feasible and c.binding["family"] == "tip_deflection" and 0.05 < c.payload_mass < 0.07
+    assert c.tip_deflection.max() == pytest.approx(0.05, rel=1e-4)
+    none = path_capacity(cases.paper_two_link_path(d_max=0.04))
+    assert not none.feasible and none.payload_mass == 0.0 and none.binding["family"] == "tip_deflection"
+    assert none.simulations == 1 and "no payload follows the path" in none.text()
+
+
 def test_a_stiffer_link_tends_to_the_rigid_capacity():
     """Along a rest-to-rest quintic tip line the modes ring only from the jerk at the start, so
     the torque beyond the rigid arm's falls as the links stiffen (as 1 / omega): the capacity
