@@ -414,9 +414,11 @@ def _path_start(prob: Problem, events: list) -> tuple[np.ndarray, float]:
     """initial_torque 'path' at initial_payload 0: from the path's capacity in continuous time
     (path_capacity: exact tracking, smooth torques), its torques on the grid (initial_torques
     'path'), the event 'path_capacity' saying it. Measured on the paper's path (m = 30, held
-    torques): 0.902520 kg in 16 iterations, where the start at 0 kg converged to 0.520582 kg
-    in 17; the same optimum from half the capacity; m = 60: 1.346164 kg in 9 (the continuous
-    capacity 1.48735 kg). Where not even 0 kg follows the path in continuous time, from 0 kg."""
+    torques): 0.902517 kg in 16 iterations, where the start at 0 kg converged to 0.520582 kg
+    in 17; the same optimum from half the capacity. At m = 60, 120 and on linear torques both
+    starts reach the same payload, in 9 / 15, 35 / 11 and 3 / 16 iterations (capacity / 0 kg;
+    the continuous capacity is 1.48735 kg). Where not even 0 kg follows the path in continuous
+    time, from 0 kg."""
     cap = path_capacity(prob)
     events.append(Event("path_capacity", data={"payload_mass": cap.payload_mass, "feasible": cap.feasible,
                                                 "binding": cap.binding, "seconds": cap.seconds}))
