@@ -71,7 +71,7 @@ _RENDER: dict[str, tuple[str, Any]] = {
         + ", ".join([f"final {k} slack {v:.3g}" for k, v in e.data["slack"].items()]
                     + ([f"path violation {e.data['path_violation']:.3g}"] if e.data["path_violation"] > 0 else []))
         + ", in units of slack_scale) and the LP over the initial move limits takes at most "
-        f"{e.data['gain'] / e.data['rho']:.2g} more off them (<= {e.data['fraction']:g} slack_tol): no trajectory "
+        f"{e.data['gain'] / e.data['rho']:.2g} more off them (<= {e.data['threshold']:.2g}): no trajectory "
         f"near this one meets them with {_kg(e.data['payload_mass'])} kg (another initial_torque may find one; "
         "flexdlcc.minimum_t_final, CLI --min-t-final, finds the shortest t_final that reaches the goal)")),
     "max_iterations": ("", lambda e: f"stopped after {e.data['max_iterations']} iterations without meeting {STOPPING_TESTS}"),

@@ -37,7 +37,7 @@ from .recovery import Recovery
 from .scales import PAYLOAD_CAP_FACTOR, payload_cap, payload_scale
 from ..status import Event, Status, render_message
 from ..sub_steps import CHECK_EVERY, MEASURED_RULES, OUTGROWN, iterate_error
-from .subproblem import (CRITICALITY_FRACTION, full_radius_gain, halving_weight, iterate_columns, lp_settings,
+from .subproblem import (CRITICALITY_FRACTION, STATIONARY_RELATIVE, full_radius_gain, halving_weight, iterate_columns, lp_settings,
                          proximal_cost, proximal_smoothing, proximal_terms, step_cost_paid, takes_proximal_step)
 from .trust_region import ACCEPT_RATIO, AT_LIMIT, POOR_RATIO, TrustRegion
 
@@ -269,8 +269,9 @@ class GridSolver:
 
         At an iterate that breaks the constraints the merit is rho times the violation, and the
         same gain bounds what any step can still take off it: below CRITICALITY_FRACTION rho
-        slack_tol (a tenth of the tolerance, to first order) the iterate is a stationary point
-        of the violation, and the run ends lp_infeasible (event 'locally_infeasible'). Measured
+        max(slack_tol, STATIONARY_RELATIVE violation) (a tenth of the tolerance, or 0.1 % of a
+        large violation, to first order) the iterate is a stationary point of the violation,
+        and the run ends lp_infeasible (event 'locally_infeasible'). Measured
         on the paper case with d_max = 0.02 m: the final joint-position slack creeps to IPOPT's
         smallest 0.0188196 rad (bench/results/peer_dmax.md) while the gain falls from 790 to
         0.002 over 300 iterations; without this test the run went on to max_iterations (2000,
@@ -280,7 +281,12 @@ class GridSolver:
         gain = full_radius_gain(self.lp_solver, self.problem.arm.core, self.lin, self.settings, tr, region.dT0,
                                 region.dm0, region.dI0, self.iterate.merit)
         feasible = self.iterate_feasible()
-        scale = self.opt.payload_tol if feasible else self.opt.rho * self.opt.slack_tol
+        it = self.iterate
+        if feasible:
+            scale = self.opt.payload_tol
+        else:  # the violation in units of slack_scale, read off the merit
+            violation = (it.mp + self.merit.w_I * it.Ip - it.merit) / self.opt.rho
+            scale = self.opt.rho * max(self.opt.slack_tol, STATIONARY_RELATIVE * violation)
         if gain is None or gain > CRITICALITY_FRACTION * scale:
             return False
         data = {"gain": float(gain), "fraction": CRITICALITY_FRACTION}
@@ -288,7 +294,7 @@ class GridSolver:
             self.status = Status.CONVERGED
             self.outcome = Event("first_order_optimal", k - 1, data)
             return True
-        it = self.iterate
+        data["threshold"] = float(CRITICALITY_FRACTION * scale / self.opt.rho)
         slack = self.merit.final_slacks(it.X)
         data["slack"] = {nm: float(v) for nm, v in zip(FINAL_SLACK_NAMES, slack) if v > self.opt.slack_tol}
         path = float(self.merit.path_violation(it.X, it.T, it.mp, it.Ip))

@@ -14,7 +14,7 @@ from .options import SolverOptions
 from .scales import light_hubs, payload_cap, payload_scale
 
 __all__ = ["lp_settings", "step_cost_paid", "full_radius_gain", "takes_proximal_step", "proximal_terms",
-           "iterate_columns", "proximal_cost", "halving_weight", "proximal_smoothing", "CRITICALITY_FRACTION",
+           "iterate_columns", "proximal_cost", "halving_weight", "proximal_smoothing", "CRITICALITY_FRACTION", "STATIONARY_RELATIVE",
            "PROXIMAL_TIME_FRACTION", "MAX_PROXIMAL_SMOOTHING"]
 
 def lp_settings(problem: Problem, opt: SolverOptions) -> Any:
@@ -69,6 +69,14 @@ def step_cost_paid(lp: _core.LpData, x: np.ndarray) -> float:
 #: stages): at 1.0 the run stopped at 0.059477 kg, 2.3e-4 kg below where its steps were still
 #: creeping (0.059705 kg): the linear model's gain underestimates the curved path's.
 CRITICALITY_FRACTION = 0.1
+#: At an iterate that breaks the constraints, the violation (in units of slack_scale) below
+#: which the same test is judged against slack_tol, and above which against this fraction of
+#: the violation itself: stationary when the LP over the initial move limits takes at most
+#: CRITICALITY_FRACTION x STATIONARY_RELATIVE (0.1 %) of what is left off it. Against slack_tol
+#: alone a large violation was never stationary: the stiff link's held optimum on linear
+#: torques (m = 10) crept at a final joint slack of 0.0855 for 2000 iterations (250 s), its LP
+#: offering 0.006 to 0.03 of merit (1e-5 of slack) where the test asked for 1e-4.
+STATIONARY_RELATIVE = 1e-2
 
 
 def full_radius_gain(lp_solver: LpSolver, core: Any, lin: Any, settings: Any, tr: Any, dT0: np.ndarray,
