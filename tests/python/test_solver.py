@@ -520,7 +520,7 @@ def test_a_tip_broken_between_its_points_is_solved_on_twice_the_points():
 
 def test_an_infeasible_tip_bound_is_said_by_the_feasibility_stage():
     """d_max 0.02 m on the paper arm: no trajectory near rest meets it even at 0 kg. The
-    feasibility stage says so in 18 iterations (the tip stages took 333): lp_infeasible at 0 kg,
+    feasibility stage says so in 10 iterations (the tip stages took 333): lp_infeasible at 0 kg,
     the tip polygon blamed first, the least miss the final joint angle's 0.0188 rad that IPOPT
     finds too (bench/results/peer_dmax.md), and no other stage run."""
     r = flexdlcc.solve(paper_two_link(d_max=0.02), progress=False)

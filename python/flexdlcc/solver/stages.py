@@ -182,9 +182,9 @@ AUTO_TIP_CONTINUATION = (math.inf, 1.4)
 #: A plan with tip-bound stages first checks that the bound can be met at all: the problem at
 #: 0 kg with the bound from the first iteration, from zero torque (at rest inside the polygon).
 #: The tip stages reach the same verdict on an infeasible bound, slowly; measured on the paper
-#: case (one thread): d_max 0.02 m locally infeasible in 18 iterations, 15.5 s (least miss
-#: 0.0188 rad, IPOPT's too) against 333 iterations, 240 s through the stages; 0.01 m in 10,
-#: 8.3 s; a feasible 0.05 m converges as before, 279 iterations in all, 158 s (275 without).
+#: case (one thread): d_max 0.02 m locally infeasible in 10 iterations, 6.4 s (least miss
+#: 0.018823 rad, IPOPT's 0.0188196) against 333 iterations, 240 s through the stages; 0.01 m
+#: in 8, 4.6 s; a feasible 0.05 m converges as before, 245 iterations in all, 84 s.
 TIP_FEASIBILITY_CHECK = True
 
 
