@@ -5,17 +5,15 @@ coordinates follow the path's excitation (their equations carry no torque) and t
 torques are what it takes, tau(t) = M_qq q_p'' + M_qd delta'' + c_q + (K z + dV_g/dz)_q, with
 delta'' = -M_dd^{-1} Q_d(z, z', [q_p'', 0]). The capacity is the largest payload whose torques
 stay inside the motor lines at every instant (and whose tip stays inside d_max, and whose end
-state meets the final tolerances where the problem imposes them). This is the limit the ILP's
-given-path problem tends to as its grid is refined, without its held torques, its path tube
-eps_path or its grid: on a rigid arm tau is affine in the payload and the capacity a closed
-form; on a flexible one it is a root of the smallest margin, found with scipy's brentq on
-re-simulations of the modal equations (rtol 1e-10).
+state meets the final tolerances where the problem imposes them): on a rigid arm tau is
+affine in the payload and the capacity a closed form; on a flexible one it is a root of the
+smallest margin, found with scipy's brentq on re-simulations of the modal equations (rtol
+1e-10).
 
-It is also a yardstick for the ILP on a path: with torques held over m intervals and the
-joints held within eps_path of the path only at the grid points, the ILP may chatter its
-torques about the path's (the held-torque tracking's velocity error alternates in sign from
-interval to interval), and within a tube of fixed width the chatter it may use grows as
-eps_path / h^2.
+It is the grid-free, tube-free version of the ILP's given-path problem, which holds the joints
+within eps_path of the path at the grid points only. That tube is not a detail: on the rigid
+paper path it lets the ILP ease the end, where the motor binds, and its answers stay 24 %
+above the continuous capacity however fine the grid (docs/method.md §4.6.1).
 """
 from __future__ import annotations
 
