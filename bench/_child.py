@@ -29,3 +29,12 @@ def run_child(code: str, args: list[str], row: dict, timeout: float) -> dict:
 def fmt(x, spec: str) -> str:
     """x formatted by spec, '-' for None."""
     return "-" if x is None else format(x, spec)
+
+
+def stamp(script: str, argv: list[str] | None) -> dict:
+    """What a bench run records of itself: the command, the date (UTC) and the commit."""
+    import pathlib
+    root = pathlib.Path(__file__).resolve().parents[1]
+    git = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True).stdout.strip()
+    return dict(command=f"python3 bench/{script} " + " ".join(argv if argv is not None else sys.argv[1:]),
+                date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), git=git)

@@ -18,11 +18,9 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
-import subprocess
 import sys
-import time
 
-from _child import fmt, run_child
+from _child import fmt, run_child, stamp
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results"
@@ -104,9 +102,7 @@ def main(argv: list[str] | None = None) -> int:
             row = run(label, expr, how, a.timeout)
             print(json.dumps(row), flush=True)
             groups[g].append(row)
-    git = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    meta = dict(command="python3 bench/path_capacity.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-                date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), git=git)
+    meta = stamp("path_capacity.py", argv)
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "path_capacity.json").write_text(json.dumps({"meta": meta, "groups": groups}, indent=1))
     (RESULTS / "path_capacity.md").write_text(markdown(groups, meta))

@@ -20,11 +20,9 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
-import subprocess
 import sys
-import time
 
-from _child import fmt, run_child
+from _child import fmt, run_child, stamp
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results"
@@ -107,9 +105,8 @@ def main(argv: list[str] | None = None) -> int:
             row = run(case, rule, a.timeout)
             print(json.dumps(row), flush=True)
             rows.append(row)
-    git = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True).stdout.strip()
-    meta = dict(command="python3 bench/sub_steps.py " + " ".join(argv if argv is not None else sys.argv[1:]),
-                date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), git=git)
+    meta = stamp("sub_steps.py", argv)
+    git = meta["git"]
     for r in rows:
         r["run"] = f"{meta['command']} ({meta['date']}, git {git})"
     if a.append and (RESULTS / "sub_steps.json").exists():
