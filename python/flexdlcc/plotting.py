@@ -163,7 +163,7 @@ def _segments(phases: Sequence[str]) -> list[tuple[int, int, str]]:
 def plot_result(folder: str, out: str | None = None, formats: Sequence[str] = ("png", "pdf")) -> list[str]:
     """Write the figures of the result saved in `folder` into `out` (default: the same
     folder). Returns the list of files written."""
-    plt = require_matplotlib()
+    require_matplotlib()  # the clear error first, before the result is read
     res = Result.load(folder)
     out = folder if out is None else out
     os.makedirs(out, exist_ok=True)
