@@ -17,12 +17,13 @@ __all__ = ["initial_torques", "track_path", "interpolate_torques", "torques_on_g
            "RANDOM_TORQUE_FRACTION"]
 
 def initial_torques(problem: Problem, how: Any, payload_mass: float = 0.0) -> np.ndarray:
-    """Initial torque guess (K, n) [N m]: 'zero'; 'path': the torques that move the arm along
-    the prescribed joint path in continuous time (path_capacity.PathMotion: the modes follow
-    the path's excitation), as their interval means (or node values), then corrected so that
-    the discrete map's joint angles hit the path at every grid point (`track_path`); 'smooth': rigid-pose inverse dynamics
-    (deflections zero) of a quintic rest-to-rest joint motion from start to goal, at the
-    interval midpoints (held torque) or at the nodes (linear torque); or a given array."""
+    """Initial torque guess (K, n) [N m] at payload_mass [kg]: 'zero'; 'path': the torques that
+    move the arm along the prescribed joint path in continuous time (path_capacity.PathMotion:
+    the modes follow the path's excitation), as their interval means (or node values), then
+    corrected so that the discrete map's joint angles hit the path at every grid point
+    (`track_path`); 'smooth': rigid-pose inverse dynamics (deflections zero) of a quintic
+    rest-to-rest joint motion from start to goal, at the interval midpoints (held torque) or at
+    the nodes (linear torque); or a given array."""
     n, K = problem.arm.n_links, problem.torque_nodes
     if isinstance(how, str):
         if how == "auto":

@@ -253,7 +253,9 @@ class StartOptions:
       lp_failed) is solved again from 'rigid', the better kept (event retry_from_rigid;
       docs/design.md, Initial guess)),
       'zero', 'smooth' (inverse dynamics of a quintic rest-to-rest joint motion),
-      'path' (inverse dynamics of the prescribed path), 'rigid' (solve the rigid counterpart of
+      'path' (the torques that carry the prescribed path in continuous time, put on it at the
+      grid points; with initial_payload 0, at the path's continuous capacity, which they start
+      from: flexdlcc.path_capacity, event path_capacity), 'rigid' (solve the rigid counterpart of
       the arm, same task, from zero torque, and start from its torques and 95% of its payload),
       'best' (probe_iterations ILP iterations from each of zero, smooth and rigid, then on
       from the one that reached the best merit), or an
