@@ -233,17 +233,15 @@ def _margins(problem: Problem, motion: PathMotion) -> tuple[list[tuple[float, di
     out = []
     for family, (m, joint) in _family_margins(p, mo).items():
         interior = np.r_[True, m[1:] <= m[:-1]] & np.r_[m[:-1] <= m[1:], True]  # local minima (ends too)
-        best = (float(m.min()), int(m.argmin()))
+        k = int(m.argmin())
+        best = (float(m[k]), float(t[k]), None if joint is None else int(joint[k]))  # margin, time, joint
         for k in np.flatnonzero(interior)[np.argsort(m[interior])[:3]]:
             fine = np.linspace(t[max(k - 1, 0)], t[min(k + 1, len(t) - 1)], 2 * REFINE + 1)
             mf, jf = _family_margins(p, motion.at(fine))[family]
             i = int(mf.argmin())
             if mf[i] < best[0]:
-                best = (float(mf[i]), -1, float(fine[i]), None if jf is None else int(jf[i]))
-        if len(best) == 2:
-            k = best[1]
-            best = (best[0], k, float(t[k]), None if joint is None else int(joint[k]))
-        out.append((best[0], {"family": family, "joint": best[3], "t": best[2]}))
+                best = (float(mf[i]), float(fine[i]), None if jf is None else int(jf[i]))
+        out.append((best[0], {"family": family, "joint": best[2], "t": best[1]}))
     err = _final_error(p, mo)
     if err is not None:
         out.append((1.0 - err, {"family": "final_state", "joint": None, "t": float(t[-1])}))
