@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from . import _core
+from . import _validate as V
 from .kinematics import joint_path
 from .problem import Problem, rigid_counterpart
 from .serialise import plain_data
@@ -303,7 +304,7 @@ def path_capacity(problem: Problem, payload_upper: float | None = None) -> PathC
         return result(mp, where, True)
     from scipy.optimize import brentq
     if payload_upper is not None:
-        hi = float(payload_upper)
+        hi = min(V.positive(payload_upper, "payload_upper"), cap)
     elif math.isfinite(cap):
         hi = cap
     else:
@@ -313,7 +314,7 @@ def path_capacity(problem: Problem, payload_upper: float | None = None) -> PathC
         m_hi, _, _ = smallest(hi)
         if m_hi < 0 or hi >= cap:
             break
-        lo, hi = hi, 2 * hi
+        lo, hi = hi, min(2 * hi, cap)
     if m_hi >= 0:
         where = {"family": "payload_max", "joint": None, "t": None}
         return result(min(hi, cap), where, True)

@@ -118,6 +118,11 @@ def test_a_stiffer_link_tends_to_the_rigid_capacity():
 def test_path_capacity_needs_a_path_and_serialises():
     with pytest.raises(ValueError, match="needs a problem with a given path"):
         path_capacity(cases.paper_two_link())
+    with pytest.raises(ValueError, match="payload_upper"):
+        path_capacity(cases.paper_two_link_path(), payload_upper=-1.0)
+    capped = path_capacity(cases.paper_two_link_path(payload_max=0.3))  # below the motors' 1.487 kg
+    assert capped.payload_mass == 0.3 and capped.binding["family"] == "payload_max"
+    assert max(mp for mp, _ in capped.searched) == 0.3
     c = path_capacity(rigid_counterpart(cases.paper_two_link_path()))
     d = c.to_dict()
     assert isinstance(c, PathCapacity) and d["payload_mass"] == c.payload_mass and len(d["t"]) == len(c.t)
