@@ -96,6 +96,7 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rows", default=",".join(ROWS))
     ap.add_argument("--timeout", type=float, default=600.0, help="seconds per row")
+    ap.add_argument("--note", default="", help="what else ran on the machine, said beside the run's rows")
     a = ap.parse_args(argv)
     groups = {}
     for g in a.rows.split(","):
@@ -107,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     meta = stamp("path_capacity.py", argv)
     for g in groups.values():
         for r in g:
-            r["run"] = f"{meta['command']} ({meta['date']}, git {meta['git']})"
+            r["run"] = f"{meta['command']} ({meta['date']}, git {meta['git']}{'; ' + a.note if a.note else ''})"
     old = RESULTS / "path_capacity.json"
     if old.exists():  # the groups this run does not redo stay as they were
         last = json.loads(old.read_text())
