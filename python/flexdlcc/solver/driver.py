@@ -426,14 +426,14 @@ def _path_start(prob: Problem, events: list) -> tuple[np.ndarray, float]:
     return initial_torques(prob, "path", mp0), mp0
 
 
-def _initial_guess(prob: Problem, options: SolverOptions, history: list,
-                   iterates: Iterates | None = None, events: list | None = None) -> tuple[np.ndarray, float]:
+def _initial_guess(prob: Problem, options: SolverOptions, history: list, iterates: Iterates,
+                   events: list) -> tuple[np.ndarray, float]:
     """Torques (K, n) and payload to start the ILP from (SolverOptions.initial_torque); events
-    (when given) collects what the start found out (`_path_start`)."""
+    collects what the start found out (`_path_start`)."""
     how = options.initial_torque
     if isinstance(how, str) and how == "auto":
         how = _auto_start(prob)
-    if isinstance(how, str) and how == "path" and options.initial_payload == 0.0 and events is not None:
+    if isinstance(how, str) and how == "path" and options.initial_payload == 0.0:
         return _path_start(prob, events)
     if not (isinstance(how, str) and how in ("rigid", "best")):
         return initial_torques(prob, how, options.initial_payload), options.initial_payload
