@@ -38,3 +38,8 @@ def stamp(script: str, argv: list[str] | None) -> dict:
     git = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True).stdout.strip()
     return dict(command=f"python3 bench/{script} " + " ".join(argv if argv is not None else sys.argv[1:]),
                 date=time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), git=git)
+
+
+def run_label(meta: dict, note: str = "") -> str:
+    """How a row names the run that made it: command (date, commit[; note])."""
+    return f"{meta['command']} ({meta['date']}, git {meta['git']}{'; ' + note if note else ''})"

@@ -22,7 +22,7 @@ import json
 import pathlib
 import sys
 
-from _child import fmt, run_child, stamp
+from _child import fmt, run_child, run_label, stamp
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "bench" / "results"
@@ -106,9 +106,8 @@ def main(argv: list[str] | None = None) -> int:
             print(json.dumps(row), flush=True)
             rows.append(row)
     meta = stamp("sub_steps.py", argv)
-    git = meta["git"]
     for r in rows:
-        r["run"] = f"{meta['command']} ({meta['date']}, git {git})"
+        r["run"] = run_label(meta)
     if a.append and (RESULTS / "sub_steps.json").exists():
         done = {(r["case"], r["rule"]) for r in rows}
         kept = [r for r in json.loads((RESULTS / "sub_steps.json").read_text())["rows"] if (r["case"], r["rule"]) not in done]
