@@ -212,3 +212,46 @@ def test_min_norm_is_the_weighted_least_norm_solution_for_every_right_hand_side(
     E_free = E.tolil()
     E_free[:, 0] = 0.0
     assert np.isnan(projection._MinNorm(weight, E_free.tocsr())(np.ones(5))).all()
+
+
+def test_the_correction_qp_in_the_torques_alone_is_the_one_over_torques_and_states(steps, monkeypatch):
+    """The inequality correction solved in the torques (states eliminated through the
+    linearised dynamics, dense) and over torques and states (sparse) is one QP: the same
+    correction, states included, and it meets the rows it may reach (each QP's own solution,
+    before the closing KKT solve that would make either exact)."""
+    p, st = steps
+    opt = SolverOptions()
+    core, args = p.arm.core, (p.scheme_used, p.n_sub_used, p.interval)
+    T0 = initial_torques(p, "smooth")
+    X0 = _core.rollout(core, _core.DiscreteMap(*args), p.X_initial, T0, 0.0, 0.0)
+    s = lp_settings(p, opt)
+    s.Delta_T, s.Delta_m = np.full(2, 1e-3), 1e-3
+    lp = _core.assemble_lp(core, _core.linearise(core, _core.DiscreteMap(*args), X0, T0, 0.0, 0.0), s, None)
+    assert lp.col_X >= 0  # the sparse form: states are columns
+    x = LpSolver().solve(lp).x
+    rows = projection._Rows.of(lp, x)
+    n, K, ns, m = p.arm.n_links, p.torque_nodes, p.arm.n_state, p.set_points
+    weight_all = np.zeros(lp.n_col)
+    weight_all[lp.col_T:lp.col_T + n * K] = 1.0 / np.tile(p.K1, K) ** 2
+    states = np.zeros(lp.n_col, dtype=bool)
+    states[lp.col_X:lp.col_X + ns * m] = True
+    cols = np.flatnonzero((weight_all > 0) | states)
+    ev = Merit(p, opt)
+    # rows pushed past their bounds and a final-state miss, as a rollout leaves them
+    c = rows.value + np.where(rows.active, 1e-4 * (1 + np.abs(rows.value)), 0.0)
+    final_error = np.linspace(-1e-3, 1e-3, 2 * (p.arm.n_coordinates))
+    corrections = {}
+    monkeypatch.setattr(projection, "_polished", lambda v, *args: v)
+    for name, entries in (("dense", projection.DENSE_CORRECTION_ENTRIES), ("sparse", 0)):
+        monkeypatch.setattr(projection, "DENSE_CORRECTION_ENTRIES", entries)
+        chord = projection._Chord(lp, cols, rows.dyn, ev.scale, weight_all[cols])
+        corrections[name] = chord.inequality_correction(projection.PiqpEngine(), rows, c, final_error)
+        assert (chord._S is not None) == (name == "dense")
+    v, w = corrections["dense"], corrections["sparse"]
+    assert v is not None and w is not None
+    assert np.abs(v - w).max() <= 1e-5 * np.abs(w).max()
+    A = lp.A.tocsr()[:, cols]
+    assert np.abs(A[rows.dyn] @ v).max() <= 1e-9 * np.abs(v).max()  # the states follow the dynamics
+    value = c + A @ v
+    assert np.all(value[rows.active] <= rows.hi[rows.active] + 1e-7 * (1 + np.abs(value[rows.active])))
+    assert np.all(value[rows.active] >= rows.lo[rows.active] - 1e-7 * (1 + np.abs(value[rows.active])))

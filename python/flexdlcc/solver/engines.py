@@ -281,6 +281,26 @@ class PiqpEngine:
         r = solver.result
         return QpSolution(status, np.array(r.x), None, float(r.info.primal_obj), seconds, iterations)
 
+    def solve_dense(self, P: np.ndarray, A_eq: np.ndarray, b: np.ndarray, G: np.ndarray, lo: np.ndarray,
+                    hi: np.ndarray, max_iter: int) -> QpSolution:
+        """min 1/2 x' P x over A_eq x = b, lo <= G x <= hi (dense matrices, x free) by PIQP's
+        dense solver at the tight tolerances, in at most max_iter interior-point iterations (a
+        QP that does not solve so is reported failed)."""
+        t0 = time.perf_counter()
+        n = P.shape[0]
+        solver = self._piqp.DenseSolver()
+        for k, v in (("eps_abs", self.eps_abs), ("eps_rel", self.eps_rel), ("eps_duality_gap_abs", self.eps_abs),
+                     ("eps_duality_gap_rel", self.eps_rel), ("max_iter", max_iter)):
+            setattr(solver.settings, k, v)
+        solver.setup(P, np.zeros(n), A_eq, b, G, lo, hi, np.full(n, -np.inf), np.full(n, np.inf))
+        st = solver.solve()
+        seconds, iterations = time.perf_counter() - t0, int(solver.result.info.iter)
+        if st != self._piqp.PIQP_SOLVED:
+            status = "infeasible" if st == self._piqp.PIQP_PRIMAL_INFEASIBLE else "failed"
+            return QpSolution(status, None, None, math.nan, seconds, iterations)
+        r = solver.result
+        return QpSolution("optimal", np.array(r.x), None, float(r.info.primal_obj), seconds, iterations)
+
     def feasibility(self, lp: _core.LpData, dropped: np.ndarray, col_lower: np.ndarray | None = None,
                     col_upper: np.ndarray | None = None, A: Any = None) -> str:
         """'optimal' (feasible), 'infeasible' or 'failed': the LP without the rows `dropped`

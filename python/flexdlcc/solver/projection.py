@@ -74,6 +74,15 @@ PROJECTION_MARGIN = 0.01
 #: iterations and 6 to 7 s each, for nothing: 7.6 s an iteration, 1.26 s with this cap, 0.90 s
 #: with the equality correction alone (the same iterates).
 PROJECTION_QP_ITERATIONS = 50
+#: Entries (8 bytes each) up to which a correction's QP is solved in the torques alone, the
+#: states eliminated through the linearised dynamics (dense rows), instead of over torques
+#: and states (sparse). Over both, the states carry no weight in the correction's metric, and
+#: PIQP took 50 to 840 iterations on the paper case with linear torques (m = 30: 302 columns,
+#: about 2200 rows within reach), so the cap above judged most of its steps unprojected; in
+#: the torques alone the same QPs solve in 23 to 25 iterations, 0.02 s each. 10^7 entries
+#: (80 MB) hold m = 300 with linear torques on the paper arm (about 20000 rows within reach).
+DENSE_CORRECTION_ENTRIES = 10_000_000
+DENSE_QP_ITERATIONS = 200
 #: An equality correction whose own rows (scaled to unit size) it misses by more than this
 #: (times 1 + the largest target) asks the impossible of the torques: the rows are then solved
 #: as inequalities. At 1e-8 the regularised solve's miss on rows that nearly repeat one another
@@ -227,6 +236,7 @@ class _Chord:
         self.J_final = sp.diags(1.0 / state_scale) @ lp_step.final_state.tocsr()[:, cols]
         self.weight = weight
         self._held: dict = {}
+        self._S: np.ndarray | None = None  # dX = S dT (`condensed`)
 
     def stacked(self, rows: np.ndarray) -> tuple[Any, np.ndarray]:
         """[dynamics; the rows, scaled to unit size; final state], and the rows' scales."""
@@ -257,17 +267,49 @@ class _Chord:
     def inequality_correction(self, engine: PiqpEngine, rows: _Rows, c: np.ndarray,
                               final_error: np.ndarray) -> np.ndarray | None:
         """The correction keeping the rows it may reach (within PROJECTION_MARGIN of a bound)
-        inside their bounds (a QP); None when the QP finds none."""
+        inside their bounds (a QP); None when the QP finds none. The QP is solved in the
+        torques alone (`condensed`) when its dense rows fit DENSE_CORRECTION_ENTRIES, else
+        over the torques and states (sparse)."""
         margin = PROJECTION_MARGIN * (1 + np.abs(c))
         reach = np.flatnonzero(rows.targets & ((c < rows.lo + margin) | (c > rows.hi - margin)))
         E, scale_R = self.stacked(reach)
         lower = np.r_[np.zeros(len(rows.dyn)), (rows.lo - c)[reach] * scale_R, -final_error]
         upper = np.r_[np.zeros(len(rows.dyn)), (rows.hi - c)[reach] * scale_R, -final_error]
-        sol = engine.solve_sparse(sp.diags(self.weight, format="csc"), np.zeros(len(self.weight)), E, lower, upper,
-                                  max_iter=PROJECTION_QP_ITERATIONS)
-        if sol.status != "optimal" or not np.all(np.isfinite(sol.x)):
+        condensed = self.condensed(len(reach))
+        if condensed is not None:
+            free, states, S = condensed
+            n_dyn, n_final = len(rows.dyn), self.J_final.shape[0]
+            rows_R = sp.diags(scale_R) @ self.A_free[reach]
+            G = rows_R[:, free] + rows_R[:, states] @ S
+            J = self.J_final[:, free] + self.J_final[:, states] @ S
+            sol = engine.solve_dense(np.diag(self.weight[free]), np.asarray(J), -final_error, np.asarray(G),
+                                     lower[n_dyn:len(lower) - n_final], upper[n_dyn:len(upper) - n_final],
+                                     max_iter=DENSE_QP_ITERATIONS)
+            if sol.status != "optimal" or not np.all(np.isfinite(sol.x)):
+                return None
+            v = np.empty(len(self.weight))
+            v[free], v[states] = sol.x, S @ sol.x
+        else:
+            sol = engine.solve_sparse(sp.diags(self.weight, format="csc"), np.zeros(len(self.weight)), E, lower,
+                                      upper, max_iter=PROJECTION_QP_ITERATIONS)
+            if sol.status != "optimal" or not np.all(np.isfinite(sol.x)):
+                return None
+            v = sol.x
+        return _polished(v, self.weight, E, lower, upper)
+
+    def condensed(self, n_rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The states as functions of the torques through the linearised dynamics, dX = S dT
+        (the dynamics rows are square and regular in the states): (the torque columns, the
+        state columns, S), or None when S and n_rows dense rows would pass
+        DENSE_CORRECTION_ENTRIES. Made once per chord."""
+        free, states = np.flatnonzero(self.weight > 0), np.flatnonzero(self.weight == 0)
+        if (len(states) + n_rows + self.J_final.shape[0]) * len(free) > DENSE_CORRECTION_ENTRIES:
             return None
-        return _polished(sol.x, self.weight, E, lower, upper)
+        if self._S is None:
+            self._S = np.zeros((len(states), len(free)))
+            if len(states):
+                self._S = -spla.splu(self.A_dyn[:, states].tocsc()).solve(self.A_dyn[:, free].toarray())
+        return free, states, self._S
 
 
 class _MinNorm:
