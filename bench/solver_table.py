@@ -36,6 +36,7 @@ CASES = {
     "paper_d005": ("paper case, d_max 0.05 m", "cases.paper_two_link(d_max=0.05)"),
     "paper_d002": ("paper case, d_max 0.02 m", "cases.paper_two_link(d_max=0.02)"),
     "paper_d001": ("paper case, d_max 0.01 m", "cases.paper_two_link(d_max=0.01)"),
+    "paper_linear": ("paper case, torques linear between the nodes", "cases.paper_two_link(torque='linear')"),
     "paper_path": ("paper case, given path (eq. 41), report mode", "cases.paper_two_link_path()"),
     "paper_hubs": ("hubs 0.01 kg m^2, d_max none", "cases.paper_two_link(hub_inertia=0.01)"),
     "paper_hubs_d005": ("hubs 0.01 kg m^2, d_max 0.05 m (examples/paper_two_link.toml)",
