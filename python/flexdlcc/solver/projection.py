@@ -147,6 +147,7 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
 
     engine = PiqpEngine()
     xc = x.copy()
+    inequalities = False  # once a pass needed the inequality QP, the later ones take it too
     for k in range(max_passes + 1):
         try:
             (T, X, mp, Ip), lp_t = evaluate(xc)
@@ -168,11 +169,16 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
         # LP's (J_f dx = -error) and the rows on their targets: first as equalities, the LP's
         # active rows at their values and the broken ones at their bounds (one KKT solve);
         # when that correction is longer than the step or misses its own rows, the rows the
-        # correction may reach as inequalities (a QP).
+        # correction may reach as inequalities (a QP), in that pass and every later one: going
+        # back to the equalities, which hold another set of rows, made the passes cycle (paper
+        # case, linear torques: the final-state miss 9e-4, 2e-4, 4e-6, 1e-4, 9e-4 over five
+        # passes; 101 iterations to the optimum, 43 with the QP kept).
         dx = np.zeros(len(x))
-        dx[cols], E, b = chord.equality_correction(rows, c, broken, final_error)
-        if (not np.isfinite(dx).all() or np.abs(E @ dx[cols] - b).max() > CONSISTENT * (1 + np.abs(b).max())
-                or longer_than_step(dx)):
+        if not inequalities:
+            dx[cols], E, b = chord.equality_correction(rows, c, broken, final_error)
+        if inequalities or (not np.isfinite(dx).all() or np.abs(E @ dx[cols] - b).max()
+                            > CONSISTENT * (1 + np.abs(b).max()) or longer_than_step(dx)):
+            inequalities = True
             # Held as equalities the rows may ask more than the torques can give (on the paper
             # arm with d_max 0.05 m and 0.01 kg m^2 hubs: 57 broken tip rows, an arc of sub-steps
             # on the polygon, and 42 active ones for 60 torques; the correction came out 17x
