@@ -259,10 +259,10 @@ def _interrupt_after(n):
     return cb, calls
 
 
-@pytest.mark.parametrize("after", [3, 10])
+@pytest.mark.parametrize("after", [3, 7])
 def test_interrupt_returns_best_iterate_verified(after):
-    """Ctrl-C (KeyboardInterrupt in the loop) early (3) or late (10) in the solve, which
-    takes 13 iterations uninterrupted (ending locally infeasible: 10 set points cannot
+    """Ctrl-C (KeyboardInterrupt in the loop) early (3) or late (7) in the solve, which
+    takes 9 iterations uninterrupted (ending locally infeasible: 10 set points cannot
     stop this arm's vibration): no further stage runs; the result is the best iterate so
     far on the user's problem, flagged 'interrupted' and re-simulated."""
     p = flexdlcc.cases.paper_two_link(set_points=10)
