@@ -32,7 +32,9 @@ the step, and the run took 168 iterations to its optimum in steps of 1/8 to 1/4 
 subproblem's). When the equality correction is longer than the step, or misses its own rows,
 the pass solves the inequality problem instead: the rows within PROJECTION_MARGIN of a bound
 (or past it) kept inside their bounds, a QP (PIQP), made exact on the rows it holds at a bound
-(one KKT solve).
+(one KKT solve), and every later pass of that projection solves it too. The QP is solved in
+the torques alone, the states eliminated through the linearised dynamics, while its dense
+rows fit DENSE_CORRECTION_ENTRIES.
 The same run then takes 17 iterations, and the paper case 26 / 37 from the smooth / zero
 start (45 / 63 with equalities only). The equality correction stays first: with the QP in
 every pass (its rows aimed 1e-9 inside their bounds), PIQP failed on the projections of the
