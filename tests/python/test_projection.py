@@ -242,8 +242,8 @@ def test_the_correction_qp_in_the_torques_alone_is_the_one_over_torques_and_stat
     final_error = np.linspace(-1e-3, 1e-3, 2 * (p.arm.n_coordinates))
     corrections = {}
     monkeypatch.setattr(projection, "_polished", lambda v, *args: v)
-    for name, entries in (("dense", projection.DENSE_CORRECTION_ENTRIES), ("sparse", 0)):
-        monkeypatch.setattr(projection, "DENSE_CORRECTION_ENTRIES", entries)
+    for name, entries in (("dense", projection.DENSE_CORRECTION_WORK), ("sparse", 0)):
+        monkeypatch.setattr(projection, "DENSE_CORRECTION_WORK", entries)
         chord = projection._Chord(lp, cols, rows.dyn, ev.scale, weight_all[cols])
         corrections[name] = chord.inequality_correction(projection.PiqpEngine(), rows, c, final_error)
         assert (chord._S is not None) == (name == "dense")

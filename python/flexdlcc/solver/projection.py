@@ -34,7 +34,7 @@ the pass solves the inequality problem instead: the rows within PROJECTION_MARGI
 (or past it) kept inside their bounds, a QP (PIQP), made exact on the rows it holds at a bound
 (one KKT solve), and every later pass of that projection solves it too. The QP is solved in
 the torques alone, the states eliminated through the linearised dynamics, while its dense
-rows fit DENSE_CORRECTION_ENTRIES.
+problem is small enough (DENSE_CORRECTION_WORK).
 The same run then takes 17 iterations, and the paper case 26 / 37 from the smooth / zero
 start (45 / 63 with equalities only). The equality correction stays first: with the QP in
 every pass (its rows aimed 1e-9 inside their bounds), PIQP failed on the projections of the
@@ -76,15 +76,26 @@ PROJECTION_MARGIN = 0.01
 #: iterations and 6 to 7 s each, for nothing: 7.6 s an iteration, 1.26 s with this cap, 0.90 s
 #: with the equality correction alone (the same iterates).
 PROJECTION_QP_ITERATIONS = 50
-#: Entries (8 bytes each) up to which a correction's QP is solved in the torques alone, the
-#: states eliminated through the linearised dynamics (dense rows), instead of over torques
-#: and states (sparse). Over both, the states carry no weight in the correction's metric, and
-#: PIQP took 50 to 840 iterations on the paper case with linear torques (m = 30: 302 columns,
-#: about 2200 rows within reach), so the cap above judged most of its steps unprojected; in
-#: the torques alone the same QPs solve in 23 to 25 iterations, 0.02 s each. 10^7 entries
-#: (80 MB) hold m = 300 with linear torques on the paper arm (about 20000 rows within reach).
-DENSE_CORRECTION_ENTRIES = 10_000_000
+#: Work (multiply-adds: (states + rows) x torques^2, that of one dense interior-point
+#: iteration and of the states' elimination) up to which a correction's QP is solved in the
+#: torques alone, the states eliminated through the linearised dynamics (dense rows), instead
+#: of over torques and states (sparse). Over both, the states carry no weight in the
+#: correction's metric, and PIQP took 50 to 840 iterations on the paper case with linear
+#: torques (m = 30: 302 columns, about 2200 rows within reach, work 9e6), so the cap above
+#: judged most of its steps unprojected; in the torques alone the same QPs solve in 20 to 71
+#: iterations, 0.02 s each. On the paper case at m = 300 (600 torques, 2400 states, work up
+#: to 2.4e9) the dense corrections took 1.3 s an iteration against 0.26 s sparse, the same
+#: iterates; at m = 100 (work up to 6e7) 0.27 against 0.23 s.
+DENSE_CORRECTION_WORK = 1e8
+#: Interior-point iterations of the dense correction QP: those of the paper case with linear
+#: torques took 48 to 71 near its optimum (one QP 0.02 to 0.05 s), past the sparse QP's cap.
 DENSE_QP_ITERATIONS = 200
+#: Once a pass of a projection needed the inequality QP, its later passes take it too. Going
+#: back to the equality correction, which holds other rows, made the chord cycle; kept, the
+#: solver table went from 101 / 104 to 43 / 45 iterations with linear torques, 184 / 196 to
+#: 89 / 104 with d_max 0.05 m (docs/design.md, "Step correction"); the hub arm with two modes,
+#: linear torques, m = 60: 148 iterations against 323.
+KEEP_INEQUALITIES = True
 #: An equality correction whose own rows (scaled to unit size) it misses by more than this
 #: (times 1 + the largest target) asks the impossible of the torques: the rows are then solved
 #: as inequalities. At 1e-8 the regularised solve's miss on rows that nearly repeat one another
@@ -180,7 +191,7 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
             dx[cols], E, b = chord.equality_correction(rows, c, broken, final_error)
         if inequalities or (not np.isfinite(dx).all() or np.abs(E @ dx[cols] - b).max()
                             > CONSISTENT * (1 + np.abs(b).max()) or longer_than_step(dx)):
-            inequalities = True
+            inequalities = KEEP_INEQUALITIES
             # Held as equalities the rows may ask more than the torques can give (on the paper
             # arm with d_max 0.05 m and 0.01 kg m^2 hubs: 57 broken tip rows, an arc of sub-steps
             # on the polygon, and 42 active ones for 60 torques; the correction came out 17x
@@ -276,7 +287,7 @@ class _Chord:
                               final_error: np.ndarray) -> np.ndarray | None:
         """The correction keeping the rows it may reach (within PROJECTION_MARGIN of a bound)
         inside their bounds (a QP); None when the QP finds none. The QP is solved in the
-        torques alone (`condensed`) when its dense rows fit DENSE_CORRECTION_ENTRIES, else
+        torques alone (`condensed`) when that is cheap (DENSE_CORRECTION_WORK), else
         over the torques and states (sparse)."""
         margin = PROJECTION_MARGIN * (1 + np.abs(c))
         reach = np.flatnonzero(rows.targets & ((c < rows.lo + margin) | (c > rows.hi - margin)))
@@ -308,10 +319,10 @@ class _Chord:
     def condensed(self, n_rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
         """The states as functions of the torques through the linearised dynamics, dX = S dT
         (the dynamics rows are square and regular in the states): (the torque columns, the
-        state columns, S), or None when S and n_rows dense rows would pass
-        DENSE_CORRECTION_ENTRIES. Made once per chord."""
+        state columns, S), or None when the dense QP over n_rows rows would pass
+        DENSE_CORRECTION_WORK. Made once per chord."""
         free, states = np.flatnonzero(self.weight > 0), np.flatnonzero(self.weight == 0)
-        if (len(states) + n_rows + self.J_final.shape[0]) * len(free) > DENSE_CORRECTION_ENTRIES:
+        if (len(states) + n_rows + self.J_final.shape[0]) * len(free) ** 2 > DENSE_CORRECTION_WORK:
             return None
         if self._S is None:
             self._S = np.zeros((len(states), len(free)))
