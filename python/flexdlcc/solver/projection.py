@@ -91,7 +91,8 @@ DENSE_CORRECTION_WORK = 1e8
 #: torques took 48 to 71 near its optimum (one QP 0.02 to 0.05 s), past the sparse QP's cap.
 DENSE_QP_ITERATIONS = 200
 #: Once a pass of a projection needed the inequality QP, its later passes take it too. Going
-#: back to the equality correction, which holds other rows, made the chord cycle; kept, the
+#: back to the equality correction, which holds other rows, made the chord cycle (paper case,
+#: linear torques: a final-state miss of 9e-4, 2e-4, 4e-6, 1e-4, 9e-4 over five passes); kept, the
 #: solver table went from 101 / 104 to 43 / 45 iterations with linear torques, 184 / 196 to
 #: 89 / 104 with d_max 0.05 m (docs/design.md, "Step correction"); the hub arm with two modes,
 #: linear torques, m = 60: 148 iterations against 323.
@@ -160,7 +161,7 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
 
     engine = PiqpEngine()
     xc = x.copy()
-    inequalities = False  # once a pass needed the inequality QP, the later ones take it too
+    inequalities = False  # a pass needed the inequality QP (KEEP_INEQUALITIES)
     for k in range(max_passes + 1):
         try:
             (T, X, mp, Ip), lp_t = evaluate(xc)
@@ -182,10 +183,8 @@ def project_step(lp: Any, x: np.ndarray, x_iterate: np.ndarray, *, variable_scal
         # LP's (J_f dx = -error) and the rows on their targets: first as equalities, the LP's
         # active rows at their values and the broken ones at their bounds (one KKT solve);
         # when that correction is longer than the step or misses its own rows, the rows the
-        # correction may reach as inequalities (a QP), in that pass and every later one: going
-        # back to the equalities, which hold another set of rows, made the passes cycle (paper
-        # case, linear torques: the final-state miss 9e-4, 2e-4, 4e-6, 1e-4, 9e-4 over five
-        # passes; 101 iterations to the optimum, 43 with the QP kept).
+        # correction may reach as inequalities (a QP), in that pass and every later one
+        # (KEEP_INEQUALITIES).
         dx = np.zeros(len(x))
         if not inequalities:
             dx[cols], E, b = chord.equality_correction(rows, c, broken, final_error)
@@ -304,16 +303,15 @@ class _Chord:
             sol = engine.solve_dense(np.diag(self.weight[free]), np.asarray(J), -final_error, np.asarray(G),
                                      lower[n_dyn:len(lower) - n_final], upper[n_dyn:len(upper) - n_final],
                                      max_iter=DENSE_QP_ITERATIONS)
-            if sol.status != "optimal" or not np.all(np.isfinite(sol.x)):
-                return None
-            v = np.empty(len(self.weight))
-            v[free], v[states] = sol.x, S @ sol.x
         else:
             sol = engine.solve_sparse(sp.diags(self.weight, format="csc"), np.zeros(len(self.weight)), E, lower,
                                       upper, max_iter=PROJECTION_QP_ITERATIONS)
-            if sol.status != "optimal" or not np.all(np.isfinite(sol.x)):
-                return None
-            v = sol.x
+        if sol.status != "optimal" or not np.all(np.isfinite(sol.x)):
+            return None
+        v = sol.x
+        if condensed is not None:  # the states back from the torques
+            v = np.empty(len(self.weight))
+            v[free], v[states] = sol.x, S @ sol.x
         return _polished(v, self.weight, E, lower, upper)
 
     def condensed(self, n_rows: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
