@@ -297,12 +297,10 @@ class _Chord:
         if condensed is not None:
             free, states, S = condensed
             n_dyn, n_final = len(rows.dyn), self.J_final.shape[0]
-            rows_R = sp.diags(scale_R) @ self.A_free[reach]
-            G = rows_R[:, free] + rows_R[:, states] @ S
-            J = self.J_final[:, free] + self.J_final[:, states] @ S
-            sol = engine.solve_dense(np.diag(self.weight[free]), np.asarray(J), -final_error, np.asarray(G),
-                                     lower[n_dyn:len(lower) - n_final], upper[n_dyn:len(upper) - n_final],
-                                     max_iter=DENSE_QP_ITERATIONS)
+            R = E[n_dyn:]  # the scaled rows, then the final state, in the torques alone:
+            D = np.asarray(R[:, free] + R[:, states] @ S)
+            sol = engine.solve_dense(np.diag(self.weight[free]), D[-n_final:], -final_error, D[:-n_final],
+                                     lower[n_dyn:-n_final], upper[n_dyn:-n_final], max_iter=DENSE_QP_ITERATIONS)
         else:
             sol = engine.solve_sparse(sp.diags(self.weight, format="csc"), np.zeros(len(self.weight)), E, lower,
                                       upper, max_iter=PROJECTION_QP_ITERATIONS)
