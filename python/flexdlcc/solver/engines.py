@@ -178,9 +178,7 @@ class PiqpEngine:
                     break
                 continue
             solver = piqp.SparseSolver()
-            for k, v in (("eps_abs", self.eps_abs), ("eps_rel", self.eps_rel),
-                         ("eps_duality_gap_abs", self.eps_abs), ("eps_duality_gap_rel", self.eps_rel)):
-                setattr(solver.settings, k, v)
+            self._tolerances(solver.settings)
             for k, v in settings.items():
                 setattr(solver.settings, k, getattr(piqp, v) if k == "kkt_solver" else v)
             solver.setup(P_upper, c, A_eq, lo[eq & rows], G, lo[ineq], hi[ineq], col_lower, col_upper)
@@ -281,6 +279,12 @@ class PiqpEngine:
         r = solver.result
         return QpSolution(status, np.array(r.x), None, float(r.info.primal_obj), seconds, iterations)
 
+    def _tolerances(self, settings: Any) -> None:
+        """PIQP's settings at this engine's tolerances, residuals and duality gap alike."""
+        for k, v in (("eps_abs", self.eps_abs), ("eps_rel", self.eps_rel),
+                     ("eps_duality_gap_abs", self.eps_abs), ("eps_duality_gap_rel", self.eps_rel)):
+            setattr(settings, k, v)
+
     def solve_dense(self, P: np.ndarray, A_eq: np.ndarray, b: np.ndarray, G: np.ndarray, lo: np.ndarray,
                     hi: np.ndarray, max_iter: int) -> QpSolution:
         """min 1/2 x' P x over A_eq x = b, lo <= G x <= hi (dense matrices, x free) by PIQP's
@@ -289,9 +293,8 @@ class PiqpEngine:
         t0 = time.perf_counter()
         n = P.shape[0]
         solver = self._piqp.DenseSolver()
-        for k, v in (("eps_abs", self.eps_abs), ("eps_rel", self.eps_rel), ("eps_duality_gap_abs", self.eps_abs),
-                     ("eps_duality_gap_rel", self.eps_rel), ("max_iter", max_iter)):
-            setattr(solver.settings, k, v)
+        self._tolerances(solver.settings)
+        solver.settings.max_iter = max_iter
         solver.setup(P, np.zeros(n), A_eq, b, G, lo, hi, np.full(n, -np.inf), np.full(n, np.inf))
         st = solver.solve()
         seconds, iterations = time.perf_counter() - t0, int(solver.result.info.iter)
